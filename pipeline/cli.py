@@ -1,0 +1,76 @@
+"""The ``adhesion`` command line: one subcommand per pipeline stage.
+
+Each stage module registered in :data:`COMMANDS` provides
+``add_arguments(parser)`` and ``run_cli(args) -> int``; modules import their
+heavy dependencies (torch, mlflow, dask) lazily so ``adhesion --help`` is fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import sys
+
+# Offline by default (DEVELOPERS.md): no MLflow telemetry, no DVC analytics.
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+os.environ.setdefault("DVC_NO_ANALYTICS", "1")
+
+#: subcommand -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("pipeline.simulate", "simulate Mk.3 runs (one from flags, or a grid from --config)"),
+    "ingest": ("pipeline.ingest", "ingest simulator and logger runs into the partitioned dataset"),
+    "features": ("pipeline.featurize", "build the window feature table (S&G, KBF, statistics)"),
+    "train": ("pipeline.train", "train a classifier on the feature table (tracked in MLflow)"),
+    "evaluate": ("pipeline.evaluate", "evaluate trained models on leak-free splits"),
+    "promote": ("pipeline.promote", "move the MLflow 'champion' alias to a model version"),
+    "score": ("pipeline.score", "score track sections in batch (local processes or Dask)"),
+    "retrain": ("pipeline.retrain", "scheduled retraining with guarded champion/challenger promotion"),
+    "figures": ("pipeline.figures", "make the paper-style figures (Figs. 3, 4, 5, 7) as PNG"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="adhesion",
+        description="Low wheel/rail adhesion detection pipeline (Mk.3 coach, RSSB T959 methods).",
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:
+                continue  # stage not built yet
+            raise
+        p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip().split("\n\n")[0])
+        module.add_arguments(p)
+        p.set_defaults(_module=module)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose + 1, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._module.run_cli(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        # Known user-facing errors: one clear line, no traceback (use -vv for it).
+        if args.verbose >= 2:
+            raise
+        print(f"adhesion {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,128 @@
+"""Storage helpers: atomic writes of Parquet, JSON and text, and content hashes.
+
+Every writer goes to a temporary file in the destination folder and renames it
+into place (``os.replace`` is atomic on POSIX), so a killed process never leaves
+a half-written file under the final name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+METADATA_KEY = b"adhesion"
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
+
+    On an exception the temporary file is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        with open(tmp_path, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def table_with_metadata(df: pd.DataFrame, metadata: Mapping[str, Any] | None = None) -> pa.Table:
+    """Arrow table of ``df`` (index dropped) with ``metadata`` as JSON under the ``adhesion`` key."""
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    if metadata:
+        existing = dict(table.schema.metadata or {})
+        existing[METADATA_KEY] = json.dumps(metadata, sort_keys=True, default=str).encode()
+        table = table.replace_schema_metadata(existing)
+    return table
+
+
+def write_parquet_atomic(df: pd.DataFrame | pa.Table, path: str | Path,
+                         metadata: Mapping[str, Any] | None = None) -> Path:
+    """Write ``df`` to ``path`` atomically, with our metadata in the schema."""
+    table = df if isinstance(df, pa.Table) else table_with_metadata(df, metadata)
+    if isinstance(df, pa.Table) and metadata:
+        existing = dict(table.schema.metadata or {})
+        existing[METADATA_KEY] = json.dumps(metadata, sort_keys=True, default=str).encode()
+        table = table.replace_schema_metadata(existing)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    return Path(path)
+
+
+def read_parquet_metadata(path: str | Path) -> dict[str, Any]:
+    """Our metadata dict from a Parquet file's schema (empty if absent)."""
+    schema = pq.read_schema(path)
+    raw = (schema.metadata or {}).get(METADATA_KEY)
+    return json.loads(raw) if raw else {}
+
+
+def write_json_atomic(obj: Any, path: str | Path) -> Path:
+    """Write ``obj`` as indented, key-sorted JSON, atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
+    return Path(path)
+
+
+def write_text_atomic(text: str, path: str | Path) -> Path:
+    """Write ``text`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
+def _json_default(obj: Any):
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def file_sha256(path: str | Path, chunk_bytes: int = 1 << 20) -> str:
+    """SHA-256 hex digest of a file's bytes, read in chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(chunk_bytes), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def code_version() -> str:
+    """Package version plus git revision when available (``0.1.0+g1a2b3c4``)."""
+    import subprocess
+
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        base = version("adhesion-detection")
+    except PackageNotFoundError:
+        base = "0+unknown"
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parent,
+            capture_output=True, text=True, timeout=5, check=True,
+        ).stdout.strip()
+        return f"{base}+g{rev}" if rev else base
+    except Exception:
+        return base
