@@ -1,0 +1,191 @@
+"""Execution engines: map a pure task function over partitions, locally or on Dask.
+
+Both engines offer one interface, :meth:`Engine.map_unordered`, which yields
+``(index, result)`` pairs as tasks finish. Scoring writes each partition's
+output itself (atomically), so the order in which results arrive never changes
+what ends up on disk; the caller re-orders by ``index`` where it matters.
+
+- :class:`SerialEngine`: in this process (``n_workers=1``; tests, debugging).
+- :class:`LocalEngine`: a process pool on this machine (the default).
+- :class:`DaskEngine`: ``dask.distributed``; a running scheduler at ``ADDRESS``
+  or a ``LocalCluster`` bound to 127.0.0.1 when none is given.
+
+The task function and its arguments must be picklable: module-level functions,
+``functools.partial`` of them, and plain dataclasses. Scripts that start a
+``LocalEngine`` or a ``DaskEngine`` with processes need an
+``if __name__ == "__main__":`` guard (ECOSYSTEM.md, "Scale-out").
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Any, Callable, Iterator, Sequence
+
+log = logging.getLogger(__name__)
+
+ENGINES = ("local", "dask")
+
+
+class EngineError(OSError):
+    """An engine could not start or lost contact (e.g. unreachable scheduler)."""
+
+
+class Engine:
+    """Common interface: a context manager with :meth:`map_unordered`."""
+
+    name = "engine"
+    n_workers = 1
+
+    def __enter__(self) -> "Engine":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release workers (no-op by default)."""
+
+    def map_unordered(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        """Apply ``fn`` to every task; yield ``(index into tasks, result)`` as each finishes.
+
+        An exception raised by ``fn`` is re-raised here (remaining tasks are
+        cancelled where the engine allows).
+        """
+        raise NotImplementedError
+
+
+class SerialEngine(Engine):
+    """Run tasks one after the other in this process."""
+
+    name = "serial"
+
+    def map_unordered(self, fn, tasks):
+        for i, task in enumerate(tasks):
+            yield i, fn(task)
+
+
+class LocalEngine(Engine):
+    """A :class:`concurrent.futures.ProcessPoolExecutor` on this machine.
+
+    At most ``2 * n_workers`` tasks are in flight, so a long task list never
+    piles up pickled tasks (or results) in memory.
+    """
+
+    name = "local"
+
+    def __init__(self, n_workers: int | None = None, mp_context: str | None = None):
+        import multiprocessing
+
+        self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
+        ctx = multiprocessing.get_context(mp_context) if mp_context else None
+        self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def map_unordered(self, fn, tasks):
+        pending: dict = {}
+        todo = iter(enumerate(tasks))
+        max_in_flight = 2 * self.n_workers
+
+        def submit_more() -> None:
+            while len(pending) < max_in_flight:
+                try:
+                    i, task = next(todo)
+                except StopIteration:
+                    return
+                pending[self._pool.submit(fn, task)] = i
+
+        submit_more()
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = pending.pop(fut)
+                    yield i, fut.result()
+                submit_more()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
+class DaskEngine(Engine):
+    """``dask.distributed``: a scheduler at ``scheduler`` or a new ``LocalCluster``.
+
+    Parameters
+    ----------
+    scheduler : str or None
+        Address of a running scheduler (``tcp://host:8786``). None starts a
+        ``LocalCluster`` on 127.0.0.1 without a dashboard.
+    n_workers : int or None
+        Workers of the LocalCluster (ignored with ``scheduler``) [-].
+    processes : bool
+        LocalCluster workers as processes (True) or threads in this process.
+    timeout_s : float
+        How long to wait for the scheduler before giving up [s].
+    """
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None = None, n_workers: int | None = None,
+                 processes: bool = True, timeout_s: float = 10.0):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as exc:  # pragma: no cover - dask is a dependency
+            raise EngineError(f"--engine dask needs dask.distributed: {exc}") from None
+        self._cluster = None
+        if scheduler:
+            try:
+                self._client = Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
+            except (OSError, TimeoutError) as exc:
+                raise EngineError(
+                    f"Dask scheduler {scheduler!r} unreachable within {timeout_s:g} s: {exc}") from None
+            info = self._client.scheduler_info()
+            self.n_workers = max(1, len(info.get("workers", {})))
+        else:
+            self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
+            self._cluster = LocalCluster(
+                n_workers=self.n_workers, threads_per_worker=1, processes=processes,
+                host="127.0.0.1", protocol="tcp", dashboard_address=None,
+                silence_logs=logging.WARNING,
+            )
+            self._client = Client(self._cluster, set_as_default=False)
+
+    def close(self) -> None:
+        self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+    def map_unordered(self, fn, tasks):
+        from distributed import as_completed
+
+        # pure=False: a task is cheap to describe but its side effect (the
+        # partition file) must happen even for identical arguments.
+        futures = self._client.map(fn, list(tasks), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        try:
+            for fut in as_completed(futures, loop=self._client.loop):
+                yield index[fut.key], fut.result()
+        finally:
+            for fut in futures:
+                if not fut.done():
+                    fut.cancel()
+
+
+def make_engine(name: str, n_workers: int | None = None, scheduler: str | None = None,
+                timeout_s: float = 10.0, processes: bool = True) -> Engine:
+    """Engine by name (``local`` or ``dask``); ``local`` with one worker runs serially."""
+    if name == "local":
+        if scheduler:
+            raise ValueError("--scheduler only applies to --engine dask")
+        if n_workers is not None and n_workers <= 1:
+            return SerialEngine()
+        return LocalEngine(n_workers)
+    if name == "dask":
+        return DaskEngine(scheduler=scheduler, n_workers=n_workers, processes=processes, timeout_s=timeout_s)
+    raise ValueError(f"unknown engine {name!r}: expected one of {', '.join(ENGINES)}")
+
+
+__all__ = ["Engine", "SerialEngine", "LocalEngine", "DaskEngine", "EngineError", "make_engine", "ENGINES"]
