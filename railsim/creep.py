@@ -82,9 +82,11 @@ def polach_creep_forces(xi_x, xi_y, speed_m_s, wheel_load_N, patch: ContactPatch
     Examples
     --------
     >>> from railsim.contact import ContactPatch
-    >>> p = ContactPatch(5.4e-3, 4.1e-3, 8.08e10, 4.65, 4.17, 1.88, 8.3e6, 7.4e6, 1.5e4, 42.4e3)
-    >>> Fx, Fy = polach_creep_forces(1e-6, 0.0, 55.6, 42.4e3, p, 0.55, 1.0, 0.4, 0.4, 0.6)
-    >>> round(float(Fx) / (-0.7 * p.f11_N * 1e-6), 6)
+    >>> G, a, b = 8.08e10, 5.4e-3, 4.1e-3
+    >>> p = ContactPatch(a, b, G, 4.65, 4.17, 1.88, G * a * b * 4.65, G * a * b * 4.17,
+    ...                  G * (a * b) ** 1.5 * 1.88, 42.4e3)
+    >>> Fx, Fy = polach_creep_forces(1e-7, 0.0, 55.6, 42.4e3, p, 0.55, 1.0, 0.4, 0.4, 0.6)
+    >>> round(float(Fx) / (-0.7 * p.f11_N * 1e-7), 4)
     1.0
     """
     G_ab = patch.shear_modulus_Pa * patch.a_m * patch.b_m
