@@ -1,0 +1,34 @@
+# Window feature table (pipeline/featurize.py, `adhesion features`). DESIGN.md 4.
+window_s: 5.0            # the paper's 5 s moving window (sec. IV-A)
+step_s: 1.0              # window stride
+sample_rate_Hz: 100.0    # run files are 100 Hz (DESIGN 3.7)
+max_lag_s: 1.2           # cross-correlation search for the residual lag per window (covers the paper's 1 s delay, Fig. 7)
+# S&G channels against the section's dry reference; each also low-passed at every lowpass_Hz
+# (DESIGN 4 "What to expect": below ~2 Hz the levels stay ordered).
+sg_channels:
+  - bogie1_lateral_acc_m_s2      # the paper's S&G channel
+  - bogie1_yaw_rate_rad_s
+  - ws1_yaw_rate_rad_s
+  - ws1_lateral_disp_m
+lowpass_Hz: [2.0]
+# signal statistics (no reference needed)
+stat_channels:
+  - bogie1_lateral_acc_m_s2
+  - bogie1_yaw_rate_rad_s
+  - ws1_yaw_rate_rad_s
+  - body_lateral_acc_m_s2
+band_halfwidth_Hz: 1.0   # band power around the bogie kinematic frequency V / Klingel wavelength
+kbf_sensor_set: full     # full (paper eq. 11) | reduced
+kbf_wheelsets: [1, 2]    # FF and FR of the front bogie (half-vehicle estimator)
+# raw window channels for the CNN (current run, and the aligned reference beside each)
+raw_channels:
+  - bogie1_lateral_acc_m_s2
+  - bogie1_yaw_rate_rad_s
+  - ws1_yaw_rate_rad_s
+raw_decimate: 2          # raw windows at 50 Hz: the bogie/wheelset modes of interest are below 10 Hz
+# the paper's Fig. 7 check: features of the repeat passes again with the reference delayed by these times
+misalignments_s: [0.1, 1.0]
+misalign_passes: [2]
+reference:
+  max_speed_difference: 0.10   # relative; a dry reference must be within +-10 % of the run's speed
+  same_irregularity_scale: true

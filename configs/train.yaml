@@ -1,0 +1,20 @@
+# Training (pipeline/train.py). The model family is named, never inferred.
+random_state: 0
+feature_prefixes: [sg_magnitude__, sg_phase__, sg_combined__, kbf_, creep_coeff_eff__, rms__, band_power__]
+extra_features: [speed_m_s]      # known on a real train
+min_label_fraction: 0.8          # train only on windows whose majority level covers >= 80 % of the window
+register: true                   # create a registry version of adhesion-classifier (the champion alias moves only via `adhesion promote`)
+threshold:
+  feature: sg_magnitude__bogie1_lateral_acc_m_s2   # the paper's S&G channel
+gradient_boosting:
+  max_iter: 300
+  learning_rate: 0.08
+  max_leaf_nodes: 31
+  l2_regularization: 1.0
+  calibration: isotonic
+cnn:
+  max_epochs: 25
+  batch_size: 128
+  lr: 0.002
+  patience: 4
+  validation_fraction: 0.15

@@ -1,0 +1,425 @@
+"""Stage ``features``: the window feature table.
+
+Inputs: an ingested dataset (``--dataset DIR``, docs/contracts.md section 2) and
+``configs/features.yaml``. Outputs: ``--out FILE`` (Parquet, one row per run and
+window, docs/contracts.md section 3) and ``--raw-out FILE`` (``.npz`` of the raw
+window channels beside the aligned reference, for the CNN; no pickles).
+
+Each run is compared with a dry reference run of the same section at the
+nearest speed (never itself, :func:`select_reference`): Sprague & Geers
+magnitude/phase/combined per channel, plain and low-passed, at the residual
+lag that a cross-correlation finds per window. Reference-free features (KBF
+creep force and moment RMS, effective creep coefficient, signal RMS and band
+power around the kinematic frequency) are computed for every run; a run with
+no reference gets NaN in the reference columns and ``has_reference`` False.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+
+from pipeline.config import CONFIG_DIR, load_config, load_vehicle
+from railsim.params import AdhesionLevel, VehicleParams
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CONFIG = CONFIG_DIR / "features.yaml"
+REFERENCE_SCENARIO = "constant_dry"
+META_COLUMNS = [
+    "run_id", "section", "source", "vehicle", "scenario", "speed_m_s", "irregularity_scale", "pass_index",
+    "window_start_s", "window_end_s", "window_start_m", "window_end_m", "reference_run_id", "has_reference",
+    "has_kbf", "misalignment_s",
+]
+
+
+@dataclass(frozen=True)
+class ReferencePolicy:
+    """How a dry reference run is chosen for a run (same section always)."""
+
+    max_speed_difference: float = 0.10
+    same_irregularity_scale: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.max_speed_difference < 1.0:
+            raise ValueError(f"max_speed_difference must be in [0, 1), got {self.max_speed_difference!r}")
+
+
+@dataclass(frozen=True)
+class FeaturizeConfig:
+    """Settings of the features stage (``configs/features.yaml``)."""
+
+    window_s: float = 5.0
+    step_s: float = 1.0
+    sample_rate_Hz: float = 100.0
+    max_lag_s: float = 0.5
+    sg_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
+    lowpass_Hz: list[float] = field(default_factory=lambda: [2.0])
+    stat_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
+    band_halfwidth_Hz: float = 1.0
+    kbf_sensor_set: str = "full"
+    kbf_wheelsets: list[int] = field(default_factory=lambda: [1, 2])
+    raw_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
+    raw_decimate: int = 2
+    misalignments_s: list[float] = field(default_factory=list)
+    misalign_passes: list[int] = field(default_factory=lambda: [2])
+    reference: ReferencePolicy = field(default_factory=ReferencePolicy)
+
+    def __post_init__(self) -> None:
+        if self.window_s <= 0 or self.step_s <= 0 or self.sample_rate_Hz <= 0:
+            raise ValueError("window_s, step_s and sample_rate_Hz must be positive")
+        if self.step_s > self.window_s:
+            raise ValueError(f"step_s ({self.step_s}) larger than window_s ({self.window_s}) leaves gaps")
+        if self.kbf_sensor_set not in ("full", "reduced"):
+            raise ValueError(f"kbf_sensor_set must be 'full' or 'reduced', got {self.kbf_sensor_set!r}")
+        if any(k not in (1, 2) for k in self.kbf_wheelsets):
+            raise ValueError("kbf_wheelsets: the half-vehicle estimator covers wheelsets 1 and 2 only")
+        if self.raw_decimate < 1:
+            raise ValueError("raw_decimate must be >= 1")
+
+    @property
+    def window_samples(self) -> int:
+        return int(round(self.window_s * self.sample_rate_Hz))
+
+    @property
+    def step_samples(self) -> int:
+        return int(round(self.step_s * self.sample_rate_Hz))
+
+    @property
+    def max_lag_samples(self) -> int:
+        return int(round(self.max_lag_s * self.sample_rate_Hz))
+
+
+def load_featurize_config(path: str | Path = DEFAULT_CONFIG) -> FeaturizeConfig:
+    """The features stage config from YAML (unknown keys are an error naming the key)."""
+    return load_config(FeaturizeConfig, path)
+
+
+# --------------------------------------------------------------------------- references
+def is_reference_candidate(row: Mapping[str, Any]) -> bool:
+    """A run that may serve as a dry reference: a constant-dry simulated run or a run flagged dry."""
+    scenario = row.get("scenario")
+    if isinstance(scenario, str) and scenario:
+        return scenario == REFERENCE_SCENARIO
+    flag = row.get("dry_reference")
+    return bool(flag) if flag is not None and not pd.isna(flag) else False
+
+
+def select_reference(catalogue: pd.DataFrame, run_row: Mapping[str, Any],
+                     exclude_run_id: str | None = None, policy: ReferencePolicy = ReferencePolicy()) -> str | None:
+    """The run_id of the dry reference for ``run_row``, or None.
+
+    Candidates: reference-eligible runs (:func:`is_reference_candidate`) of the same
+    section, optionally the same irregularity scale, never the run itself, with a
+    speed within ``policy.max_speed_difference`` (relative). Among them the nearest
+    speed wins, then the lowest ``pass_index`` (the dedicated reference pass), then
+    the run_id.
+    """
+    run_id = run_row.get("run_id")
+    exclude = {run_id, exclude_run_id} - {None}
+    section = run_row.get("section")
+    if section is None or (isinstance(section, float) and np.isnan(section)) or catalogue.empty:
+        return None
+    cand = catalogue[(catalogue["section"] == section) & ~catalogue["run_id"].isin(exclude)]
+    if cand.empty:
+        return None
+    cand = cand[[is_reference_candidate(r) for r in cand.to_dict("records")]]
+    if policy.same_irregularity_scale and "irregularity_scale" in cand and run_row.get("irregularity_scale") is not None:
+        scale = run_row.get("irregularity_scale")
+        if not pd.isna(scale):
+            cand = cand[np.isclose(cand["irregularity_scale"].astype(float), float(scale))]
+    speed = float(run_row.get("speed_m_s", np.nan))
+    if cand.empty or not np.isfinite(speed):
+        return None
+    rel = (cand["speed_m_s"].astype(float) - speed).abs() / speed
+    cand = cand.assign(_rel=rel.values)
+    cand = cand[cand["_rel"] <= policy.max_speed_difference + 1e-12]
+    if cand.empty:
+        return None
+    pass_index = cand["pass_index"] if "pass_index" in cand else pd.Series(0, index=cand.index)
+    cand = cand.assign(_pass=pass_index.fillna(0).astype(int).values)
+    best = cand.sort_values(["_rel", "_pass", "run_id"]).iloc[0]
+    return str(best["run_id"])
+
+
+# --------------------------------------------------------------------------- one run
+@dataclass
+class RunFeatures:
+    """Features of one run: the table rows and the raw windows for the CNN."""
+
+    table: pd.DataFrame
+    raw: np.ndarray  # (n_windows, 2 * n_raw_channels, window_samples // raw_decimate), float32
+
+
+def window_starts(n_samples: int, cfg: FeaturizeConfig) -> np.ndarray:
+    """Start indices of the windows that fit in a record of ``n_samples``."""
+    win, step = cfg.window_samples, cfg.step_samples
+    if n_samples < win:
+        return np.zeros(0, dtype=np.int64)
+    return np.arange(0, n_samples - win + 1, step, dtype=np.int64)
+
+
+def _window_matrix(x: np.ndarray, starts: np.ndarray, win: int) -> np.ndarray:
+    return np.lib.stride_tricks.sliding_window_view(x, win)[starts]
+
+
+def _lowpass(x: np.ndarray, cutoff_Hz: float, fs_Hz: float) -> np.ndarray:
+    from features.windows import lowpass
+
+    return lowpass(x, cutoff_Hz, fs_Hz)
+
+
+def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.DataFrame | None,
+                  ref_meta: Mapping[str, Any] | None, cfg: FeaturizeConfig, vehicle: VehicleParams,
+                  ref_delay_s: float = 0.0) -> RunFeatures:
+    """Window features of one run against its aligned dry reference (None: reference-free only).
+
+    Parameters
+    ----------
+    run_df, ref_df : DataFrame
+        Run tables in the docs/contracts.md run-file format, 100 Hz.
+    run_meta, ref_meta : mapping
+        Their run metadata (run_id, section, speed_m_s, ...).
+    cfg : FeaturizeConfig
+    vehicle : VehicleParams
+        For the KBF model and the kinematic frequency.
+    ref_delay_s : float
+        Deliberate misalignment: the reference is delayed by this time (the
+        paper's Fig. 7 robustness check) [s].
+    """
+    from features import align, sprague_geers, windows
+
+    fs = cfg.sample_rate_Hz
+    win, step = cfg.window_samples, cfg.step_samples
+    n = len(run_df)
+    missing = [c for c in cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + ["time_s", "distance_m"]
+               if c not in run_df.columns]
+    if missing:
+        raise ValueError(f"run {run_meta.get('run_id')}: missing channel(s) {', '.join(sorted(set(missing)))}")
+    starts = window_starts(n, cfg)
+    nw = len(starts)
+    time_s = run_df["time_s"].to_numpy(float)
+    dist_m = run_df["distance_m"].to_numpy(float)
+    speed = float(run_meta.get("speed_m_s") or np.nanmedian(run_df["speed_m_s"]))
+    out: dict[str, Any] = {
+        "window_start_s": time_s[starts] if nw else np.zeros(0),
+        "window_end_s": time_s[starts + win - 1] + 1.0 / fs if nw else np.zeros(0),
+        "window_start_m": dist_m[starts] if nw else np.zeros(0),
+        "window_end_m": dist_m[starts + win - 1] if nw else np.zeros(0),
+    }
+    has_ref = ref_df is not None and nw > 0
+    ref_aligned: dict[str, np.ndarray] = {}
+    if has_ref:
+        chans = sorted(set(cfg.sg_channels) | set(cfg.raw_channels))
+        lacking = [c for c in chans if c not in ref_df.columns]
+        if lacking:
+            raise ValueError(f"reference {ref_meta.get('run_id') if ref_meta else '?'}: missing channel(s) "
+                             f"{', '.join(lacking)}")
+        ref_values = np.column_stack([ref_df[c].to_numpy(float) for c in chans])
+        # Delaying the reference by ref_delay_s = reading it speed * delay metres behind.
+        aligned = align.align_by_distance(ref_df["distance_m"].to_numpy(float), ref_values,
+                                          dist_m - speed * ref_delay_s)
+        ref_aligned = {c: aligned[:, i] for i, c in enumerate(chans)}
+
+    # Sprague & Geers against the reference, plain and low-passed, at the best lag per window.
+    for ch in cfg.sg_channels:
+        variants = [("", None)] + [(f"__lp{f:g}Hz", f) for f in cfg.lowpass_Hz]
+        for suffix, cutoff in variants:
+            key = f"{ch}{suffix}"
+            if has_ref:
+                c = run_df[ch].to_numpy(float)
+                m = ref_aligned[ch]
+                if cutoff is not None:
+                    c, m = _lowpass(c, cutoff, fs), _lowpass(m, cutoff, fs)
+                res, _lags = align.windowed_aligned(m, c, win, step, cfg.max_lag_samples)
+                res = sprague_geers.SGResult(*(np.asarray(r)[:nw] for r in res))
+            else:
+                nan = np.full(nw, np.nan)
+                res = sprague_geers.SGResult(nan, nan, nan)
+            out[f"sg_magnitude__{key}"] = res.magnitude
+            out[f"sg_phase__{key}"] = res.phase
+            out[f"sg_combined__{key}"] = res.combined
+
+    # Reference-free signal statistics.
+    f_kin = speed / vehicle.kinematic_wavelength_m
+    for ch in cfg.stat_channels:
+        x = run_df[ch].to_numpy(float)
+        out[f"rms__{ch}"] = windows.windowed_rms(x, win, step)[:nw]
+        out[f"band_power__{ch}"] = windows.band_power(x, win, step, fs, f_kin - cfg.band_halfwidth_Hz,
+                                                      f_kin + cfg.band_halfwidth_Hz)[:nw]
+
+    # Kalman-Bucy creep force / moment estimates (reference-free).
+    kbf_cols = _kbf_features(run_df, speed, cfg, vehicle, win, step, nw)
+    out.update(kbf_cols)
+    has_kbf = bool(kbf_cols) and np.isfinite(next(iter(kbf_cols.values()))).any()
+
+    table = pd.DataFrame(out)
+    for key in ("run_id", "section", "source", "vehicle", "scenario", "speed_m_s", "irregularity_scale",
+                "pass_index"):
+        table[key] = run_meta.get(key)
+    table["speed_m_s"] = speed
+    table["reference_run_id"] = (ref_meta or {}).get("run_id", "") if has_ref else ""
+    table["has_reference"] = has_ref
+    table["has_kbf"] = has_kbf
+    table["misalignment_s"] = float(ref_delay_s) if has_ref else 0.0
+    if "adhesion_level" in run_df.columns and nw:
+        label, frac = windows.majority_label(run_df["adhesion_level"].to_numpy(), win, step)
+        table["label"] = np.asarray(label[:nw]).astype("int64")
+        table["label_fraction"] = np.asarray(frac[:nw], dtype=float)
+    cols = [c for c in META_COLUMNS if c in table] + [c for c in table if c not in META_COLUMNS]
+    table = table[cols]
+
+    raw = _raw_windows(run_df, ref_aligned, starts, cfg)
+    return RunFeatures(table=table, raw=raw)
+
+
+def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], starts: np.ndarray,
+                 cfg: FeaturizeConfig) -> np.ndarray:
+    """Channel-major raw windows: each raw channel, then its aligned reference (zeros without one)."""
+    win, dec = cfg.window_samples, cfg.raw_decimate
+    length = len(range(0, win, dec))
+    raw = np.zeros((len(starts), 2 * len(cfg.raw_channels), length), dtype=np.float32)
+    if not len(starts):
+        return raw
+    for i, ch in enumerate(cfg.raw_channels):
+        x = run_df[ch].to_numpy(float)
+        raw[:, 2 * i] = _window_matrix(x, starts, win)[:, ::dec]
+        if ch in ref_aligned:
+            raw[:, 2 * i + 1] = _window_matrix(ref_aligned[ch], starts, win)[:, ::dec]
+    return raw
+
+
+def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, vehicle: VehicleParams,
+                  win: int, step: int, nw: int) -> dict[str, np.ndarray]:
+    from features import kbf, windows
+
+    model = kbf.half_vehicle_model(vehicle, speed_m_s, sensor_set=cfg.kbf_sensor_set)
+    names = list(model.measurement_names)
+    cols: dict[str, np.ndarray] = {}
+    if any(n not in run_df.columns for n in names):
+        for k in cfg.kbf_wheelsets:
+            cols[f"kbf_F_rms__ws{k}_N"] = np.full(nw, np.nan)
+            cols[f"kbf_M_rms__ws{k}_Nm"] = np.full(nw, np.nan)
+            cols[f"creep_coeff_eff__ws{k}_N"] = np.full(nw, np.nan)
+        return cols
+    Y = np.column_stack([run_df[n].to_numpy(float) for n in names])
+    est = kbf.estimate_forces(model, Y, dt_s=1.0 / cfg.sample_rate_Hz)
+    for k in cfg.kbf_wheelsets:
+        F = est.force_N[:, k - 1]
+        M = est.moment_Nm[:, k - 1]
+        cols[f"kbf_F_rms__ws{k}_N"] = windows.windowed_rms(F, win, step)[:nw]
+        cols[f"kbf_M_rms__ws{k}_Nm"] = windows.windowed_rms(M, win, step)[:nw]
+        cols[f"creep_coeff_eff__ws{k}_N"] = windows.effective_creep_coefficient(
+            M, run_df[f"ws{k}_lateral_disp_m"].to_numpy(float), run_df[f"ws{k}_yaw_rate_rad_s"].to_numpy(float),
+            speed_m_s, vehicle.conicity, vehicle.wheel_radius_m, vehicle.contact_semi_distance_m, win, step)[:nw]
+    return cols
+
+
+# --------------------------------------------------------------------------- the stage
+@dataclass
+class FeatureTable:
+    table: pd.DataFrame
+    raw: np.ndarray
+    window_run_ids: np.ndarray
+
+
+def _featurize_task(args) -> list[RunFeatures]:
+    dataset, run_id, ref_id, cfg, vehicle = args
+    from pipeline.dataset import read_run
+
+    run_df, run_meta = read_run(dataset, run_id)
+    run_meta = {**run_meta, "run_id": run_id}
+    ref_df = ref_meta = None
+    if ref_id is not None:
+        ref_df, ref_meta = read_run(dataset, ref_id)
+        ref_meta = {**ref_meta, "run_id": ref_id}
+    results = [featurize_run(run_df, run_meta, ref_df, ref_meta, cfg, vehicle)]
+    if ref_df is not None and run_meta.get("pass_index") in cfg.misalign_passes:
+        for delay in cfg.misalignments_s:
+            results.append(featurize_run(run_df, run_meta, ref_df, ref_meta, cfg, vehicle, ref_delay_s=delay))
+    return results
+
+
+def plan(catalogue: pd.DataFrame, cfg: FeaturizeConfig) -> list[tuple[str, str | None]]:
+    """(run_id, reference run_id or None) for every run of the catalogue, in a stable order."""
+    rows = catalogue.sort_values("run_id").to_dict("records")
+    return [(str(r["run_id"]), select_reference(catalogue, r, policy=cfg.reference)) for r in rows]
+
+
+def run(cfg: FeaturizeConfig, dataset: str | Path, vehicle: VehicleParams, workers: int = 1,
+        run_ids: Iterable[str] | None = None) -> FeatureTable:
+    """Feature table of every run (or ``run_ids``) in an ingested dataset."""
+    from pipeline.dataset import read_catalogue
+    from pipeline.progress import progress
+
+    catalogue = read_catalogue(dataset)
+    if catalogue.empty:
+        raise ValueError(f"dataset {dataset}: the catalogue is empty; run `adhesion ingest` first")
+    jobs = plan(catalogue, cfg)
+    if run_ids is not None:
+        wanted = set(run_ids)
+        jobs = [j for j in jobs if j[0] in wanted]
+    tasks = [(str(dataset), rid, ref, cfg, vehicle) for rid, ref in jobs]
+    results: list[RunFeatures] = []
+    if workers > 1 and len(tasks) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for res in progress(pool.map(_featurize_task, tasks, chunksize=4), "features", total=len(tasks), unit="run"):
+                results.extend(res)
+    else:
+        for t in progress(tasks, "features", total=len(tasks), unit="run"):
+            results.extend(_featurize_task(t))
+    no_ref = [rid for rid, ref in jobs if ref is None]
+    if no_ref:
+        log.warning("%d run(s) have no dry reference and get reference-free features only: %s",
+                    len(no_ref), ", ".join(no_ref[:5]) + (" ..." if len(no_ref) > 5 else ""))
+    tables = [r.table for r in results if len(r.table)]
+    if not tables:
+        raise ValueError(f"dataset {dataset}: no run is long enough for one {cfg.window_s} s window")
+    table = pd.concat(tables, ignore_index=True)
+    raw = np.concatenate([r.raw for r in results if len(r.table)], axis=0)
+    return FeatureTable(table=table, raw=raw, window_run_ids=table["run_id"].to_numpy(str))
+
+
+def write_outputs(result: FeatureTable, out: Path, raw_out: Path | None, cfg: FeaturizeConfig) -> None:
+    from pipeline.storage import atomic_path, code_version, write_parquet_atomic
+
+    write_parquet_atomic(result.table, out, metadata={"stage": "features", "config": asdict(cfg),
+                                                      "code_version": code_version()})
+    if raw_out is not None:
+        with atomic_path(raw_out, suffix=".npz") as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, raw=result.raw, run_id=result.window_run_ids.astype("U"),
+                         channels=np.array([f"{p}{c}" for c in cfg.raw_channels for p in ("", "ref:")]))
+
+
+def load_raw_windows(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(raw windows, run_id per window) from ``--raw-out``; never unpickles."""
+    with np.load(path, allow_pickle=False) as data:
+        return data["raw"], data["run_id"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dataset", required=True, type=Path, help="ingested dataset folder")
+    p.add_argument("--out", required=True, type=Path, help="feature table to write (.parquet)")
+    p.add_argument("--raw-out", type=Path, default=None, help="raw windows for the CNN (.npz)")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="features config (default: %(default)s)")
+    p.add_argument("--vehicle", type=Path, default=None, help="vehicle parameters YAML (default: configs/vehicles/mk3.yaml)")
+    p.add_argument("--workers", type=int, default=2, help="processes (default: %(default)s)")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    cfg = load_featurize_config(args.config)
+    vehicle = load_vehicle(args.vehicle) if args.vehicle else load_vehicle()
+    result = run(cfg, args.dataset, vehicle, workers=args.workers)
+    write_outputs(result, args.out, args.raw_out, cfg)
+    t = result.table
+    print(f"features: {len(t)} windows from {t['run_id'].nunique()} runs "
+          f"({int((~t['has_reference']).sum())} windows without reference) -> {args.out}")
+    return 0
