@@ -270,9 +270,14 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     table["has_kbf"] = has_kbf
     table["misalignment_s"] = float(ref_delay_s) if has_ref else 0.0
     if "adhesion_level" in run_df.columns and nw:
-        label, frac = windows.majority_label(run_df["adhesion_level"].to_numpy(), win, step)
+        levels = run_df["adhesion_level"].to_numpy()
+        label, frac = windows.majority_label(levels, win, step)
         table["label"] = np.asarray(label[:nw]).astype("int64")
         table["label_fraction"] = np.asarray(frac[:nw], dtype=float)
+        # First change of the true level under wheelset 1 (step runs: the step), for detection delays.
+        change = np.flatnonzero(levels[1:] != levels[:-1])
+        table["level_change_s"] = time_s[change[0] + 1] if len(change) else np.nan
+        table["level_change_m"] = dist_m[change[0] + 1] if len(change) else np.nan
     cols = [c for c in META_COLUMNS if c in table] + [c for c in table if c not in META_COLUMNS]
     table = table[cols]
 

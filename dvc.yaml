@@ -1,0 +1,107 @@
+# The pipeline: simulate -> ingest -> features -> train (x3) -> evaluate.
+# Every stage lists the packages it imports and the config keys it reads, so
+# `dvc repro` reruns exactly what a change touches. MLflow stores (mlflow.db,
+# mlruns/) are never outs: each train stage writes the MLflow run id and
+# registry version into its model folder's mlflow.json instead.
+stages:
+  simulate:
+    cmd: adhesion simulate --config configs/simulate.yaml --out data/sim
+    deps:
+      - railsim
+      - pipeline/simulate.py
+      - pipeline/storage.py
+      - pipeline/config.py
+      - configs/vehicles/mk3.yaml
+      - configs/adhesion_levels.yaml
+      - configs/sensors.yaml
+      - configs/track.yaml
+    params:
+      - configs/simulate.yaml:
+      - configs/simulator.yaml:
+    outs:
+      - data/sim
+  ingest:
+    cmd: adhesion ingest data/sim --dataset data/dataset --source sim
+    deps:
+      - data/sim
+      - pipeline/ingest.py
+      - pipeline/dataset.py
+      - pipeline/normalise.py
+      - pipeline/adapters
+      - pipeline/storage.py
+    params:
+      - configs/ingest.yaml:
+    outs:
+      - data/dataset
+  features:
+    cmd: >-
+      adhesion features --dataset data/dataset --out data/features/features.parquet
+      --raw-out data/features/raw_windows.npz
+    deps:
+      - data/dataset
+      - features
+      - railsim/params.py
+      - pipeline/featurize.py
+      - pipeline/dataset.py
+      - configs/vehicles/mk3.yaml
+    params:
+      - configs/features.yaml:
+    outs:
+      - data/features
+  train:
+    foreach:
+      - threshold
+      - gradient_boosting
+      - cnn
+    do:
+      cmd: >-
+        adhesion train --model ${item} --features data/features/features.parquet
+        --raw data/features/raw_windows.npz --out artifacts/models/${item}
+      deps:
+        - data/features
+        - models
+        - pipeline/train.py
+        - pipeline/splits.py
+        - pipeline/model_io.py
+        - pipeline/tracking.py
+      params:
+        - configs/splits.yaml:
+        - configs/train.yaml:
+            - random_state
+            - feature_prefixes
+            - extra_features
+            - min_label_fraction
+            - register
+            - ${item}
+      outs:
+        - artifacts/models/${item}
+  evaluate:
+    cmd: >-
+      adhesion evaluate --features data/features/features.parquet --raw data/features/raw_windows.npz
+      --models artifacts/models --metrics metrics/evaluate.json --plots plots
+    deps:
+      - data/features
+      - artifacts/models/threshold
+      - artifacts/models/gradient_boosting
+      - artifacts/models/cnn
+      - models
+      - pipeline/evaluate.py
+      - pipeline/splits.py
+      - pipeline/tracking.py
+    params:
+      - configs/splits.yaml:
+      - configs/evaluate.yaml:
+    metrics:
+      - metrics/evaluate.json:
+          cache: false
+    plots:
+      - plots/confusion_gradient_boosting.png:
+          cache: false
+      - plots/confusion_threshold.png:
+          cache: false
+      - plots/confusion_cnn.png:
+          cache: false
+      - plots/sg_magnitude_thresholds.png:
+          cache: false
+      - plots/detection_delay.png:
+          cache: false

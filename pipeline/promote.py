@@ -1,0 +1,55 @@
+"""Stage ``promote``: the explicit step that moves the registry's ``champion`` alias.
+
+``adhesion promote --model-dir artifacts/models/gradient_boosting`` promotes the
+registry version recorded in that folder's ``mlflow.json``; ``--version N``
+promotes a version directly. Training never moves the alias by itself; the
+guarded automatic path is ``adhesion retrain``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from pipeline import tracking
+
+
+def run(version: str, name: str = tracking.REGISTERED_MODEL) -> str | None:
+    """Point ``champion`` at ``version``; returns the version it pointed at before (or None)."""
+    mlflow = tracking.mlflow_module()
+    from mlflow import MlflowClient
+    from mlflow.exceptions import MlflowException
+
+    client = MlflowClient()
+    try:
+        client.get_model_version(name, str(version))
+    except MlflowException:
+        raise ValueError(f"registered model {name!r} has no version {version} in {tracking.tracking_uri()}") from None
+    previous = tracking.champion_version(name)
+    tracking.set_champion(version, name)
+    del mlflow
+    return previous
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--version", help="registry version to promote")
+    g.add_argument("--model-dir", type=Path, help="a trained model folder (its mlflow.json names the version)")
+    p.add_argument("--name", default=tracking.REGISTERED_MODEL, help="registered model (default: %(default)s)")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    version = args.version
+    if args.model_dir is not None:
+        info_path = args.model_dir / "mlflow.json"
+        try:
+            info = json.loads(info_path.read_text())
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{info_path}: not found; train the model with MLflow logging first") from None
+        version = info.get("registry_version")
+        if not version:
+            raise ValueError(f"{info_path}: no registry_version (was it trained with register: false?)")
+    previous = run(str(version), args.name)
+    print(f"{args.name}@{tracking.CHAMPION_ALIAS}: version {previous or '(none)'} -> {version}")
+    return 0
