@@ -1,0 +1,17 @@
+# The scenario grid of `adhesion simulate --config configs/simulate.yaml` (issue 2, DESIGN 3).
+# Every section gets a dry reference pass (pass_index 0) at each speed and scale.
+# Training sections: condition runs as pass 1 and repeat passes (pass 2: new noise seed,
+# speed within +-speed_jitter, track degraded by degrade_fraction). Unseen sections:
+# a reference pass and the condition passes (pass 1).
+duration_s: 60.0
+speeds_kmh: [100.0, 200.0]
+irregularity_scales: [1.0, 0.5]
+scenarios: [constant_dry, constant_wet, constant_low, constant_very_low, step_dry_to_very_low, varying]
+step_at_s: 30.0                 # time of the dry -> very low step [s]
+train_sections: [S01, S02, S03]
+unseen_sections: [S04, S05]
+repeat_passes: 1                # passes after pass 1 over the training sections
+speed_jitter: 0.05              # repeat passes: speed within +-5 %
+degrade_fraction: 0.05          # repeat passes: track degradation (railsim.track.degrade_alignment)
+track_seed_base: 1000           # track seed of section S<k> = base + k
+noise_seed_base: 50000          # noise seeds are base + a run counter

@@ -1,0 +1,279 @@
+"""Plan-view 14-DOF Mk.3 vehicle: state layout and right-hand side.
+
+Degrees of freedom (DESIGN 3): body lateral/yaw, two bogies lateral/yaw, four
+wheelsets lateral/yaw; 14 displacements, 14 velocities and one internal state
+(the force) of the elasto-plastic friction yaw damper of each bogie: 30 states.
+
+Coordinates: x forward, y lateral, yaw psi positive from x towards y, so that a
+point at longitudinal position x_p on a body moves laterally by y + x_p psi.
+Bogie 1 is at x = +L, bogie 2 at x = -L; wheelset 1 (the paper's FF) at
+x = L + a, then L - a, -L + a, -L - a.
+
+The linear part (suspension, gravitational stiffness, damper force coupling) is
+one constant matrix ``A`` with ``dX = A @ X``; the nonlinear part (Polach creep
+per wheel, the damper's plastic slip) is added on (4, n_runs) / (2, n_runs)
+arrays, so a batch of runs costs one matrix product plus elementwise work.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from railsim.params import VehicleParams
+
+# --- state indices -----------------------------------------------------------------
+Y_BODY = 0
+PSI_BODY = 1
+Y_BOGIE = (2, 4)
+PSI_BOGIE = (3, 5)
+Y_WS = (6, 8, 10, 12)
+PSI_WS = (7, 9, 11, 13)
+N_DOF = 14
+VEL = N_DOF  #: velocity of DOF k is state VEL + k
+DAMPER_FORCE = (28, 29)  #: friction yaw damper force of bogie 1, 2 [N]
+N_STATES = 30
+
+#: wheelset i sits on bogie WS_BOGIE[i], at WS_SIGN[i] * a from the bogie centre
+WS_BOGIE = (0, 0, 1, 1)
+WS_SIGN = (1.0, -1.0, 1.0, -1.0)
+BOGIE_SIGN = (1.0, -1.0)
+
+_YW = np.array(Y_WS)
+_PW = np.array(PSI_WS)
+_YWV = _YW + VEL
+_PWV = _PW + VEL
+_PB = np.array(PSI_BOGIE)
+_PBV = _PB + VEL
+_DF = np.array(DAMPER_FORCE)
+
+
+@dataclass(frozen=True)
+class CreepInputs:
+    """Per-step inputs of the nonlinear terms for a batch.
+
+    Attributes
+    ----------
+    speed_m_s : ndarray, shape (n_runs,)
+        Forward speed V of each run [m/s].
+    mu0, kA, kS, A, B_s_m : ndarray, shape (4, n_runs)
+        Polach parameters under each wheelset [-, -, -, -, s/m].
+    """
+
+    speed_m_s: np.ndarray
+    mu0: np.ndarray
+    kA: np.ndarray
+    kS: np.ndarray
+    A: np.ndarray
+    B_s_m: np.ndarray
+
+
+class PlanViewModel:
+    """Matrices and nonlinear terms of the 14-DOF plan-view vehicle.
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+        Mk.3 parameter set.
+    patch : object
+        Contact patch with Kalker coefficients ``f11_N`` and ``f22_N`` [N]
+        (``railsim.contact.contact_patch(vehicle)``).
+    creep_fn : callable
+        ``creep_fn(xi_x, xi_y, speed_m_s, wheel_load_N, patch, mu0, kA, kS, A, B_s_m)
+        -> (Fx_N, Fy_N)`` per wheel, opposing the creepage (Polach).
+    damper_exponent : float
+        Smoothness n of the elasto-plastic (Bouc-Wen) damper law [-]; large n
+        approaches the ideal stiffness-plus-Coulomb-slider element.
+
+    Notes
+    -----
+    Equations of motion ``M q'' + C q' + K q = Q_creep + Q_damper + K_gy y_t``
+    with springs assembled as ``K += k g^T g`` from the relative-displacement row
+    ``g`` of each element (primary coil and bush in PARALLEL, DESIGN 3.1).
+
+    Wheelset creepages (DESIGN 3.2), right/left wheel = +/-:
+    ``xi_y = y'/V - psi``, ``xi_x = +/-(lambda (y - y_t)/r0 + l psi'/V)``.
+    Lateral creep force ``F_c = F_yR + F_yL``, creep moment
+    ``M_c = l (F_xR - F_xL)``; small-creepage limit = the paper's eqs. (3)-(4).
+    Gravitational force ``F_g = -K_gy (y - y_t)``.
+
+    Friction yaw damper (DESIGN 3.5), damper travel u = b_d (psi_b - psi_v):
+    ``F' = k_d u' [1 - (1 + sgn(F u'))/2 |F/F_b|^n]`` (Bouc-Wen form of a
+    stiffness in series with a Coulomb slider: stiffness k_d while
+    |F| < F_b, sliding at F_b; no sign() of velocity in the force, so no chatter).
+
+    References
+    ----------
+    Wickens, Fundamentals of Rail Vehicle Dynamics (2003), ch. 2-4.
+    Wen, "Method for random vibration of hysteretic systems", J. Eng. Mech. (1976).
+    """
+
+    def __init__(self, vehicle: VehicleParams, patch, creep_fn, damper_exponent: float = 4.0):
+        if not damper_exponent >= 1.0:
+            raise ValueError(f"damper_exponent must be >= 1, got {damper_exponent!r}")
+        self.vehicle = vehicle
+        self.patch = patch
+        self.creep_fn = creep_fn
+        self.damper_exponent = float(damper_exponent)
+        v = vehicle
+        self.r0 = v.wheel_radius_m
+        self.lam = v.conicity
+        self.l = v.contact_semi_distance_m
+        self.K_gy = v.gravitational_stiffness_N_m
+        self.wheel_load_N = v.wheel_load_N
+        self.arm_d = v.yaw_damper_arm_m
+        self.n_d = float(v.yaw_dampers_per_bogie)
+        self.k_d = v.yaw_damper_stiffness_N_m
+        self.F_b = max(v.yaw_damper_breakout_N, 1e-9)
+        self.mass = mass_vector(v)
+        self.K, self.C = suspension_matrices(v)
+        self.A = self._state_matrix()
+
+    # --- linear part --------------------------------------------------------------
+    def _state_matrix(self) -> np.ndarray:
+        n = N_DOF
+        A = np.zeros((N_STATES, N_STATES))
+        Minv = 1.0 / self.mass
+        A[:n, n:2 * n] = np.eye(n)
+        Kt = self.K.copy()
+        for i in range(4):
+            Kt[Y_WS[i], Y_WS[i]] += self.K_gy
+        A[n:2 * n, :n] = -Minv[:, None] * Kt
+        A[n:2 * n, n:2 * n] = -Minv[:, None] * self.C
+        for j in range(2):
+            g = np.zeros(n)
+            g[PSI_BOGIE[j]] = 1.0
+            g[PSI_BODY] = -1.0
+            # moment of the damper force on bogie and body: -n b_d F g
+            A[n:2 * n, DAMPER_FORCE[j]] = -Minv * self.n_d * self.arm_d * g
+            # elastic part of the damper law: F' = k_d b_d g.q'
+            A[DAMPER_FORCE[j], n:2 * n] = self.k_d * self.arm_d * g
+        return A
+
+    # --- nonlinear part -----------------------------------------------------------
+    def creep(self, X: np.ndarray, y_track_m: np.ndarray, inp: CreepInputs):
+        """Creepages and creep forces of the four wheelsets.
+
+        Parameters
+        ----------
+        X : ndarray, shape (N_STATES, n_runs)
+            States.
+        y_track_m : ndarray, shape (4, n_runs)
+            Track alignment under each wheelset [m].
+        inp : CreepInputs
+            Speed and Polach parameters.
+
+        Returns
+        -------
+        Fc_N, Mc_Nm : ndarray, shape (4, n_runs)
+            Lateral creep force [N] and creep yaw moment [N m] per wheelset.
+        """
+        V = inp.speed_m_s
+        xi_y = X[_YWV] / V - X[_PW]
+        xi_x = self.lam * (X[_YW] - y_track_m) / self.r0 + self.l * X[_PWV] / V
+        xx = np.concatenate((xi_x, -xi_x))
+        xy = np.concatenate((xi_y, xi_y))
+        cat = np.concatenate
+        Fx, Fy = self.creep_fn(xx, xy, V, self.wheel_load_N, self.patch,
+                               cat((inp.mu0, inp.mu0)), cat((inp.kA, inp.kA)), cat((inp.kS, inp.kS)),
+                               cat((inp.A, inp.A)), cat((inp.B_s_m, inp.B_s_m)))
+        return Fy[:4] + Fy[4:], self.l * (Fx[:4] - Fx[4:])
+
+    def rhs_batch(self, X: np.ndarray, y_track_m: np.ndarray, inp: CreepInputs,
+                  return_forces: bool = False):
+        """Time derivative of a batch of states, shape (N_STATES, n_runs).
+
+        Parameters
+        ----------
+        X : ndarray, shape (N_STATES, n_runs)
+            States (see the module's index constants).
+        y_track_m : ndarray, shape (4, n_runs)
+            Track alignment under each wheelset [m].
+        inp : CreepInputs
+            Speed [m/s] and Polach parameters under each wheelset.
+        return_forces : bool
+            Also return ``(Fc_N, Mc_Nm)`` of shape (4, n_runs).
+        """
+        dX = self.A @ X
+        Fc, Mc = self.creep(X, y_track_m, inp)
+        dX[_YWV] += (Fc + self.K_gy * y_track_m) / self.mass[_YW, None]
+        dX[_PWV] += Mc / self.mass[_PW, None]
+        # plastic part of the friction damper: subtract k_d u' ((1 + sgn(F u'))/2) |F/F_b|^n
+        du = self.arm_d * (X[_PBV] - X[VEL + PSI_BODY])
+        F = X[_DF]
+        loading = (F * du) > 0.0
+        dX[_DF] -= np.where(loading, self.k_d * du, 0.0) * np.abs(F / self.F_b) ** self.damper_exponent
+        if return_forces:
+            return dX, Fc, Mc
+        return dX
+
+    def gravitational_force_N(self, X: np.ndarray, y_track_m: np.ndarray) -> np.ndarray:
+        """F_g = -K_gy (y - y_t) per wheelset [N], shape (4, n_runs)."""
+        return -self.K_gy * (X[_YW] - y_track_m)
+
+    def rhs(self, t: float, x: np.ndarray, y_track_fn, inputs_fn) -> np.ndarray:
+        """Single-run right-hand side ``f(t, x)`` for ``scipy.integrate.solve_ivp``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        x : ndarray, shape (N_STATES,)
+            State.
+        y_track_fn : callable
+            ``t -> (4,)`` track alignment under each wheelset [m].
+        inputs_fn : callable
+            ``t -> CreepInputs`` with (1,) / (4, 1) arrays.
+        """
+        X = x.reshape(N_STATES, 1)
+        yt = np.asarray(y_track_fn(t), dtype=float).reshape(4, 1)
+        return self.rhs_batch(X, yt, inputs_fn(t))[:, 0]
+
+
+def mass_vector(v: VehicleParams) -> np.ndarray:
+    """Diagonal of the 14x14 mass matrix [kg, kg m^2]."""
+    m = np.empty(N_DOF)
+    m[Y_BODY], m[PSI_BODY] = v.body_mass_kg, v.body_yaw_inertia_kg_m2
+    for j in range(2):
+        m[Y_BOGIE[j]], m[PSI_BOGIE[j]] = v.bogie_mass_kg, v.bogie_yaw_inertia_kg_m2
+    for i in range(4):
+        m[Y_WS[i]], m[PSI_WS[i]] = v.wheelset_mass_kg, v.wheelset_yaw_inertia_kg_m2
+    return m
+
+
+def suspension_matrices(v: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """Suspension stiffness and damping matrices (14x14), excluding K_gy and the yaw damper.
+
+    Each element adds ``k g^T g`` (``c g^T g``) with ``g`` its relative-displacement row.
+    """
+    K = np.zeros((N_DOF, N_DOF))
+    C = np.zeros((N_DOF, N_DOF))
+    a, L, b1 = v.bogie_semi_wheelbase_m, v.bogie_semi_spacing_m, v.primary_lateral_arm_m
+
+    def add(g, k, c):
+        K[:] += k * np.outer(g, g)
+        C[:] += c * np.outer(g, g)
+
+    for i in range(4):
+        j = WS_BOGIE[i]
+        g = np.zeros(N_DOF)
+        g[Y_WS[i]], g[Y_BOGIE[j]], g[PSI_BOGIE[j]] = 1.0, -1.0, -WS_SIGN[i] * a
+        add(g, 2 * v.primary_ky_N_m, 2 * v.primary_cy_N_s_m)
+        g = np.zeros(N_DOF)
+        g[PSI_WS[i]], g[PSI_BOGIE[j]] = 1.0, -1.0
+        add(g, 2 * v.primary_kx_N_m * b1**2, 2 * v.primary_cx_N_s_m * b1**2)
+    for j in range(2):
+        g = np.zeros(N_DOF)
+        g[Y_BOGIE[j]], g[Y_BODY], g[PSI_BODY] = 1.0, -1.0, -BOGIE_SIGN[j] * L
+        add(g, v.secondary_lateral_stiffness_N_m, v.secondary_lateral_damping_N_s_m)
+        g = np.zeros(N_DOF)
+        g[PSI_BOGIE[j]], g[PSI_BODY] = 1.0, -1.0
+        add(g, v.secondary_yaw_stiffness_Nm_rad, 0.0)
+    return K, C
+
+
+def ws_longitudinal_positions_m(v: VehicleParams) -> np.ndarray:
+    """Longitudinal position of wheelsets 1-4 relative to the body centre [m]."""
+    a, L = v.bogie_semi_wheelbase_m, v.bogie_semi_spacing_m
+    return np.array([L + a, L - a, -L + a, -L - a])

@@ -1,0 +1,477 @@
+"""High-level simulator: a batch of :class:`RunSpec` -> list of :class:`RunResult`.
+
+One pass integrates all runs of a batch together (states of shape
+(30, n_runs)) with fixed-step RK4 at ``SimulatorSettings.step_s`` (1 kHz),
+records the truth at every step, then anti-aliases (40 Hz) and decimates to
+100 Hz through ``railsim.sensors.measure``, which also adds sensor noise and bias.
+Pure numerics: no file I/O; randomness from the seeds in each RunSpec.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from railsim.dynamics import (N_STATES, PSI_BODY, PSI_BOGIE, PSI_WS, VEL, Y_BODY, Y_BOGIE, Y_WS,
+                              CreepInputs, PlanViewModel)
+from railsim.integrate import rk4_step
+from railsim.params import AdhesionLevels, VehicleParams
+
+
+class SimulationError(ValueError):
+    """A run went unstable or produced NaN."""
+
+
+@dataclass(frozen=True)
+class SimulatorSettings:
+    """Numerical and sensor-placement settings (``configs/simulator.yaml``).
+
+    Attributes
+    ----------
+    step_s : float
+        Integration step [s] (1 ms: primary bush modes near 28 Hz).
+    output_rate_Hz : float
+        Sample rate of the run files [Hz].
+    cutoff_Hz : float
+        Anti-alias low-pass corner before decimation [Hz].
+    irregularity_amplitude_factor : float
+        Multiplies the ERRI B176 alignment at irregularity scale 1.0 [-]
+        (calibrated once, on the dry lateral creep force, DESIGN 3.8).
+    interference : str
+        ERRI B176 spectrum, ``low`` or ``high``.
+    damper_exponent : float
+        Bouc-Wen exponent of the elasto-plastic friction yaw damper [-].
+    accelerometer_offset_m : float
+        Longitudinal offset of the bogie accelerometer from the bogie centre,
+        positive towards the bogie's leading wheelset [m].
+    settle_s : float
+        Simulated before t = 0 and discarded, so the start transient dies out [s].
+    start_distance_m : float
+        Position of wheelset 1 along the section at t = 0 [m].
+    max_wheelset_lateral_m : float
+        |y_w - y_t| beyond this is treated as unstable (flange contact) [m].
+    batch_size : int
+        Runs integrated together in one pass.
+    chunk_steps : int
+        Steps whose inputs are precomputed at once.
+    """
+
+    step_s: float = 1e-3
+    output_rate_Hz: float = 100.0
+    cutoff_Hz: float = 40.0
+    irregularity_amplitude_factor: float = 1.0
+    interference: str = "low"
+    damper_exponent: float = 4.0
+    accelerometer_offset_m: float = 1.0
+    settle_s: float = 2.0
+    start_distance_m: float = 150.0
+    max_wheelset_lateral_m: float = 0.02
+    batch_size: int = 32
+    chunk_steps: int = 2000
+
+    def __post_init__(self) -> None:
+        for name in ("step_s", "output_rate_Hz", "cutoff_Hz", "irregularity_amplitude_factor",
+                     "max_wheelset_lateral_m", "batch_size", "chunk_steps"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"SimulatorSettings.{name} must be positive, got {getattr(self, name)!r}")
+        if self.settle_s < 0 or self.start_distance_m < 0:
+            raise ValueError("SimulatorSettings.settle_s and start_distance_m must be non-negative")
+        ratio = 1.0 / (self.step_s * self.output_rate_Hz)
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(f"SimulatorSettings: 1/step_s must be a multiple of output_rate_Hz, "
+                             f"got step_s={self.step_s}, output_rate_Hz={self.output_rate_Hz}")
+        if self.cutoff_Hz >= 0.5 * self.output_rate_Hz:
+            raise ValueError("SimulatorSettings.cutoff_Hz must be below the output Nyquist frequency")
+        if self.interference not in ("low", "high"):
+            raise ValueError(f"SimulatorSettings.interference must be 'low' or 'high', got {self.interference!r}")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One simulated run.
+
+    Attributes
+    ----------
+    run_id : str
+        Letters, digits, ``-``, ``_`` only (docs/contracts.md).
+    speed_m_s : float
+        Constant forward speed [m/s].
+    duration_s : float
+        Recorded duration [s].
+    profile : object
+        Adhesion profile (``railsim.scenarios.AdhesionProfile``).
+    irregularity_scale : float
+        Scale of the track alignment (1.0 full, 0.5 half) [-].
+    track_seed : int
+        Seed of the section's irregularity realisation.
+    noise_seed : int
+        Seed of the sensor noise.
+    section : str
+        Track section id.
+    pass_index : int
+        Repeat index over the section.
+    scenario : str
+        Scenario name for the metadata.
+    degrade_fraction : float
+        Track degradation applied to the section for this pass [-] (0: none).
+    degrade_seed : int
+        Seed of the degradation.
+    extra : dict
+        More metadata (scenario details).
+    """
+
+    run_id: str
+    speed_m_s: float
+    duration_s: float
+    profile: Any
+    irregularity_scale: float = 1.0
+    track_seed: int = 1
+    noise_seed: int = 1
+    section: str = "S01"
+    pass_index: int = 0
+    scenario: str = "constant_dry"
+    degrade_fraction: float = 0.0
+    degrade_seed: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        import re
+
+        if not re.fullmatch(r"[A-Za-z0-9_-]+", self.run_id or ""):
+            raise ValueError(f"RunSpec.run_id {self.run_id!r}: only letters, digits, '-' and '_' allowed")
+        if not (np.isfinite(self.speed_m_s) and self.speed_m_s > 0):
+            raise ValueError(f"run {self.run_id}: speed_m_s must be positive, got {self.speed_m_s!r}")
+        if not (np.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"run {self.run_id}: duration_s must be positive, got {self.duration_s!r}")
+        if not (np.isfinite(self.irregularity_scale) and self.irregularity_scale >= 0):
+            raise ValueError(f"run {self.run_id}: irregularity_scale must be >= 0, got {self.irregularity_scale!r}")
+        if not 0 <= self.degrade_fraction < 1:
+            raise ValueError(f"run {self.run_id}: degrade_fraction must be in [0, 1), got {self.degrade_fraction!r}")
+
+
+#: sensor channels: name -> (source channel in the 1 kHz record, sensor kind)
+def _sensor_channels() -> dict[str, tuple[str, str]]:
+    ch: dict[str, tuple[str, str]] = {}
+    for k in range(1, 5):
+        ch[f"ws{k}_lateral_disp_m"] = (f"y_ws{k}", "disp")
+        ch[f"ws{k}_lateral_vel_m_s"] = (f"vy_ws{k}", "vel")
+        ch[f"ws{k}_yaw_rad"] = (f"psi_ws{k}", "yaw")
+        ch[f"ws{k}_yaw_rate_rad_s"] = (f"vpsi_ws{k}", "gyro")
+    for j in range(1, 3):
+        ch[f"bogie{j}_lateral_acc_m_s2"] = (f"acc_bogie{j}", "acc")
+        ch[f"bogie{j}_lateral_disp_m"] = (f"y_bogie{j}", "disp")
+        ch[f"bogie{j}_lateral_vel_m_s"] = (f"vy_bogie{j}", "vel")
+        ch[f"bogie{j}_yaw_rad"] = (f"psi_bogie{j}", "yaw")
+        ch[f"bogie{j}_yaw_rate_rad_s"] = (f"vpsi_bogie{j}", "gyro")
+    ch["body_lateral_disp_m"] = ("y_body", "disp")
+    ch["body_lateral_vel_m_s"] = ("vy_body", "vel")
+    ch["body_lateral_acc_m_s2"] = ("acc_body", "acc")
+    return ch
+
+
+SENSOR_CHANNELS = _sensor_channels()
+TRUTH_CHANNELS = tuple(f"ws{k}_{q}" for k in range(1, 5) for q in
+                       ("lateral_creep_force_N", "creep_moment_Nm", "gravitational_force_N"))
+# 1 kHz record layout
+_REC = ([f"y_ws{k}" for k in range(1, 5)] + [f"vy_ws{k}" for k in range(1, 5)]
+        + [f"psi_ws{k}" for k in range(1, 5)] + [f"vpsi_ws{k}" for k in range(1, 5)]
+        + [f"{p}_bogie{j}" for p in ("y", "vy", "psi", "vpsi", "acc") for j in (1, 2)]
+        + ["y_body", "vy_body", "acc_body"]
+        + [f"Fc{k}" for k in range(1, 5)] + [f"Mc{k}" for k in range(1, 5)] + [f"Fg{k}" for k in range(1, 5)]
+        + ["yt1"])
+_RI = {name: i for i, name in enumerate(_REC)}
+_STATE_ROWS = np.array(list(Y_WS) + [VEL + i for i in Y_WS] + list(PSI_WS) + [VEL + i for i in PSI_WS]
+                       + list(Y_BOGIE) + [VEL + i for i in Y_BOGIE] + list(PSI_BOGIE)
+                       + [VEL + i for i in PSI_BOGIE])
+
+
+@dataclass
+class RunResult:
+    """Output of one run at the output rate.
+
+    Attributes
+    ----------
+    spec : RunSpec
+    columns : dict of str -> ndarray
+        The docs/contracts.md columns, in order.
+    metadata : dict
+        Run metadata (docs/contracts.md section 1), JSON-serialisable.
+    """
+
+    spec: RunSpec
+    columns: dict
+    metadata: dict
+
+    def to_frame(self):
+        """The run as a pandas DataFrame (one row per sample)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
+
+
+class Simulator:
+    """Batched simulator of the 14-DOF plan-view Mk.3 coach.
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    levels : AdhesionLevels
+    settings : SimulatorSettings
+    suite : object, optional
+        ``railsim.sensors.SensorSuite`` (noise and bias of each sensor kind).
+    """
+
+    def __init__(self, vehicle: VehicleParams, levels: AdhesionLevels,
+                 settings: SimulatorSettings | None = None, suite=None):
+        self.vehicle = vehicle
+        self.levels = levels
+        self.settings = settings or SimulatorSettings()
+        self.suite = suite
+        self.patch = _parts.contact_patch(vehicle)
+        self.model = PlanViewModel(vehicle, self.patch, _parts.polach_creep_forces,
+                                   damper_exponent=self.settings.damper_exponent)
+        self.offsets_m = np.asarray(vehicle.wheelset_offsets_m, dtype=float)
+
+    # --- inputs ------------------------------------------------------------------
+    def alignment(self, spec: RunSpec):
+        """Track alignment of the run's section (scaled, degraded for the pass)."""
+        s = self.settings
+        length = s.start_distance_m + spec.speed_m_s * spec.duration_s + 50.0
+        track = _parts.generate_alignment(np.random.default_rng(spec.track_seed), length,
+                                          interference=s.interference, scale=spec.irregularity_scale,
+                                          amplitude_factor=s.irregularity_amplitude_factor)
+        if spec.degrade_fraction > 0:
+            track = _parts.degrade_alignment(track, np.random.default_rng(spec.degrade_seed),
+                                             spec.degrade_fraction)
+        return track
+
+    def _positions(self, spec: RunSpec, t_s: np.ndarray) -> np.ndarray:
+        """Positions of wheelsets 1-4 along the track at times t_s, shape (4, len(t_s)) [m]."""
+        x1 = self.settings.start_distance_m + spec.speed_m_s * t_s
+        if x1[0] - self.offsets_m[-1] < 0:
+            raise ValueError(f"run {spec.run_id}: start_distance_m = {self.settings.start_distance_m} m is too "
+                             f"short for settle_s = {self.settings.settle_s} s at {spec.speed_m_s:.1f} m/s")
+        return x1[None, :] - self.offsets_m[:, None]
+
+    # --- simulation --------------------------------------------------------------
+    def simulate(self, specs: Sequence[RunSpec], record: bool = True, progress=None) -> list[RunResult]:
+        """Simulate ``specs`` in batches of ``settings.batch_size``.
+
+        ``progress``, if given, is called with the number of runs finished after each batch.
+        Raises :class:`SimulationError` naming the run if a run goes unstable or NaN.
+        """
+        specs = list(specs)
+        out: list[RunResult] = []
+        bs = self.settings.batch_size
+        for i in range(0, len(specs), bs):
+            out.extend(self.simulate_batch(specs[i:i + bs], record=record))
+            if progress is not None:
+                progress(len(specs[i:i + bs]))
+        return out
+
+    def simulate_batch(self, specs: Sequence[RunSpec], record: bool = True):
+        """Integrate ``specs`` in one pass. With ``record=False`` return the final states only."""
+        s = self.settings
+        n = len(specs)
+        h = s.step_s
+        durations = {sp.duration_s for sp in specs}
+        if len(durations) != 1:
+            raise ValueError("simulate_batch: all runs of a batch need the same duration_s")
+        duration = durations.pop()
+        n_settle = int(round(s.settle_s / h))
+        n_rec = int(round(duration / h))
+        n_total = n_settle + n_rec
+        tracks = [self.alignment(sp) for sp in specs]
+        V = np.array([sp.speed_m_s for sp in specs], dtype=float)
+        X = np.zeros((N_STATES, n))
+        rec = np.empty((n_rec, len(_REC), n), dtype=np.float32) if record else None
+        model = self.model
+
+        def f(Xs, u):
+            return model.rhs_batch(Xs, u[0], u[1])
+
+        K = s.chunk_steps
+        for c0 in range(0, n_total, K):
+            kc = min(K, n_total - c0)
+            t_half = (c0 - n_settle + 0.5 * np.arange(2 * kc + 1)) * h
+            yt = np.empty((2 * kc + 1, 4, n))
+            par = {key: np.empty((kc, 4, n)) for key in ("mu0", "kA", "kS", "A", "B_s_m")}
+            for r, sp in enumerate(specs):
+                pos = self._positions(sp, t_half)
+                yt[:, :, r] = tracks[r].at(pos.ravel()).reshape(4, -1).T
+                t_step = t_half[0:2 * kc:2]
+                pos_s = pos[:, 0:2 * kc:2]
+                t_ws = t_step[None, :] - self.offsets_m[:, None] / sp.speed_m_s
+                arr = _parts.polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos_s.ravel())
+                for key in par:
+                    par[key][:, :, r] = np.asarray(arr[key], dtype=float).reshape(4, -1).T
+            for m in range(kc):
+                inp = CreepInputs(V, par["mu0"][m], par["kA"][m], par["kS"][m], par["A"][m], par["B_s_m"][m])
+                u0, uh, u1 = (yt[2 * m], inp), (yt[2 * m + 1], inp), (yt[2 * m + 2], inp)
+                step = c0 + m
+                if record and step >= n_settle:
+                    k1, Fc, Mc = model.rhs_batch(X, yt[2 * m], inp, return_forces=True)
+                    self._record(rec[step - n_settle], X, k1, Fc, Mc, yt[2 * m])
+                    X = rk4_step(f, X, h, u0, uh, u1, k1=k1)
+                else:
+                    X = rk4_step(f, X, h, u0, uh, u1)
+            self._check(X, yt[-1], specs, (c0 + kc - n_settle) * h)
+        if not record:
+            return X
+        return [self._finish(sp, rec[:, :, r], tracks[r]) for r, sp in enumerate(specs)]
+
+    def _record(self, row, X, k1, Fc, Mc, yt):
+        off = self.settings.accelerometer_offset_m
+        row[:24] = X[_STATE_ROWS]
+        row[24] = k1[VEL + Y_BOGIE[0]] + off * k1[VEL + PSI_BOGIE[0]]
+        row[25] = k1[VEL + Y_BOGIE[1]] + off * k1[VEL + PSI_BOGIE[1]]
+        row[26] = X[Y_BODY]
+        row[27] = X[VEL + Y_BODY]
+        row[28] = k1[VEL + Y_BODY]
+        row[29:33] = Fc
+        row[33:37] = Mc
+        row[37:41] = self.model.gravitational_force_N(X, yt)
+        row[41] = yt[0]
+
+    def _check(self, X, yt, specs, t_s):
+        bad = ~np.all(np.isfinite(X), axis=0)
+        bad |= np.max(np.abs(X[list(Y_WS)] - yt), axis=0) > self.settings.max_wheelset_lateral_m
+        if np.any(bad):
+            names = ", ".join(specs[i].run_id for i in np.flatnonzero(bad))
+            raise SimulationError(
+                f"simulation unstable or NaN by t = {t_s:.2f} s in run(s) {names}: wheelset lateral "
+                f"displacement beyond {self.settings.max_wheelset_lateral_m} m relative to the track")
+
+    def _finish(self, spec: RunSpec, rec: np.ndarray, track) -> RunResult:
+        s = self.settings
+        fs_in = 1.0 / s.step_s
+        rng = np.random.default_rng(spec.noise_seed)
+        truth = {name: rec[:, _RI[src]][None, :].astype(float) for name, (src, _) in SENSOR_CHANNELS.items()}
+        kinds = {name: kind for name, (_, kind) in SENSOR_CHANNELS.items()}
+        measured, true = _parts.measure(truth, kinds, self.suite, fs_in, rng,
+                                        fs_out_Hz=s.output_rate_Hz, cutoff_Hz=s.cutoff_Hz)
+        other = {}
+        for k in range(1, 5):
+            other[f"ws{k}_lateral_creep_force_N"] = rec[:, _RI[f"Fc{k}"]]
+            other[f"ws{k}_creep_moment_Nm"] = rec[:, _RI[f"Mc{k}"]]
+            other[f"ws{k}_gravitational_force_N"] = rec[:, _RI[f"Fg{k}"]]
+        other["track_alignment_m"] = rec[:, _RI["yt1"]]
+        dec = {key: _parts.decimate(val.astype(float), fs_in, s.output_rate_Hz, s.cutoff_Hz)
+               for key, val in other.items()}
+        n_out = len(next(iter(dec.values())))
+        t = np.arange(n_out) / s.output_rate_Hz
+        x1 = s.start_distance_m + spec.speed_m_s * t
+        arr = _parts.polach_arrays(spec.profile, self.levels, t, x1)
+        cols: dict[str, np.ndarray] = {
+            "time_s": t, "distance_m": x1, "speed_m_s": np.full(n_out, spec.speed_m_s),
+            "adhesion_level": np.asarray(arr["level"]).astype(np.int8),
+            "mu": np.asarray(arr["mu0"], dtype=float),
+            "track_alignment_m": dec["track_alignment_m"],
+        }
+        for k in range(1, 5):
+            for q in ("lateral_creep_force_N", "creep_moment_Nm", "gravitational_force_N"):
+                cols[f"ws{k}_{q}"] = dec[f"ws{k}_{q}"]
+        for name in SENSOR_CHANNELS:
+            cols[name] = np.asarray(measured[name]).reshape(-1)[:n_out]
+        for name in SENSOR_CHANNELS:
+            cols[f"true_{name}"] = np.asarray(true[name]).reshape(-1)[:n_out]
+        meta = {
+            "run_id": spec.run_id, "source": "sim", "vehicle": self.vehicle.name, "section": spec.section,
+            "track_seed": int(spec.track_seed), "noise_seed": int(spec.noise_seed),
+            "pass_index": int(spec.pass_index), "speed_m_s": float(spec.speed_m_s),
+            "speed_kmh": float(spec.speed_m_s * 3.6), "irregularity_scale": float(spec.irregularity_scale),
+            "scenario": spec.scenario, "duration_s": float(spec.duration_s),
+            "sample_rate_Hz": float(s.output_rate_Hz), "degrade_fraction": float(spec.degrade_fraction),
+            "start_distance_m": float(s.start_distance_m), "interference": s.interference,
+            "irregularity_amplitude_factor": float(s.irregularity_amplitude_factor),
+            "step_s": float(s.step_s), **spec.extra,
+        }
+        return RunResult(spec, cols, meta)
+
+
+# --- parts of the library: railsim.track / sensors / scenarios, with temporary stand-ins --------
+class _Parts:
+    """Calls into the parts library; stand-ins are used only while a part is missing."""
+
+    @staticmethod
+    def contact_patch(vehicle):
+        from railsim.contact import contact_patch
+
+        return contact_patch(vehicle)
+
+    @staticmethod
+    def polach_creep_forces(*args):
+        from railsim.creep import polach_creep_forces
+
+        return polach_creep_forces(*args)
+
+    @staticmethod
+    def generate_alignment(rng, length_m, interference, scale, amplitude_factor):
+        from railsim.track import generate_alignment
+
+        return generate_alignment(rng, length_m, interference=interference, scale=scale,
+                                  amplitude_factor=amplitude_factor)
+
+    @staticmethod
+    def degrade_alignment(track, rng, fraction):
+        from railsim.track import degrade_alignment
+
+        return degrade_alignment(track, rng, fraction)
+
+    @staticmethod
+    def polach_arrays(profile, levels, time_s, distance_m):
+        if isinstance(profile, StandinProfile):
+            return profile.arrays(levels, time_s, distance_m)
+        from railsim.scenarios import polach_arrays
+
+        return polach_arrays(profile, levels, time_s, distance_m)
+
+    @staticmethod
+    def measure(truth, kinds, suite, fs_in_Hz, rng, fs_out_Hz, cutoff_Hz):
+        try:
+            from railsim.sensors import measure
+        except ImportError:
+            true = {k: _Parts.decimate(v[0], fs_in_Hz, fs_out_Hz, cutoff_Hz) for k, v in truth.items()}
+            return {k: v + 1e-3 * rng.standard_normal(v.shape) for k, v in true.items()}, true
+        return measure(truth, kinds, suite, fs_in_Hz, rng, fs_out_Hz=fs_out_Hz, cutoff_Hz=cutoff_Hz)
+
+    @staticmethod
+    def decimate(x, fs_in_Hz, fs_out_Hz, cutoff_Hz):
+        try:
+            from railsim.sensors import anti_alias_decimate
+        except ImportError:
+            from scipy import signal
+
+            sos = signal.butter(8, cutoff_Hz, fs=fs_in_Hz, output="sos")
+            q = int(round(fs_in_Hz / fs_out_Hz))
+            return signal.sosfiltfilt(sos, x)[::q]
+        return anti_alias_decimate(x, fs_in_Hz, fs_out_Hz=fs_out_Hz, cutoff_Hz=cutoff_Hz)
+
+
+_parts = _Parts()
+
+
+@dataclass(frozen=True)
+class StandinProfile:
+    """Constant level or a step in time (stand-in until railsim.scenarios lands)."""
+
+    level: int = 0
+    step_to: int | None = None
+    step_at_s: float = 0.0
+    varying_period_s: float = 0.0
+
+    def arrays(self, levels, time_s, distance_m):
+        t = np.asarray(time_s, dtype=float)
+        lev = np.full(t.shape, int(self.level), dtype=np.int8)
+        if self.step_to is not None:
+            lev[t >= self.step_at_s] = int(self.step_to)
+        if self.varying_period_s > 0:
+            lev = (np.floor(np.maximum(t, 0) / self.varying_period_s) % 4).astype(np.int8)
+        out = {"level": lev}
+        plist = levels.as_list()
+        for key in ("mu0", "kA", "kS", "A", "B_s_m"):
+            out[key] = np.array([getattr(p, key) for p in plist])[lev]
+        out["mu"] = out["mu0"]
+        return out
