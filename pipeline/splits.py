@@ -58,7 +58,8 @@ def split_views(table: pd.DataFrame, cfg: SplitConfig) -> dict[str, np.ndarray]:
     """
     names = assign_splits(table, cfg)
     views: dict[str, np.ndarray] = {}
-    speed_kmh = (table["speed_m_s"].astype(float) * 3.6 / 10).round() * 10  # 95..105 km/h -> 100
+    # Nominal speed band: nearest 50 km/h (repeat passes run within +-5 %: 95-105 -> 100, 190-210 -> 200).
+    speed_kmh = (table["speed_m_s"].astype(float) * 3.6 / 50).round() * 50
     for split in sorted(set(names) - {"", "train"}):
         mask = (names == split).to_numpy()
         views[split] = np.flatnonzero(mask)
