@@ -1,0 +1,312 @@
+"""Shared pieces of the input adapters: errors, units, the channel map, the registry.
+
+An adapter turns one raw input file into a :class:`SourceRun`: run metadata and
+an iterator of chunks (DataFrames with ``time_s`` and canonical SI channels).
+:mod:`pipeline.normalise` then sorts, resamples, flags and range-checks them.
+A new logger format is one module that calls :func:`register`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import pandas as pd
+
+from pipeline.config import ConfigError, build_dataclass, read_yaml
+
+
+# --------------------------------------------------------------------------- errors
+class IngestError(ValueError):
+    """An input file cannot be ingested; names the file, the column and the problem.
+
+    ``error_class`` (the subclass name) is what goes into ``rejects.jsonl``.
+    """
+
+    def __init__(self, file: str | Path | None, message: str, column: str | None = None):
+        self.file = str(file) if file is not None else None
+        self.column = column
+        self.problem = message
+        where = f"{self.file}" if self.file else "<input>"
+        if column:
+            where += f": column {column!r}"
+        super().__init__(f"{where}: {message}")
+
+    @property
+    def error_class(self) -> str:
+        return type(self).__name__
+
+
+class EmptyFileError(IngestError):
+    """The file has no bytes, or no data rows."""
+
+
+class CorruptFileError(IngestError):
+    """The file is truncated or cannot be decoded in its format."""
+
+
+class FormatMismatchError(IngestError):
+    """The file's content is not what its extension says."""
+
+
+class MissingColumnError(IngestError):
+    """A column (or MATLAB variable) the channel map or contract requires is absent."""
+
+
+class MissingVariableError(MissingColumnError):
+    """A MATLAB file lacks a variable the channel map names."""
+
+
+class NonNumericError(IngestError):
+    """A channel holds values that are not numbers."""
+
+
+class AllNaNChannelError(IngestError):
+    """A channel has no finite value at all."""
+
+
+class TimeOrderError(IngestError):
+    """Timestamps go backwards or repeat with different values."""
+
+
+class SampleRateError(IngestError):
+    """The input sample rate is too low for the target rate (or cannot be determined)."""
+
+
+class RangeError(IngestError):
+    """A channel has values outside its physical range."""
+
+
+class ChannelMapError(ConfigError):
+    """A channel map is invalid (unknown key, unknown unit, unit that does not fit the name)."""
+
+
+# --------------------------------------------------------------------------- units
+#: unit -> (quantity kind, factor to SI). Canonical names end in the SI suffix of their kind.
+UNITS: dict[str, tuple[str, float]] = {
+    "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6),
+    "m": ("length", 1.0), "mm": ("length", 1e-3), "km": ("length", 1e3),
+    "m_s": ("velocity", 1.0), "mm_s": ("velocity", 1e-3), "km_h": ("velocity", 1.0 / 3.6),
+    "m_s2": ("acceleration", 1.0), "g": ("acceleration", 9.80665), "mg": ("acceleration", 9.80665e-3),
+    "rad": ("angle", 1.0), "deg": ("angle", math.pi / 180.0), "mrad": ("angle", 1e-3),
+    "rad_s": ("angular_rate", 1.0), "deg_s": ("angular_rate", math.pi / 180.0),
+    "mdps": ("angular_rate", math.pi / 180.0e3), "mrad_s": ("angular_rate", 1e-3),
+    "N": ("force", 1.0), "kN": ("force", 1e3),
+    "Nm": ("moment", 1.0), "kNm": ("moment", 1e3),
+    "1": ("dimensionless", 1.0),
+}
+
+#: SI name suffix -> quantity kind (longest suffix first when matching).
+SUFFIX_KIND: dict[str, str] = {
+    "_m_s2": "acceleration", "_rad_s": "angular_rate", "_m_s": "velocity", "_rad": "angle",
+    "_Nm": "moment", "_N": "force", "_m": "length", "_s": "time", "_deg": "angle_deg",
+}
+
+
+def kind_of_name(name: str) -> str | None:
+    """Quantity kind from a canonical column name's unit suffix (``None`` if it has none)."""
+    for suffix in sorted(SUFFIX_KIND, key=len, reverse=True):
+        if name.endswith(suffix):
+            return SUFFIX_KIND[suffix]
+    return None
+
+
+def si_factor(unit: str, name: str, where: str) -> float:
+    """Factor that converts ``unit`` to the SI unit of canonical column ``name``.
+
+    Raises :class:`ChannelMapError` for an unknown unit or one of the wrong kind.
+    """
+    if unit not in UNITS:
+        raise ChannelMapError(f"{where}: unknown unit {unit!r} for {name}; known units: {', '.join(sorted(UNITS))}")
+    kind, factor = UNITS[unit]
+    want = kind_of_name(name)
+    if want == "angle_deg":  # geographic coordinates are kept in degrees
+        want = "angle"
+        factor = factor * 180.0 / math.pi
+    if want is not None and kind != want:
+        raise ChannelMapError(f"{where}: unit {unit!r} is a {kind}, but {name} needs a {want}")
+    return factor
+
+
+_SAFE = re.compile(r"[^A-Za-z0-9_-]+")
+
+
+def safe_id(text: str) -> str:
+    """A filesystem- and Hive-safe id (letters, digits, ``-``, ``_``)."""
+    out = _SAFE.sub("-", str(text)).strip("-")
+    if not out:
+        raise ValueError(f"cannot make a safe id from {text!r}")
+    return out
+
+
+# --------------------------------------------------------------------------- channel map
+@dataclass(frozen=True)
+class ChannelSpec:
+    """One source column mapped to a canonical channel: ``value_SI = raw * scale * unit factor``."""
+
+    source: str
+    name: str
+    unit: str
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class ColumnSpec:
+    """A time, speed or distance source column and its unit."""
+
+    source: str
+    unit: str
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class ChannelMap:
+    """How one logger's files map onto the run contract (``configs/channels/*.yaml``).
+
+    Exactly one of ``time`` and ``sample_rate_Hz``; at least one of ``speed`` and
+    ``distance``. ``date`` fixes the partition date, otherwise ``date_regex``
+    (three groups: year, month, day) is matched against the file name.
+    """
+
+    format: str
+    vehicle: str
+    channels: list[ChannelSpec]
+    section: str = ""
+    time: ColumnSpec | None = None
+    sample_rate_Hz: float | None = None
+    speed: ColumnSpec | None = None
+    distance: ColumnSpec | None = None
+    label_column: str | None = None
+    date: str | None = None
+    date_regex: str = r"(\d{4})-?(\d{2})-?(\d{2})"
+    csv_delimiter: str = ","
+    description: str = ""
+    source_path: str = field(default="", compare=False)
+
+    def __post_init__(self):
+        if (self.time is None) == (self.sample_rate_Hz is None):
+            raise ValueError("give exactly one of time (a column) and sample_rate_Hz")
+        if self.sample_rate_Hz is not None and not self.sample_rate_Hz > 0:
+            raise ValueError(f"sample_rate_Hz must be positive, got {self.sample_rate_Hz}")
+        if self.speed is None and self.distance is None:
+            raise ValueError("give a speed or a distance column")
+        if not self.channels:
+            raise ValueError("channels: map at least one channel")
+        names = [c.name for c in self.channels]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"channels: canonical name(s) mapped twice: {', '.join(dup)}")
+        reserved = {"time_s", "speed_m_s", "distance_m", "run_id", "adhesion_level"} & set(names)
+        if reserved:
+            raise ValueError(f"channels: {', '.join(sorted(reserved))} come from time/speed/distance/label_column")
+        safe_id(self.vehicle)
+
+    def source_columns(self) -> list[str]:
+        """Every source column this map reads, in a stable order."""
+        cols = [c.source for c in (self.time, self.speed, self.distance) if c is not None]
+        cols += [c.source for c in self.channels]
+        if self.label_column:
+            cols.append(self.label_column)
+        return list(dict.fromkeys(cols))
+
+    def factors(self) -> dict[str, float]:
+        """Canonical name -> factor from raw values to SI (checks every unit)."""
+        where = self.source_path or "<channel map>"
+        out = {}
+        if self.time is not None:
+            out["time_s"] = self.time.scale * si_factor(self.time.unit, "time_s", f"{where}: time")
+        if self.speed is not None:
+            out["speed_m_s"] = self.speed.scale * si_factor(self.speed.unit, "speed_m_s", f"{where}: speed")
+        if self.distance is not None:
+            out["distance_m"] = self.distance.scale * si_factor(self.distance.unit, "distance_m", f"{where}: distance")
+        for i, c in enumerate(self.channels):
+            out[c.name] = c.scale * si_factor(c.unit, c.name, f"{where}: channels[{i}] ({c.source})")
+        return out
+
+
+def load_channel_map(path: str | Path) -> ChannelMap:
+    """Load and check a channel map; every error names the file and the key."""
+    path = Path(path)
+    data = read_yaml(path)
+    try:
+        cmap = build_dataclass(ChannelMap, data, source=str(path))
+    except ConfigError as exc:
+        raise ChannelMapError(str(exc)) from None
+    cmap = ChannelMap(**{**cmap.__dict__, "source_path": str(path)})
+    if cmap.format not in ADAPTERS and cmap.format != "table":
+        raise ChannelMapError(f"{path}: format: unknown format {cmap.format!r}; known: {', '.join(sorted(ADAPTERS))}")
+    cmap.factors()  # unknown / mismatched units fail here, naming the channel
+    return cmap
+
+
+# --------------------------------------------------------------------------- adapter registry
+@dataclass
+class SourceRun:
+    """What an adapter hands to the normaliser for one input file.
+
+    ``chunks`` yields DataFrames with ``time_s`` [s] and canonical SI columns in
+    time order chunk to chunk; ``slow`` holds channels sampled far below the
+    target rate (GNSS speed, position), interpolated rather than filtered.
+    ``resample`` is False for simulator runs, which are already on the 100 Hz grid.
+    """
+
+    source: str
+    metadata: dict[str, Any]
+    chunks: Iterator[pd.DataFrame]
+    resample: bool = True
+    sample_rate_Hz: float | None = None
+    slow: pd.DataFrame | None = None
+    sorted_in_memory: bool = False
+
+
+Adapter = Callable[[Path, "ChannelMap | None", int], SourceRun]
+
+#: format name -> (open function, file suffixes it reads)
+ADAPTERS: dict[str, tuple[Adapter, tuple[str, ...]]] = {}
+
+
+def register(name: str, suffixes: tuple[str, ...]) -> Callable[[Adapter], Adapter]:
+    """Decorator: register ``open(path, channel_map, chunk_rows) -> SourceRun`` under ``name``."""
+
+    def deco(fn: Adapter) -> Adapter:
+        ADAPTERS[name] = (fn, suffixes)
+        return fn
+
+    return deco
+
+
+def sniff(path: Path) -> str:
+    """What the file's bytes say it is: parquet, mat5, mat73, hdf5, text, empty or binary."""
+    size = path.stat().st_size
+    if size == 0:
+        return "empty"
+    with open(path, "rb") as fh:
+        head = fh.read(1024)
+    if head[:4] == b"PAR1":
+        return "parquet"
+    if head[:10] == b"MATLAB 5.0":
+        return "mat5"
+    if head[:10] == b"MATLAB 7.3" or head[512:520] == b"\x89HDF\r\n\x1a\n":
+        return "mat73"
+    if head[:8] == b"\x89HDF\r\n\x1a\n":
+        return "hdf5"
+    if b"\x00" in head:
+        return "binary"
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        if exc.start < len(head) - 4:  # a multi-byte char cut at the end of the sample is fine
+            return "binary"
+    return "text"
+
+
+def check_kind(path: Path, expected: tuple[str, ...], label: str) -> None:
+    """Raise Empty/FormatMismatch errors when the bytes are not ``expected``."""
+    kind = sniff(path)
+    if kind == "empty":
+        raise EmptyFileError(path, "file is empty (0 bytes)")
+    if kind not in expected:
+        raise FormatMismatchError(path, f"extension says {label} but the content looks like {kind}")

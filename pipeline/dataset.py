@@ -1,0 +1,152 @@
+"""The ingested dataset: layout, catalogue, rejects, and the reader API.
+
+Layout (docs/contracts.md section 2)::
+
+    DIR/runs/source=sim/run_id=<run_id>/part-0.parquet
+    DIR/runs/source=vehicle/vehicle=<vehicle>/date=<YYYY-MM-DD>/<run_id>.parquet
+    DIR/catalogue.parquet     one row per run version
+    DIR/rejects.jsonl         one JSON object per rejected input
+
+Partition keys are always strings (explicit pyarrow partitioning schema; see
+ECOSYSTEM.md "Parquet partitions"). Readers: :func:`read_catalogue`,
+:func:`read_run`, :func:`iter_runs`, :func:`open_runs`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.dataset as ds
+import pyarrow.parquet as pq
+
+from pipeline.storage import METADATA_KEY, atomic_path, write_parquet_atomic
+
+CATALOGUE = "catalogue.parquet"
+REJECTS = "rejects.jsonl"
+RUNS = "runs"
+
+#: explicit partitioning schemas (string keys) below DIR/runs/source=<source>
+PARTITIONING = {
+    "sim": pa.schema([("run_id", pa.string())]),
+    "vehicle": pa.schema([("vehicle", pa.string()), ("date", pa.string())]),
+}
+
+#: catalogue columns, in order (extra metadata columns follow)
+CATALOGUE_COLUMNS = [
+    "run_id", "base_run_id", "version", "is_latest", "source", "vehicle", "section", "date",
+    "speed_m_s", "duration_s", "n_samples", "channels", "content_sha256", "input_file", "input_name",
+    "path", "ingest_time", "code_version", "input_rate_Hz", "n_gap_samples", "n_interpolated_samples",
+    "n_duplicate_rows_dropped", "irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed",
+]
+
+
+def run_relpath(source: str, run_id: str, vehicle: str | None = None, date: str | None = None) -> str:
+    """Path of a run's file relative to the dataset folder."""
+    if source == "sim":
+        return f"{RUNS}/source=sim/run_id={run_id}/part-0.parquet"
+    if source == "vehicle":
+        return f"{RUNS}/source=vehicle/vehicle={vehicle}/date={date}/{run_id}.parquet"
+    raise ValueError(f"unknown source {source!r}: expected sim or vehicle")
+
+
+def empty_catalogue() -> pd.DataFrame:
+    return pd.DataFrame({c: pd.Series(dtype="object") for c in CATALOGUE_COLUMNS})
+
+
+def read_catalogue(dataset_dir: str | Path) -> pd.DataFrame:
+    """The catalogue, one row per run version (empty frame if nothing was ingested yet)."""
+    path = Path(dataset_dir) / CATALOGUE
+    if not path.exists():
+        return empty_catalogue()
+    return pd.read_parquet(path)
+
+
+def write_catalogue(dataset_dir: str | Path, cat: pd.DataFrame) -> Path:
+    """Write the catalogue atomically, sorted by run_id for a deterministic file."""
+    cat = cat.sort_values(["run_id"], kind="stable").reset_index(drop=True)
+    cols = CATALOGUE_COLUMNS + [c for c in cat.columns if c not in CATALOGUE_COLUMNS]
+    cat = cat.reindex(columns=cols)
+    for c in ("scenario", "section", "vehicle", "date"):
+        cat[c] = cat[c].astype("object").where(cat[c].notna(), None)
+    return write_parquet_atomic(cat, Path(dataset_dir) / CATALOGUE)
+
+
+def read_rejects(dataset_dir: str | Path) -> list[dict[str, Any]]:
+    """The rejects, one dict per rejected input (file, error_class, column, message, content_sha256)."""
+    path = Path(dataset_dir) / REJECTS
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def write_rejects(dataset_dir: str | Path, rejects: Iterable[dict[str, Any]]) -> Path:
+    """Rewrite ``rejects.jsonl`` atomically (one sorted-key JSON object a line)."""
+    path = Path(dataset_dir) / REJECTS
+    with atomic_path(path) as tmp:
+        tmp.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in rejects))
+    return path
+
+
+def _file_metadata(path: Path) -> dict[str, Any]:
+    raw = (pq.read_schema(path).metadata or {}).get(METADATA_KEY)
+    return json.loads(raw) if raw else {}
+
+
+def _row(cat: pd.DataFrame, run_id: str, dataset_dir) -> pd.Series:
+    hit = cat[cat["run_id"] == run_id]
+    if hit.empty:
+        raise KeyError(f"{dataset_dir}: run_id {run_id!r} not in the catalogue")
+    return hit.iloc[0]
+
+
+def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = None
+             ) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """One run's samples and metadata (file metadata merged with its catalogue row).
+
+    Parameters
+    ----------
+    dataset_dir : the dataset folder given to ``adhesion ingest --dataset``
+    run_id : the run (a version suffix ``-v2`` etc. names a later version)
+    columns : optional subset of columns to read
+    """
+    dataset_dir = Path(dataset_dir)
+    row = _row(read_catalogue(dataset_dir), run_id, dataset_dir)
+    path = dataset_dir / row["path"]
+    table = pq.read_table(path, columns=columns, filters=[("run_id", "=", run_id)]
+                          if columns is None or "run_id" in columns else None)
+    meta = _file_metadata(path)
+    meta.update({k: _plain(v) for k, v in row.items() if k not in meta or k in
+                 ("duration_s", "n_samples", "version", "is_latest", "path", "channels")})
+    return table.to_pandas(), meta
+
+
+def _plain(v):
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    if isinstance(v, float) and v != v:
+        return None
+    return v
+
+
+def iter_runs(dataset_dir: str | Path, run_ids: Iterable[str] | None = None, latest_only: bool = True
+              ) -> Iterator[tuple[str, pd.DataFrame, dict[str, Any]]]:
+    """Yield ``(run_id, samples, metadata)`` for the given runs (default: every latest version)."""
+    cat = read_catalogue(dataset_dir)
+    if run_ids is None:
+        ids = cat[cat["is_latest"].astype(bool)]["run_id"] if latest_only else cat["run_id"]
+        run_ids = list(ids)
+    for run_id in run_ids:
+        df, meta = read_run(dataset_dir, run_id)
+        yield run_id, df, meta
+
+
+def open_runs(dataset_dir: str | Path, source: str) -> ds.Dataset:
+    """A ``pyarrow.dataset`` over one source's partitions, with string partition keys."""
+    root = Path(dataset_dir) / RUNS / f"source={source}"
+    part = ds.partitioning(PARTITIONING[source], flavor="hive")
+    return ds.dataset(root, format="parquet", partitioning=part, exclude_invalid_files=False,
+                      ignore_prefixes=[".", "_"])
