@@ -1,0 +1,154 @@
+"""Gradient boosting over the window feature table, with calibrated class probabilities.
+
+Why this model: the features (S&G magnitude/phase per band, KBF force and
+moment RMS, effective creep coefficients) are tens of heterogeneous numeric
+columns, some NaN by design (no reference run: ``has_reference`` False).
+scikit-learn's :class:`~sklearn.ensemble.HistGradientBoostingClassifier`
+handles NaN natively (it learns which side of each split missing values go),
+needs no scaling, and trains on 10^5 windows in seconds. Boosted trees are
+over-confident, so it is wrapped in
+:class:`~sklearn.calibration.CalibratedClassifierCV` (isotonic by default,
+sigmoid or none selectable): the low-adhesion score P(low) + P(very low) is
+thresholded at a 2 % false-alarm rate, which needs probabilities that mean
+something. Pass ``groups`` (e.g. ``run_id``) to :meth:`fit` so calibration
+folds never put windows of one run on both sides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.calibration import CalibratedClassifierCV
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.model_selection import GroupKFold, StratifiedKFold
+from sklearn.utils.multiclass import check_classification_targets
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from models._base import default_feature_columns, is_dataframe, select_columns
+
+
+class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
+    """Calibrated histogram gradient boosting over feature-table columns.
+
+    Parameters
+    ----------
+    feature_columns : sequence of str or None, default None
+        Columns to use from a DataFrame, in this order. None: the contract's
+        feature columns (``sg_*``, ``kbf_*``, ``creep_coeff_eff__*``, ``rms__*``,
+        ``band_power__*``), or, in a frame without any of those, every numeric
+        column except bookkeeping ones (``label``, ``window_*``, ...). NumPy
+        input is used as is. [-]
+    learning_rate, max_iter, max_leaf_nodes, min_samples_leaf, l2_regularization
+        Passed to :class:`~sklearn.ensemble.HistGradientBoostingClassifier`. [-]
+    calibration : {"isotonic", "sigmoid", "none"}, default "isotonic"
+        Probability calibration of :class:`~sklearn.calibration.CalibratedClassifierCV`;
+        "none" fits the booster alone. [-]
+    cv : int, default 3
+        Calibration folds (stratified, or grouped when ``groups`` is given). [-]
+    random_state : None or int, default None
+        Seed of the booster and of the fold shuffling. [-]
+
+    Attributes
+    ----------
+    classes_ : ndarray
+        Sorted class labels.
+    estimator_ : CalibratedClassifierCV or HistGradientBoostingClassifier
+        The fitted model.
+    n_iter_ : int
+        Boosting iterations (the largest over calibration folds).
+    feature_columns_ : list of str or None
+        Columns selected from a DataFrame at fit (None for array input).
+    n_features_in_, feature_names_in_
+        As in scikit-learn (the selected columns).
+    """
+
+    def __init__(self, feature_columns=None, learning_rate=0.1, max_iter=200, max_leaf_nodes=31,
+                 min_samples_leaf=20, l2_regularization=0.0, calibration="isotonic", cv=3,
+                 random_state=None):
+        self.feature_columns = feature_columns
+        self.learning_rate = learning_rate
+        self.max_iter = max_iter
+        self.max_leaf_nodes = max_leaf_nodes
+        self.min_samples_leaf = min_samples_leaf
+        self.l2_regularization = l2_regularization
+        self.calibration = calibration
+        self.cv = cv
+        self.random_state = random_state
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.input_tags.allow_nan = True
+        return tags
+
+    def _select(self, X, fitting: bool):
+        if not is_dataframe(X):
+            if fitting:
+                self.feature_columns_ = None
+            return X
+        if fitting:
+            if self.feature_columns is not None:
+                columns = list(self.feature_columns)
+            else:
+                columns = default_feature_columns(X.columns, X.dtypes)
+            if not columns:
+                raise ValueError("GradientBoostingAdhesionClassifier: no numeric feature columns in the table")
+            self.feature_columns_ = columns
+        if self.feature_columns_ is None:
+            return X  # fitted on an array: validate_data reports the mismatch
+        return select_columns(X, self.feature_columns_, type(self).__name__)
+
+    def _booster(self) -> HistGradientBoostingClassifier:
+        return HistGradientBoostingClassifier(
+            learning_rate=self.learning_rate, max_iter=self.max_iter, max_leaf_nodes=self.max_leaf_nodes,
+            min_samples_leaf=self.min_samples_leaf, l2_regularization=self.l2_regularization,
+            early_stopping=False, random_state=self.random_state)
+
+    def fit(self, X, y, groups=None):
+        """Fit booster and calibration; ``groups`` (n_samples,) keeps each group in one fold. Returns self."""
+        if self.calibration not in ("isotonic", "sigmoid", "none"):
+            raise ValueError("GradientBoostingAdhesionClassifier.calibration must be 'isotonic', 'sigmoid' "
+                             f"or 'none', got {self.calibration!r}")
+        X = self._select(X, fitting=True)
+        X, y = validate_data(self, X, y, ensure_all_finite="allow-nan", dtype=np.float64, reset=True)
+        check_classification_targets(y)
+        self.classes_, counts = np.unique(y, return_counts=True)
+        if len(self.classes_) < 2:
+            raise ValueError("GradientBoostingAdhesionClassifier needs at least 2 classes in y, got 1 class "
+                             f"({self.classes_[0]!r})")
+        if self.calibration == "none":
+            model = self._booster().fit(X, y)
+            self.n_iter_ = int(model.n_iter_)
+        else:
+            n_splits = int(self.cv)
+            if groups is not None:
+                groups = np.asarray(groups)
+                if groups.shape[0] != X.shape[0]:
+                    raise ValueError(f"groups has {groups.shape[0]} entries for {X.shape[0]} rows")
+                n_splits = min(n_splits, len(np.unique(groups)))
+                splits = list(GroupKFold(n_splits=n_splits).split(X, y, groups))
+            else:
+                n_splits = max(2, min(n_splits, int(counts.min())))
+                splits = list(StratifiedKFold(n_splits=n_splits, shuffle=True,
+                                              random_state=self.random_state).split(X, y))
+            model = CalibratedClassifierCV(self._booster(), method=self.calibration, cv=splits)
+            model.fit(X, y)
+            self.n_iter_ = max(int(c.estimator.n_iter_) for c in model.calibrated_classifiers_)
+        self.estimator_ = model
+        return self
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Calibrated class probabilities, columns in ``classes_`` order [-]."""
+        check_is_fitted(self)
+        X = self._select(X, fitting=False)
+        X = validate_data(self, X, ensure_all_finite="allow-nan", dtype=np.float64, reset=False)
+        proba = np.zeros((X.shape[0], len(self.classes_)))
+        inner = self.estimator_.predict_proba(X)
+        columns = np.searchsorted(self.classes_, self.estimator_.classes_)
+        proba[:, columns] = inner
+        total = proba.sum(axis=1, keepdims=True)
+        return proba / np.where(total > 0, total, 1.0)
+
+    def predict(self, X) -> np.ndarray:
+        """Most probable class of each window."""
+        check_is_fitted(self)
+        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
