@@ -138,13 +138,13 @@ def test_run_outputs_summary_and_resume_in_process(tmp_path):
     for i in (1, 4):
         (tmp_path / "a" / "work" / f"part-{i:05d}.parquet").unlink()
     (tmp_path / "a" / "windows.parquet").unlink()
-    res2 = score_fake(tmp_path / "a", "serial", n_runs=6)
+    res2 = score_fake(tmp_path / "a", "serial", n_runs=6, report=False)
     assert res2.summary["partitions_resumed"] == 4
     pd.testing.assert_frame_equal(pd.read_parquet(res2.windows_path), w)
     # A different fleet in the same work folder is refused, unless --restart.
     with pytest.raises(ValueError, match="different scoring run"):
-        score_fake(tmp_path / "a", "serial", n_runs=5)
-    assert score_fake(tmp_path / "a", "serial", n_runs=5, restart=True).summary["runs"] == 5
+        score_fake(tmp_path / "a", "serial", n_runs=5, report=False)
+    assert score_fake(tmp_path / "a", "serial", n_runs=5, restart=True, report=False).summary["runs"] == 5
 
 
 def test_score_config_file_loads_and_rejects_unknown_keys(tmp_path):

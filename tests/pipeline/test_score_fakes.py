@@ -113,7 +113,7 @@ def featurizer(delay_s: float = 0.0):
 
 
 def score_fake(out, engine_name: str = "serial", delay_s: float = 0.0, n_runs: int = 8, runs_per_partition: int = 1,
-               n_workers: int = 2, restart: bool = False):
+               n_workers: int = 2, restart: bool = False, report: bool = True):
     """Score the fake fleet into ``out`` with the named engine (serial, local, dask)."""
     from pipeline.engines import SerialEngine, make_engine
     from pipeline.score import ScoreConfig, run
@@ -127,7 +127,7 @@ def score_fake(out, engine_name: str = "serial", delay_s: float = 0.0, n_runs: i
         engine = make_engine("local", n_workers=n_workers)
     with engine:
         return run(cfg, FakeSource(n_runs=n_runs), FakeModel(), out, featurizer(delay_s), engine=engine,
-                   model_id="fake", restart=restart)
+                   model_id="fake", restart=restart, report=report)
 
 
 if __name__ == "__main__":
