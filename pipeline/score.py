@@ -204,15 +204,12 @@ class DatasetSource:
         self.reference_policy = reference_policy
 
     def catalogue(self) -> pd.DataFrame:
-        from pipeline.dataset import read_catalogue
-
-        return read_catalogue(self.dataset)
+        """The runs to score: the latest version of every run in the dataset."""
+        return _latest(self.dataset)
 
     @functools.cached_property
     def _ref_catalogue(self) -> pd.DataFrame:
-        from pipeline.dataset import read_catalogue
-
-        return read_catalogue(self.references)
+        return _latest(self.references)
 
     def read_run(self, run_id: str) -> tuple[pd.DataFrame, dict]:
         from pipeline.dataset import read_run
@@ -236,6 +233,15 @@ class DatasetSource:
         return {k: v for k, v in self.__dict__.items() if k != "_ref_catalogue"}
 
 
+def _latest(dataset: str) -> pd.DataFrame:
+    from pipeline.dataset import read_catalogue
+
+    cat = read_catalogue(dataset)
+    if "is_latest" in cat and len(cat):
+        cat = cat[cat["is_latest"].fillna(True).astype(bool)]
+    return cat.reset_index(drop=True)
+
+
 @dataclass(frozen=True)
 class ScoreTask:
     """One partition: which runs, where its output goes, and how to score them."""
@@ -249,11 +255,30 @@ class ScoreTask:
     featurize_fn: Callable
 
 
+class LoadedModel:
+    """A model folder's estimator with its manifest: what :func:`model_inputs` needs to know."""
+
+    def __init__(self, model: Any, manifest: Mapping[str, Any], where: str = ""):
+        self.model, self.manifest, self.where = model, dict(manifest), where
+        self.classes_ = np.asarray(model.classes_)
+        self.input_kind = "raw" if self.manifest.get("family") == "cnn" else "features"
+        self.feature_columns_ = list(self.manifest.get("feature_columns") or
+                                     getattr(model, "feature_names_in_", []) or [])
+        self.n_inputs_ = self.manifest.get("n_inputs")
+
+    def predict_proba(self, X):
+        return self.model.predict_proba(X)
+
+
 @functools.lru_cache(maxsize=2)
-def _load_model_cached(model_dir: str) -> Any:
+def _load_model_cached(model_dir: str) -> LoadedModel:
     from pipeline.model_io import load_model
 
-    return load_model(model_dir)
+    manifest_path = Path(model_dir) / "manifest.json"
+    if not manifest_path.exists():
+        raise ValueError(f"model {model_dir}: no manifest.json (not an adhesion model folder)")
+    manifest = json.loads(manifest_path.read_text())
+    return LoadedModel(load_model(model_dir), manifest, where=str(model_dir))
 
 
 def score_task(task: ScoreTask) -> dict[str, Any]:
@@ -468,6 +493,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", required=True, type=Path, help="ingested dataset folder (docs/contracts.md 2)")
     p.add_argument("--ingest", nargs="+", type=Path, default=None, metavar="FILE",
                    help="input files to ingest into --dataset before scoring")
+    p.add_argument("--channel-map", type=Path, default=None, help="channel map for --ingest vehicle files")
     p.add_argument("--model", required=True,
                    help="model folder or MLflow URI (e.g. models:/adhesion-classifier@champion)")
     p.add_argument("--references", type=Path, default=None,
@@ -501,9 +527,17 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.scheduler and cfg.engine != "dask":
         raise ValueError("--scheduler needs --engine dask")
     if args.ingest:
-        from pipeline.ingest import ingest_files
+        from pipeline.ingest import load_ingest_config
+        from pipeline.ingest import run as ingest_run
 
-        ingest_files(args.ingest, args.dataset)
+        cmap = None
+        if args.channel_map:
+            from pipeline.ingest import load_channel_map
+
+            cmap = load_channel_map(args.channel_map)
+        summary = ingest_run(load_ingest_config(), list(args.ingest), args.dataset, channel_map=cmap)
+        print(f"ingest: {len(summary.ingested)} ingested, {len(summary.duplicates)} already there, "
+              f"{len(summary.rejected)} rejected (see {args.dataset / 'rejects.jsonl'})")
     if not (args.dataset / "catalogue.parquet").exists():
         raise FileNotFoundError(f"dataset {args.dataset}: no catalogue.parquet (run `adhesion ingest` first)")
     model_dir = resolve_model(args.model, dst=args.out / "model" if ":/" in str(args.model) else None)
