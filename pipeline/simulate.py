@@ -22,6 +22,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_SIMULATOR = CONFIG_DIR / "simulator.yaml"
 DEFAULT_GRID = CONFIG_DIR / "simulate.yaml"
+DEFAULT_SENSORS = CONFIG_DIR / "sensors.yaml"
 
 
 @dataclass(frozen=True)
@@ -215,26 +216,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--simulator-config", type=Path, default=DEFAULT_SIMULATOR)
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.add_argument("--levels", type=Path, default=DEFAULT_LEVELS)
+    p.add_argument("--sensors", type=Path, default=DEFAULT_SENSORS)
 
 
 def build_simulator(vehicle_path=DEFAULT_VEHICLE, levels_path=DEFAULT_LEVELS,
-                    simulator_path=DEFAULT_SIMULATOR) -> Simulator:
-    """Simulator from the config files (sensor suite from configs/sensors.yaml when present)."""
+                    simulator_path=DEFAULT_SIMULATOR, sensors_path=DEFAULT_SENSORS) -> Simulator:
+    """Simulator from the config files (vehicle, adhesion levels, numerics, sensor noise)."""
     settings = load_config(SimulatorSettings, simulator_path)
-    suite = None
-    sensors_yaml = CONFIG_DIR / "sensors.yaml"
-    if sensors_yaml.exists():
-        try:
-            from railsim.sensors import SensorSuite
+    from railsim.sensors import SensorSuite
 
-            suite = load_config(SensorSuite, sensors_yaml)
-        except ImportError:
-            suite = None
+    suite = load_config(SensorSuite, sensors_path)
     return Simulator(load_vehicle(vehicle_path), load_adhesion_levels(levels_path), settings, suite)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    sim = build_simulator(args.vehicle, args.levels, args.simulator_config)
+    sim = build_simulator(args.vehicle, args.levels, args.simulator_config, args.sensors)
     if args.config is not None:
         specs = grid_specs(load_config(GridConfig, args.config))
     else:

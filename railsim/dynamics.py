@@ -26,10 +26,10 @@ from railsim.params import VehicleParams
 # --- state indices -----------------------------------------------------------------
 Y_BODY = 0
 PSI_BODY = 1
-Y_BOGIE = (2, 4)
-PSI_BOGIE = (3, 5)
-Y_WS = (6, 8, 10, 12)
-PSI_WS = (7, 9, 11, 13)
+Y_BOGIE = (2, 3)
+PSI_BOGIE = (4, 5)
+Y_WS = (6, 7, 8, 9)
+PSI_WS = (10, 11, 12, 13)
 N_DOF = 14
 VEL = N_DOF  #: velocity of DOF k is state VEL + k
 DAMPER_FORCE = (28, 29)  #: friction yaw damper force of bogie 1, 2 [N]
@@ -40,13 +40,14 @@ WS_BOGIE = (0, 0, 1, 1)
 WS_SIGN = (1.0, -1.0, 1.0, -1.0)
 BOGIE_SIGN = (1.0, -1.0)
 
-_YW = np.array(Y_WS)
-_PW = np.array(PSI_WS)
-_YWV = _YW + VEL
-_PWV = _PW + VEL
-_PB = np.array(PSI_BOGIE)
-_PBV = _PB + VEL
-_DF = np.array(DAMPER_FORCE)
+# contiguous slices (the layout above is chosen so that these are views, not copies)
+_YW = slice(6, 10)
+_PW = slice(10, 14)
+_YWV = slice(VEL + 6, VEL + 10)
+_PWV = slice(VEL + 10, VEL + 14)
+_PBV = slice(VEL + 4, VEL + 6)
+_DF = slice(28, 30)
+_ACC = slice(VEL, 2 * N_DOF)
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,14 @@ class CreepInputs:
     A: np.ndarray
     B_s_m: np.ndarray
 
+    def packed(self) -> tuple:
+        """(1/V, mu0 (1 - A), mu0 A, B V, kA, kS): the form :meth:`PlanViewModel.rhs_fast` takes."""
+        V = np.asarray(self.speed_m_s, dtype=float)
+        shape = np.broadcast(self.mu0, V).shape
+        b = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape)  # noqa: E731
+        return (b(1.0 / V), b(self.mu0 * (1.0 - self.A)), b(self.mu0 * self.A), b(self.B_s_m * V),
+                b(self.kA), b(self.kS))
+
 
 class PlanViewModel:
     """Matrices and nonlinear terms of the 14-DOF plan-view vehicle.
@@ -76,12 +85,8 @@ class PlanViewModel:
     ----------
     vehicle : VehicleParams
         Mk.3 parameter set.
-    patch : object
-        Contact patch with Kalker coefficients ``f11_N`` and ``f22_N`` [N]
-        (``railsim.contact.contact_patch(vehicle)``).
-    creep_fn : callable
-        ``creep_fn(xi_x, xi_y, speed_m_s, wheel_load_N, patch, mu0, kA, kS, A, B_s_m)
-        -> (Fx_N, Fy_N)`` per wheel, opposing the creepage (Polach).
+    patch : railsim.contact.ContactPatch
+        Contact ellipse and Kalker coefficients (``contact_patch(vehicle)``).
     damper_exponent : float
         Smoothness n of the elasto-plastic (Bouc-Wen) damper law [-]; large n
         approaches the ideal stiffness-plus-Coulomb-slider element.
@@ -109,12 +114,11 @@ class PlanViewModel:
     Wen, "Method for random vibration of hysteretic systems", J. Eng. Mech. (1976).
     """
 
-    def __init__(self, vehicle: VehicleParams, patch, creep_fn, damper_exponent: float = 4.0):
+    def __init__(self, vehicle: VehicleParams, patch, damper_exponent: float = 4.0):
         if not damper_exponent >= 1.0:
             raise ValueError(f"damper_exponent must be >= 1, got {damper_exponent!r}")
         self.vehicle = vehicle
         self.patch = patch
-        self.creep_fn = creep_fn
         self.damper_exponent = float(damper_exponent)
         v = vehicle
         self.r0 = v.wheel_radius_m
@@ -129,6 +133,17 @@ class PlanViewModel:
         self.mass = mass_vector(v)
         self.K, self.C = suspension_matrices(v)
         self.A = self._state_matrix()
+        # constants of the hot path
+        self._A_low = np.ascontiguousarray(self.A[N_DOF:])
+        self._lam_r0 = self.lam / self.r0
+        self._l_over_lam_r0 = self.l / self._lam_r0
+        self._C11, self._C22 = patch.C11, patch.C22
+        G_ab = patch.shear_modulus_Pa * patch.a_m * patch.b_m
+        self._eps_k = 0.25 * np.pi * G_ab / self.wheel_load_N
+        self._half_Gab2 = -G_ab        # 2 x (-G a b / 2)
+        self._inv_mw = 1.0 / v.wheelset_mass_kg
+        self._inv_Iw = 1.0 / v.wheelset_yaw_inertia_kg_m2
+        self._inv_Fb = 1.0 / self.F_b
 
     # --- linear part --------------------------------------------------------------
     def _state_matrix(self) -> np.ndarray:
@@ -152,8 +167,8 @@ class PlanViewModel:
         return A
 
     # --- nonlinear part -----------------------------------------------------------
-    def creep(self, X: np.ndarray, y_track_m: np.ndarray, inp: CreepInputs):
-        """Creepages and creep forces of the four wheelsets.
+    def creep(self, X: np.ndarray, y_track_m: np.ndarray, packed: tuple):
+        """Lateral creep force and creep moment of the four wheelsets.
 
         Parameters
         ----------
@@ -161,24 +176,92 @@ class PlanViewModel:
             States.
         y_track_m : ndarray, shape (4, n_runs)
             Track alignment under each wheelset [m].
-        inp : CreepInputs
-            Speed and Polach parameters.
+        packed : tuple
+            ``CreepInputs.packed()``.
 
         Returns
         -------
         Fc_N, Mc_Nm : ndarray, shape (4, n_runs)
             Lateral creep force [N] and creep yaw moment [N m] per wheelset.
+
+        Notes
+        -----
+        Polach's law exactly as ``railsim.creep.polach_creep_forces`` (spin
+        neglected). The right and left wheels have xi_x of opposite sign and
+        the same xi_y, so the same resultant: the force magnitude is computed
+        once per wheelset and ``F_c = 2 (F/eta) C22 xi_y``,
+        ``M_c = 2 l (F/eta) C11 xi_x`` (F/eta < 0). A test checks this against
+        the per-wheel library function.
         """
-        V = inp.speed_m_s
-        xi_y = X[_YWV] / V - X[_PW]
-        xi_x = self.lam * (X[_YW] - y_track_m) / self.r0 + self.l * X[_PWV] / V
-        xx = np.concatenate((xi_x, -xi_x))
-        xy = np.concatenate((xi_y, xi_y))
-        cat = np.concatenate
-        Fx, Fy = self.creep_fn(xx, xy, V, self.wheel_load_N, self.patch,
-                               cat((inp.mu0, inp.mu0)), cat((inp.kA, inp.kA)), cat((inp.kS, inp.kS)),
-                               cat((inp.A, inp.A)), cat((inp.B_s_m, inp.B_s_m)))
-        return Fy[:4] + Fy[4:], self.l * (Fx[:4] - Fx[4:])
+        invV, m1, m2, bV, kA, kS = packed
+        xi_y = X[_YWV] * invV
+        xi_y -= X[_PW]
+        xi_x = X[_PWV] * invV
+        xi_x *= self._l_over_lam_r0
+        xi_x += X[_YW]
+        xi_x -= y_track_m
+        xi_x *= self._lam_r0
+        ex = self._C11 * xi_x
+        ey = self._C22 * xi_y
+        eta = ex * ex
+        eta += ey * ey
+        np.sqrt(eta, out=eta)
+        s2 = xi_x * xi_x
+        s2 += xi_y * xi_y
+        np.sqrt(s2, out=s2)
+        s2 *= bV
+        np.negative(s2, out=s2)
+        np.exp(s2, out=s2)
+        s2 *= m1
+        s2 += m2                      # mu = mu0 [(1 - A) exp(-B w) + A]
+        eps = eta / s2
+        eps *= self._eps_k            # eps = (pi/4) G a b eta / (Q mu)
+        t1 = kA * eps
+        t1 *= t1
+        t1 += 1.0
+        np.divide(kA, t1, out=t1)     # kA / (1 + (kA eps)^2)
+        t2 = kS * eps
+        t2 += 1e-300
+        at = np.arctan(t2)
+        at /= t2
+        at *= kS                      # kS arctan(kS eps) / (kS eps)
+        t1 += at
+        t1 *= self._half_Gab2         # 2 F/eta  (negative: opposes the creepage)
+        ey *= t1
+        ex *= t1
+        ex *= self.l
+        return ey, ex
+
+    def rhs_fast(self, X: np.ndarray, y_track_m: np.ndarray, gy_term: np.ndarray, packed: tuple,
+                 return_forces: bool = False):
+        """Time derivative of a batch; the simulator's hot path.
+
+        ``gy_term`` = K_gy y_t / m_w per wheelset [m/s^2], ``packed`` = ``CreepInputs.packed()``.
+        """
+        dX = np.empty_like(X)
+        dX[:N_DOF] = X[VEL:2 * N_DOF]
+        np.matmul(self._A_low, X, out=dX[N_DOF:])
+        Fc, Mc = self.creep(X, y_track_m, packed)
+        acc = dX[_YWV]
+        acc += gy_term
+        acc += Fc * self._inv_mw
+        dX[_PWV] += Mc * self._inv_Iw
+        # plastic part of the friction damper: subtract k_d u' ((1 + sgn(F u'))/2) |F/F_b|^n
+        du = X[_PBV] - X[VEL + PSI_BODY]
+        F = X[_DF]
+        r = F * self._inv_Fb
+        r *= r
+        if self.damper_exponent != 4.0:
+            r **= 0.5 * self.damper_exponent
+        else:
+            r *= r
+        r *= du
+        r *= (F * du) > 0.0
+        r *= self.k_d * self.arm_d
+        dX[_DF] -= r
+        if return_forces:
+            return dX, Fc, Mc
+        return dX
 
     def rhs_batch(self, X: np.ndarray, y_track_m: np.ndarray, inp: CreepInputs,
                   return_forces: bool = False):
@@ -195,18 +278,9 @@ class PlanViewModel:
         return_forces : bool
             Also return ``(Fc_N, Mc_Nm)`` of shape (4, n_runs).
         """
-        dX = self.A @ X
-        Fc, Mc = self.creep(X, y_track_m, inp)
-        dX[_YWV] += (Fc + self.K_gy * y_track_m) / self.mass[_YW, None]
-        dX[_PWV] += Mc / self.mass[_PW, None]
-        # plastic part of the friction damper: subtract k_d u' ((1 + sgn(F u'))/2) |F/F_b|^n
-        du = self.arm_d * (X[_PBV] - X[VEL + PSI_BODY])
-        F = X[_DF]
-        loading = (F * du) > 0.0
-        dX[_DF] -= np.where(loading, self.k_d * du, 0.0) * np.abs(F / self.F_b) ** self.damper_exponent
-        if return_forces:
-            return dX, Fc, Mc
-        return dX
+        y_track_m = np.asarray(y_track_m, dtype=float)
+        return self.rhs_fast(X, y_track_m, self.K_gy * y_track_m / self.mass[6], inp.packed(),
+                             return_forces=return_forces)
 
     def gravitational_force_N(self, X: np.ndarray, y_track_m: np.ndarray) -> np.ndarray:
         """F_g = -K_gy (y - y_t) per wheelset [N], shape (4, n_runs)."""

@@ -185,6 +185,7 @@ _RI = {name: i for i, name in enumerate(_REC)}
 _STATE_ROWS = np.array(list(Y_WS) + [VEL + i for i in Y_WS] + list(PSI_WS) + [VEL + i for i in PSI_WS]
                        + list(Y_BOGIE) + [VEL + i for i in Y_BOGIE] + list(PSI_BOGIE)
                        + [VEL + i for i in PSI_BOGIE])
+assert len(_STATE_ROWS) == 24 and _REC[24] == "acc_bogie1"
 
 
 @dataclass
@@ -230,8 +231,7 @@ class Simulator:
         self.settings = settings or SimulatorSettings()
         self.suite = suite
         self.patch = _parts.contact_patch(vehicle)
-        self.model = PlanViewModel(vehicle, self.patch, _parts.polach_creep_forces,
-                                   damper_exponent=self.settings.damper_exponent)
+        self.model = PlanViewModel(vehicle, self.patch, damper_exponent=self.settings.damper_exponent)
         self.offsets_m = np.asarray(vehicle.wheelset_offsets_m, dtype=float)
 
     # --- inputs ------------------------------------------------------------------
@@ -290,8 +290,10 @@ class Simulator:
         model = self.model
 
         def f(Xs, u):
-            return model.rhs_batch(Xs, u[0], u[1])
+            return model.rhs_fast(Xs, u[0], u[1], u[2])
 
+        inv_V = 1.0 / V
+        gy_k = model.K_gy / self.vehicle.wheelset_mass_kg
         K = s.chunk_steps
         for c0 in range(0, n_total, K):
             kc = min(K, n_total - c0)
@@ -307,12 +309,19 @@ class Simulator:
                 arr = _parts.polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos_s.ravel())
                 for key in par:
                     par[key][:, :, r] = np.asarray(arr[key], dtype=float).reshape(4, -1).T
+            gy = gy_k * yt
+            m1 = par["mu0"] * (1.0 - par["A"])
+            m2 = par["mu0"] * par["A"]
+            bV = par["B_s_m"] * V
+            kA, kS = par["kA"], par["kS"]
             for m in range(kc):
-                inp = CreepInputs(V, par["mu0"][m], par["kA"][m], par["kS"][m], par["A"][m], par["B_s_m"][m])
-                u0, uh, u1 = (yt[2 * m], inp), (yt[2 * m + 1], inp), (yt[2 * m + 2], inp)
+                pk = (inv_V, m1[m], m2[m], bV[m], kA[m], kS[m])
+                u0 = (yt[2 * m], gy[2 * m], pk)
+                uh = (yt[2 * m + 1], gy[2 * m + 1], pk)
+                u1 = (yt[2 * m + 2], gy[2 * m + 2], pk)
                 step = c0 + m
                 if record and step >= n_settle:
-                    k1, Fc, Mc = model.rhs_batch(X, yt[2 * m], inp, return_forces=True)
+                    k1, Fc, Mc = model.rhs_fast(X, u0[0], u0[1], pk, return_forces=True)
                     self._record(rec[step - n_settle], X, k1, Fc, Mc, yt[2 * m])
                     X = rk4_step(f, X, h, u0, uh, u1, k1=k1)
                 else:
@@ -430,23 +439,15 @@ class _Parts:
 
     @staticmethod
     def measure(truth, kinds, suite, fs_in_Hz, rng, fs_out_Hz, cutoff_Hz):
-        try:
-            from railsim.sensors import measure
-        except ImportError:
-            true = {k: _Parts.decimate(v[0], fs_in_Hz, fs_out_Hz, cutoff_Hz) for k, v in truth.items()}
-            return {k: v + 1e-3 * rng.standard_normal(v.shape) for k, v in true.items()}, true
-        return measure(truth, kinds, suite, fs_in_Hz, rng, fs_out_Hz=fs_out_Hz, cutoff_Hz=cutoff_Hz)
+        from railsim.sensors import SensorSuite, measure
+
+        return measure(truth, kinds, suite or SensorSuite.noiseless(), fs_in_Hz, rng,
+                       fs_out_Hz=fs_out_Hz, cutoff_Hz=cutoff_Hz)
 
     @staticmethod
     def decimate(x, fs_in_Hz, fs_out_Hz, cutoff_Hz):
-        try:
-            from railsim.sensors import anti_alias_decimate
-        except ImportError:
-            from scipy import signal
+        from railsim.sensors import anti_alias_decimate
 
-            sos = signal.butter(8, cutoff_Hz, fs=fs_in_Hz, output="sos")
-            q = int(round(fs_in_Hz / fs_out_Hz))
-            return signal.sosfiltfilt(sos, x)[::q]
         return anti_alias_decimate(x, fs_in_Hz, fs_out_Hz=fs_out_Hz, cutoff_Hz=cutoff_Hz)
 
 
