@@ -1,0 +1,245 @@
+"""Sensor models: white noise given as a density, a constant bias per run, anti-alias filter, decimation.
+
+Pure numerics (DESIGN.md 3.7). The simulator integrates at about 1 kHz; each
+sensor channel gets white noise of the configured density and a per-run bias
+at that rate, then a causal 4th-order Butterworth anti-alias low-pass (40 Hz)
+and decimation to 100 Hz, as a real data logger would. The same filter and
+decimation without noise gives the ``true_<name>`` columns (docs/contracts.md).
+Because the noise is a density [unit/sqrt(Hz)], the filtered noise level does
+not depend on the integration rate.
+
+Glossary: ``noise_density`` one-sided amplitude spectral density of the white
+noise [unit/sqrt(Hz)]; ``bias_std`` standard deviation of the per-run constant
+bias [unit]; ``quantisation`` output resolution, 0 for none [unit]. Kinds and
+units: "acc" [m/s^2], "gyro" [rad/s], "disp" [m], "vel" [m/s], "yaw" [rad].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy import signal
+
+__all__ = [
+    "SENSOR_KINDS",
+    "SensorSpec",
+    "SensorSuite",
+    "anti_alias_decimate",
+    "butterworth_sos",
+    "decimation_factor",
+    "kind_of_channel",
+    "measure",
+]
+
+SENSOR_KINDS = ("acc", "gyro", "disp", "vel", "yaw")
+# column-name suffix -> kind, checked in this order (docs/contracts.md units)
+_SUFFIX_KIND = (("_m_s2", "acc"), ("_rad_s", "gyro"), ("_m_s", "vel"), ("_rad", "yaw"), ("_m", "disp"))
+FILTER_ORDER = 4
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Noise model of one sensor kind.
+
+    Attributes
+    ----------
+    noise_density : float
+        One-sided white-noise density [unit/sqrt(Hz)]; per-sample standard
+        deviation at rate fs is noise_density sqrt(fs / 2).
+    bias_std : float
+        Standard deviation of the constant bias drawn once per run [unit].
+    quantisation : float
+        Resolution of the recorded value, 0 for none [unit].
+    """
+
+    noise_density: float
+    bias_std: float = 0.0
+    quantisation: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (ok and math.isfinite(value) and value >= 0):
+                raise ValueError(f"SensorSpec.{f.name} must be a finite non-negative number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SensorSuite:
+    """Sensor specs by kind (``configs/sensors.yaml``); ``suite["gyro"]`` works too."""
+
+    acc: SensorSpec
+    gyro: SensorSpec
+    disp: SensorSpec
+    vel: SensorSpec
+    yaw: SensorSpec
+
+    def __getitem__(self, kind: str) -> SensorSpec:
+        if kind not in SENSOR_KINDS:
+            raise KeyError(f"unknown sensor kind {kind!r}: expected one of {', '.join(SENSOR_KINDS)}")
+        return getattr(self, kind)
+
+    @classmethod
+    def noiseless(cls) -> "SensorSuite":
+        """A suite with no noise, bias or quantisation (for checks)."""
+        zero = SensorSpec(0.0, 0.0, 0.0)
+        return cls(zero, zero, zero, zero, zero)
+
+
+def kind_of_channel(name: str) -> str:
+    """Sensor kind of a run-file channel from its unit suffix (docs/contracts.md).
+
+    ``*_m_s2`` acc, ``*_rad_s`` gyro, ``*_m_s`` vel, ``*_rad`` yaw, ``*_m`` disp.
+    """
+    for suffix, kind in _SUFFIX_KIND:
+        if name.endswith(suffix):
+            return kind
+    raise ValueError(f"channel {name!r}: no sensor kind for its unit suffix "
+                     f"(expected one of {', '.join(s for s, _ in _SUFFIX_KIND)})")
+
+
+def decimation_factor(fs_in_Hz: float, fs_out_Hz: float) -> int:
+    """Integer ratio fs_in / fs_out; ``ValueError`` if it is not an integer >= 1."""
+    if not (fs_in_Hz > 0 and fs_out_Hz > 0):
+        raise ValueError(f"sample rates must be positive, got fs_in={fs_in_Hz!r}, fs_out={fs_out_Hz!r}")
+    ratio = fs_in_Hz / fs_out_Hz
+    q = int(round(ratio))
+    if q < 1 or abs(ratio - q) > 1e-9 * ratio:
+        raise ValueError(f"fs_in_Hz / fs_out_Hz = {fs_in_Hz} / {fs_out_Hz} = {ratio:g} is not an integer "
+                         f"decimation factor")
+    return q
+
+
+def butterworth_sos(fs_in_Hz: float, cutoff_Hz: float = 40.0) -> np.ndarray:
+    """Second-order sections of the 4th-order Butterworth low-pass at ``cutoff_Hz`` [Hz]."""
+    if not 0 < cutoff_Hz < fs_in_Hz / 2:
+        raise ValueError(f"cutoff_Hz = {cutoff_Hz} must be in (0, fs_in/2 = {fs_in_Hz / 2})")
+    return signal.butter(FILTER_ORDER, cutoff_Hz, btype="low", fs=fs_in_Hz, output="sos")
+
+
+def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0,
+                        axis: int = -1, initial=None):
+    """Causal anti-alias low-pass, then decimation by an integer factor.
+
+    Parameters
+    ----------
+    x : array_like
+        Signal sampled at ``fs_in_Hz``, time along ``axis``, any batch shape [unit].
+    fs_in_Hz, fs_out_Hz : float
+        Input and output rates [Hz]; fs_in / fs_out must be an integer.
+    cutoff_Hz : float
+        -3 dB frequency of the 4th-order Butterworth filter, < fs_out / 2 [Hz].
+    axis : int
+        Time axis.
+    initial : array_like, optional
+        Value the filter has settled to before the first sample (its state is
+        the steady state for this constant input), shape of ``x`` without
+        ``axis``; default the first sample, so a record does not start with a
+        filter transient.
+
+    Returns
+    -------
+    ndarray
+        Filtered samples 0, q, 2q, ... (q = fs_in / fs_out) along ``axis``:
+        output sample k is at the input time of sample k q.
+
+    Notes
+    -----
+    H(s) = 1 / B4(s / omega_c), B4 the 4th-order Butterworth polynomial,
+    |H(j omega)|^2 = 1 / (1 + (f / f_c)^8), discretised by the bilinear
+    transform with pre-warping (``scipy.signal.butter``) and run as cascaded
+    second-order sections (``scipy.signal.sosfilt``). Causal, like a real
+    logger's filter: it delays the signal (group delay at low
+    frequency, 2.613 / (2 pi f_c) = 10.4 ms at 40 Hz). Its equivalent noise bandwidth is
+    f_c (pi/8) / sin(pi/8) = 1.026 f_c.
+
+    References
+    ----------
+    S. Butterworth, "On the theory of filter amplifiers", Wireless Engineer 7
+    (1930); A.V. Oppenheim and R.W. Schafer, Discrete-time signal processing (2010).
+    """
+    q = decimation_factor(fs_in_Hz, fs_out_Hz)
+    if not cutoff_Hz < fs_out_Hz / 2:
+        raise ValueError(f"cutoff_Hz = {cutoff_Hz} must be below the output Nyquist frequency {fs_out_Hz / 2}")
+    sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
+    x = np.moveaxis(np.asarray(x, dtype=float), axis, -1)
+    if x.shape[-1] == 0:
+        raise ValueError("anti_alias_decimate: empty time axis")
+    x0 = x[..., 0] if initial is None else np.broadcast_to(np.asarray(initial, dtype=float), x.shape[:-1])
+    zi = signal.sosfilt_zi(sos)  # (n_sections, 2), steady state for a unit step
+    zi = zi.reshape(zi.shape[0], *([1] * (x.ndim - 1)), 2) * x0[None, ..., None]
+    y, _ = signal.sosfilt(sos, x, axis=-1, zi=zi)
+    return np.moveaxis(y[..., ::q], -1, axis)
+
+
+def measure(truth: dict, kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.random.Generator,
+            fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0) -> tuple[dict, dict]:
+    """Measured and true sensor channels from the simulator's truth.
+
+    Parameters
+    ----------
+    truth : dict[str, ndarray]
+        Channel name -> true value at the integration rate, shape
+        (n_runs, n_samples_in) (any batch shape, time last) [unit of the kind].
+    kinds : dict[str, str]
+        Channel name -> sensor kind ("acc", "gyro", "disp", "vel", "yaw"); same
+        keys as ``truth`` (:func:`kind_of_channel` derives it from the name).
+    suite : SensorSuite
+        Noise model per kind.
+    fs_in_Hz : float
+        Integration (input) rate [Hz].
+    rng : numpy.random.Generator
+        Noise and bias source; channels draw in sorted-name order, so the result
+        does not depend on the dict's order.
+    fs_out_Hz, cutoff_Hz : float
+        Output rate and anti-alias cutoff [Hz].
+
+    Returns
+    -------
+    measured, true : dict[str, ndarray]
+        Filtered and decimated channels, shape (n_runs, n_samples_out), with
+        and without noise and bias.
+
+    Notes
+    -----
+    Per input sample, measured_in = truth + b + n, with b ~ N(0, bias_std^2)
+    once per run and channel and n ~ N(0, noise_density^2 fs_in / 2) white;
+    both go through :func:`anti_alias_decimate` (filter started in the steady
+    state of truth + b), then quantisation round(y / q) q if q > 0. After the
+    filter the noise RMS is noise_density sqrt(1.026 cutoff): about
+    0.0064 m/s^2 for 0.001 m/s^2/sqrt(Hz) and 0.045 deg/s for
+    0.007 deg/s/sqrt(Hz) (DESIGN.md 3.7), whatever fs_in.
+
+    References
+    ----------
+    DESIGN.md 3.7; IEEE Std 952-1997 (gyro noise terms: angle random walk as a
+    rate noise density).
+    """
+    if set(truth) != set(kinds):
+        missing, extra = sorted(set(truth) - set(kinds)), sorted(set(kinds) - set(truth))
+        raise ValueError(f"measure: kinds must name exactly the truth channels; "
+                         f"no kind for {missing}, kind without data for {extra}")
+    decimation_factor(fs_in_Hz, fs_out_Hz)
+    sigma_scale = math.sqrt(fs_in_Hz / 2.0)
+    measured, true = {}, {}
+    for name in sorted(truth):
+        spec = suite[kinds[name]] if kinds[name] in SENSOR_KINDS else None
+        if spec is None:
+            raise ValueError(f"measure: channel {name!r} has unknown kind {kinds[name]!r}; "
+                             f"expected one of {', '.join(SENSOR_KINDS)}")
+        x = np.asarray(truth[name], dtype=float)
+        if x.ndim < 1 or not np.all(np.isfinite(x)):
+            raise ValueError(f"measure: channel {name!r} must be a finite array with time last")
+        bias = rng.normal(0.0, spec.bias_std, size=x.shape[:-1] + (1,)) if spec.bias_std > 0 else 0.0
+        noisy = x + bias
+        if spec.noise_density > 0:
+            noisy = noisy + rng.normal(0.0, spec.noise_density * sigma_scale, size=x.shape)
+        start = x[..., 0] + (bias[..., 0] if spec.bias_std > 0 else 0.0)
+        y = anti_alias_decimate(noisy, fs_in_Hz, fs_out_Hz, cutoff_Hz, initial=start)
+        if spec.quantisation > 0:
+            y = np.round(y / spec.quantisation) * spec.quantisation
+        measured[name] = y
+        true[name] = anti_alias_decimate(x, fs_in_Hz, fs_out_Hz, cutoff_Hz)
+    return measured, true

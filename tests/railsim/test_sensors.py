@@ -1,0 +1,133 @@
+"""Tests of railsim.sensors: noise densities, bias, anti-alias filter and decimation."""
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from railsim.sensors import (
+    SensorSpec,
+    SensorSuite,
+    anti_alias_decimate,
+    butterworth_sos,
+    decimation_factor,
+    kind_of_channel,
+    measure,
+)
+
+ENBW_BUTTER4 = (np.pi / 8) / np.sin(np.pi / 8)  # equivalent noise bandwidth / f_c of a 4th-order Butterworth
+
+
+@pytest.fixture(scope="module")
+def suite():
+    from pipeline.config import CONFIG_DIR, build_dataclass, read_yaml
+
+    return build_dataclass(SensorSuite, read_yaml(CONFIG_DIR / "sensors.yaml"), "sensors.yaml")
+
+
+def _tone_amplitude(y, f_Hz, fs_Hz):
+    t = np.arange(y.shape[-1]) / fs_Hz
+    basis = np.stack([np.cos(2 * np.pi * f_Hz * t), np.sin(2 * np.pi * f_Hz * t)], axis=1)
+    coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
+    return np.hypot(*coef)
+
+
+@pytest.mark.parametrize("fs_in", [1000.0, 2000.0])
+def test_filtered_noise_level_is_rate_independent(suite, fs_in):
+    # DESIGN 3.7: density x sqrt(bandwidth): ~0.0064 m/s^2 (0.001 m/s^2/sqrt(Hz)) and
+    # ~0.045 deg/s (0.007 deg/s/sqrt(Hz)) after the 40 Hz filter, within 10 %, at either input rate
+    n_runs, duration_s = 16, 25.0
+    n = int(duration_s * fs_in)
+    t = np.arange(n) / fs_in
+    truth = {"bogie1_lateral_acc_m_s2": np.sin(2 * np.pi * 1.5 * t) * np.ones((n_runs, 1)),
+             "bogie1_yaw_rate_rad_s": 3e-3 * np.cos(2 * np.pi * 0.7 * t) * np.ones((n_runs, 1))}
+    kinds = {k: kind_of_channel(k) for k in truth}
+    measured, true = measure(truth, kinds, suite, fs_in, np.random.default_rng(42))
+    for name, kind in kinds.items():
+        err = measured[name] - true[name]
+        err = err - err.mean(axis=-1, keepdims=True)  # the per-run bias
+        rms = np.sqrt(np.mean(err[:, 100:] ** 2))     # after the first second
+        assert rms == pytest.approx(suite[kind].noise_density * np.sqrt(40.0), rel=0.10)
+        assert rms == pytest.approx(suite[kind].noise_density * np.sqrt(ENBW_BUTTER4 * 40.0), rel=0.03)
+    acc_rms = np.sqrt(np.mean((measured["bogie1_lateral_acc_m_s2"] - true["bogie1_lateral_acc_m_s2"]
+                               - (measured["bogie1_lateral_acc_m_s2"] - true["bogie1_lateral_acc_m_s2"])
+                               .mean(axis=-1, keepdims=True)) ** 2))
+    assert acc_rms == pytest.approx(0.007, rel=0.15)  # DESIGN 3.7 "roughly 0.007 m/s^2"
+
+
+def test_bias_is_constant_per_run_with_configured_spread():
+    spec = SensorSpec(noise_density=0.0, bias_std=0.5)
+    suite = SensorSuite(spec, spec, spec, spec, spec)
+    n_runs = 4000
+    x = np.sin(np.linspace(0, 20, 200))[None] * np.ones((n_runs, 1))
+    measured, true = measure({"ws1_yaw_rad": x}, {"ws1_yaw_rad": "yaw"}, suite, 1000.0, np.random.default_rng(1))
+    diff = measured["ws1_yaw_rad"] - true["ws1_yaw_rad"]
+    # linear filter started in steady state: the bias passes through exactly, from the first sample
+    np.testing.assert_allclose(diff, diff[:, :1] * np.ones_like(diff), rtol=1e-10, atol=1e-12)
+    assert diff[:, 0].std() == pytest.approx(0.5, rel=0.05)
+    assert abs(diff[:, 0].mean()) < 4 * 0.5 / np.sqrt(n_runs)
+
+
+def test_decimation_factor_and_shape():
+    x = np.random.default_rng(2).standard_normal((3, 4, 1001))
+    y = anti_alias_decimate(x, 1000.0, 100.0)
+    assert y.shape == (3, 4, 101)
+    # a batch axis elsewhere gives the same numbers
+    y2 = anti_alias_decimate(np.moveaxis(x, -1, 1), 1000.0, 100.0, axis=1)
+    np.testing.assert_allclose(np.moveaxis(y2, 1, -1), y, rtol=1e-13, atol=1e-15)
+    assert decimation_factor(2000.0, 100.0) == 20
+    with pytest.raises(ValueError, match="not an integer"):
+        anti_alias_decimate(x, 1000.0, 300.0)
+    with pytest.raises(ValueError, match="Nyquist"):
+        anti_alias_decimate(x, 1000.0, 50.0, cutoff_Hz=40.0)
+
+
+def test_filter_gain_pass_and_stop_band():
+    fs_in, fs_out = 1000.0, 100.0
+    t = np.arange(int(20 * fs_in)) / fs_in
+    # 2 Hz passes with < 1 % gain error (|H| = 1/sqrt(1 + (2/40)^8) = 1 - 2e-11)
+    y = anti_alias_decimate(np.sin(2 * np.pi * 2.0 * t), fs_in, fs_out)
+    assert _tone_amplitude(y[200:], 2.0, fs_out) == pytest.approx(1.0, abs=0.01)
+    # 80 Hz (it would alias to 20 Hz): the digital filter's response (sosfreqz, second route), and the
+    # analogue Butterworth |H| = 1/sqrt(1 + 2^8) = 0.0624 within 10 % (bilinear warping above f_c)
+    y = anti_alias_decimate(np.sin(2 * np.pi * 80.0 * t), fs_in, fs_out)
+    gain = _tone_amplitude(y[200:], 20.0, fs_out)
+    _, h = signal.sosfreqz(butterworth_sos(fs_in, 40.0), worN=[80.0], fs=fs_in)
+    assert gain == pytest.approx(abs(h[0]), rel=0.01)
+    assert gain == pytest.approx(1 / np.sqrt(1 + 2.0**8), rel=0.10)
+    # a constant passes unchanged from the first sample (steady-state initial condition)
+    np.testing.assert_allclose(anti_alias_decimate(np.full((2, 500), 3.5), fs_in, fs_out), 3.5, rtol=1e-12)
+
+
+def test_measure_deterministic_order_independent(suite):
+    rng_truth = np.random.default_rng(3)
+    truth = {"ws1_lateral_disp_m": rng_truth.standard_normal((2, 1000)) * 1e-3,
+             "body_lateral_acc_m_s2": rng_truth.standard_normal((2, 1000)) * 0.1}
+    kinds = {k: kind_of_channel(k) for k in truth}
+    m1, t1 = measure(truth, kinds, suite, 1000.0, np.random.default_rng(9))
+    m2, t2 = measure(dict(reversed(truth.items())), kinds, suite, 1000.0, np.random.default_rng(9))
+    for k in truth:
+        np.testing.assert_array_equal(m1[k], m2[k])
+        np.testing.assert_array_equal(t1[k], t2[k])
+    # quantisation: the accelerometer output sits on its LSB grid
+    lsb = suite.acc.quantisation
+    np.testing.assert_allclose(np.round(m1["body_lateral_acc_m_s2"] / lsb) * lsb, m1["body_lateral_acc_m_s2"],
+                               rtol=0, atol=1e-12)
+
+
+def test_kinds_and_bad_input(suite):
+    assert [kind_of_channel(c) for c in ("bogie1_lateral_acc_m_s2", "ws2_yaw_rate_rad_s", "ws3_lateral_vel_m_s",
+                                         "bogie2_yaw_rad", "body_lateral_disp_m")] == \
+        ["acc", "gyro", "vel", "yaw", "disp"]
+    with pytest.raises(ValueError, match="unit suffix"):
+        kind_of_channel("temperature_C")
+    x = {"a_m": np.zeros((1, 100))}
+    with pytest.raises(ValueError, match="no kind for"):
+        measure(x, {}, suite, 1000.0, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="unknown kind"):
+        measure(x, {"a_m": "lidar"}, suite, 1000.0, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="finite"):
+        measure({"a_m": np.full((1, 100), np.nan)}, {"a_m": "disp"}, suite, 1000.0, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="noise_density"):
+        SensorSpec(noise_density=-1.0)
+    with pytest.raises(KeyError, match="unknown sensor kind"):
+        suite["lidar"]
