@@ -53,7 +53,7 @@ def select_columns(X, columns: Sequence[str], owner: str):
     if missing:
         shown = ", ".join(missing[:8]) + (f" (+{len(missing) - 8} more)" if len(missing) > 8 else "")
         raise ValueError(f"{owner}: feature table lacks column(s) {shown}; "
-                         f"the model was fitted on {len(columns)} feature column(s)")
+                         f"the model uses {len(columns)} feature column(s)")
     return X[list(columns)]
 
 

@@ -251,7 +251,7 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         import torch
 
         module = self._network(len(self.classes_))
-        module.load_state_dict({k: torch.as_tensor(np.asarray(v)) for k, v in weights.items()})
+        module.load_state_dict({k: torch.as_tensor(v) for k, v in weights.items()})
         module.eval()
         return module
 
