@@ -16,7 +16,6 @@ normalise:
     force: {min: -1.0e6, max: 1.0e6}            # N
     moment: {min: -1.0e6, max: 1.0e6}           # N m
   column_ranges:
-    time_s: {min: 0.0, max: 1.0e7}              # s (about 116 days)
     distance_m: {min: -1.0e7, max: 1.0e7}       # m
     speed_m_s: {min: -1.0, max: 100.0}          # m/s: 0-360 km/h, small negative for GNSS noise at standstill
     track_alignment_m: {min: -0.1, max: 0.1}    # m

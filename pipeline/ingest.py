@@ -50,6 +50,8 @@ log = logging.getLogger(__name__)
 
 DEFAULT_CONFIG = CONFIG_DIR / "ingest.yaml"
 INPUT_SUFFIXES = {".parquet", ".pq", ".csv", ".mat"}  # folder scan; named files are always tried
+#: the input rate is the median interval of the first RATE_ROWS samples (chunking-invariant)
+RATE_ROWS = 1000
 SIM_EXTRA = ("irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed")
 
 
@@ -108,6 +110,9 @@ def detect_source(path: Path) -> str:
 # --------------------------------------------------------------------------- one run
 def _writer(tmp: Path, frame: pd.DataFrame, meta: dict) -> pq.ParquetWriter:
     schema = pa.Schema.from_pandas(frame, preserve_index=False)
+    # pandas 3 strings become large_string; partition keys are plain string (PARTITIONING)
+    schema = pa.schema([pa.field(f.name, pa.string()) if pa.types.is_large_string(f.type) else f
+                        for f in schema])
     schema = schema.with_metadata({METADATA_KEY: json.dumps(meta, sort_keys=True, default=str).encode()})
     return pq.ParquetWriter(tmp, schema, compression="zstd")
 
@@ -180,7 +185,7 @@ def _vehicle_frames(run: SourceRun, cfg: IngestConfig, file: str, stats: dict):
         check_ranges(chunk, ncfg, file, offset)
         stats["counter"].add(chunk)
         if resampler is None:
-            fs = run.sample_rate_Hz or estimate_rate_Hz(t)
+            fs = run.sample_rate_Hz or estimate_rate_Hz(t[:RATE_ROWS])
             check_rate(fs, ncfg, file)
             stats["input_rate_Hz"] = fs
             resampler = StreamResampler(fs, ncfg, t_origin=float(t[0]))

@@ -188,9 +188,14 @@ def resample_block(t: np.ndarray, X: np.ndarray, t_out: np.ndarray, fs_in_Hz: fl
         y1 = win[q0 + 1] @ h
         Y[sel] = y0 * (1.0 - frac) + y1 * frac
     # flag output samples that fall in an input interval longer than 1.5 nominal samples
-    idx = np.clip(np.searchsorted(t, t_out), 1, max(len(t) - 1, 1))
-    span = t[idx] - t[idx - 1] if len(t) > 1 else np.zeros(m)
-    flag_interp = in_segment & (span > 1.5 / fs_in_Hz)
+    # (an output time that coincides with an input sample is not interpolated)
+    if len(t) > 1:
+        idx = np.clip(np.searchsorted(t, t_out + 1e-9, side="right"), 1, len(t) - 1)
+        span = t[idx] - t[idx - 1]
+        exact = np.abs(t[idx - 1] - t_out) <= 1e-9
+        flag_interp = in_segment & (span > 1.5 / fs_in_Hz) & ~exact
+    else:
+        flag_interp = np.zeros(m, dtype=bool)
     return Y, Yh, flag_interp, ~in_segment
 
 
@@ -275,7 +280,7 @@ class DistanceIntegrator:
         inc = 0.5 * (v + prev) * self.dt
         if self.last is None:
             inc[0] = 0.0
-        d = self.total + np.cumsum(inc)
+        d = np.cumsum(np.concatenate([[self.total], inc]))[1:]  # sequential: chunking-invariant
         self.total = float(d[-1]) if d.size else self.total
         self.last = float(v[-1]) if v.size else self.last
         return d
@@ -318,7 +323,7 @@ def check_ranges(df: pd.DataFrame, cfg: NormaliseConfig, file: str | None, row_o
         if bad.size:
             i = bad[0]
             raise RangeError(file, f"{bad.size} value(s) outside the physical range [{rng.min}, {rng.max}], "
-                             f"first {v[i]!r} at row {row_offset + i}", column=name)
+                             f"first {float(v[i])!r} at data row {row_offset + i + 1}", column=name)
 
 
 class FiniteCounter:

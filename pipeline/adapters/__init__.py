@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.adapters.base import (  # noqa: F401
-    ADAPTERS, ChannelMap, ChannelMapError, FormatMismatchError, IngestError, SourceRun, load_channel_map,
+    ADAPTERS, ChannelMap, ChannelMapError, EmptyFileError, FormatMismatchError, IngestError, SourceRun, load_channel_map,
     register,
 )
 from pipeline.adapters import sim, tabular, matlab, eth_logger  # noqa: F401,E402  (registration)
@@ -26,7 +26,11 @@ def adapter_name(path: Path, source: str, cmap: ChannelMap | None) -> str:
     if source == "sim":
         return "sim"
     if cmap is None:
-        raise IngestError(path, "vehicle input needs a channel map (--channel-map FILE)")
+        if path.suffix.lower() in (".parquet", ".pq"):
+            sim.open_parquet(path)  # empty / corrupt files say so first
+        elif path.stat().st_size == 0:
+            raise EmptyFileError(path, "file is empty (0 bytes)")
+        raise IngestError(path, "not a simulator run, and a vehicle input needs a channel map (--channel-map FILE)")
     if cmap.format == TABLE_FORMAT:
         name = ADAPTERS_BY_SUFFIX.get(path.suffix.lower())
         if name is None:
