@@ -1,0 +1,481 @@
+"""Kalman-Bucy creep force estimator: Riccati gains, exact discretisation, filters.
+
+Generic estimation numerics on ``x' = A x + w``, ``y = C x + v`` (the model
+itself is in :mod:`features.kbf_model`):
+
+* :func:`steady_state_gain` - continuous steady-state gain from the CARE,
+  solved on a diagonally scaled problem (the paper's Q and R span 1e-10 to 1e20);
+* :func:`discretize` - exact zero-order sampling, Van Loan's method for Q;
+* :func:`discrete_steady_state_gain` - the sampled filter's steady gain (DARE, scaled);
+* :func:`time_varying_filter` - covariance-propagating Kalman filter (checks);
+* :class:`SteadyStateFilter` - the fast steady-state filter over a record;
+* :func:`estimate_creep_forces` - run-file columns in, F and M per wheelset out.
+
+Sampled measurements of a continuous white noise of intensity R have
+covariance ``R / dt`` (``dt`` the sample interval).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.signal as ssig
+
+from features.kbf_model import F_FF, F_FR, M_FF, M_FR, EstimatorModel
+
+
+# ----------------------------------------------------------------------------- scaling
+def _scales(C: np.ndarray, Q: np.ndarray, R: np.ndarray, P_guess: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """State and measurement scale vectors D, E (x = D xs, y = E ys)."""
+    E = np.sqrt(np.diag(R))
+    if P_guess is not None:
+        d = np.sqrt(np.abs(np.diag(P_guess)))
+    else:
+        d = np.sqrt(np.abs(np.diag(Q)))
+    d = np.where(np.isfinite(d) & (d > 0), d, 1.0)
+    return d, E
+
+
+def scale_model(A, C, Q, R, D, E):
+    """Similarity-scaled model for ``x = D x_s``, ``y = E y_s``: returns ``(A_s, C_s, Q_s, R_s)``."""
+    Di, Ei = 1.0 / D, 1.0 / E
+    As = Di[:, None] * A * D[None, :]
+    Cs = Ei[:, None] * C * D[None, :]
+    Qs = Di[:, None] * Q * Di[None, :]
+    Rs = Ei[:, None] * R * Ei[None, :]
+    return As, Cs, Qs, Rs
+
+
+def care_residual(A, C, Q, R, P, D=None) -> float:
+    """Relative residual of ``A P + P A' - P C' R^-1 C P + Q = 0``, in the scaled coordinates.
+
+    Parameters
+    ----------
+    A, C, Q, R : numpy.ndarray
+        Model matrices.
+    P : numpy.ndarray
+        Candidate solution.
+    D : numpy.ndarray, optional
+        State scale vector; default ``sqrt(diag P)``.
+
+    Returns
+    -------
+    float
+        ``max |res_s| / max(|A_s P_s|, |P_s C_s' C_s P_s|, |Q_s|)`` with ``X_s = D^-1 X D^-1`` [-].
+    """
+    if D is None:
+        D = np.sqrt(np.abs(np.diag(P)))
+        D = np.where(D > 0, D, 1.0)
+    Di = 1.0 / D
+    sc = lambda X: Di[:, None] * X * Di[None, :]  # noqa: E731
+    AP = A @ P
+    PCRCP = P @ C.T @ np.linalg.solve(R, C @ P)
+    res = AP + AP.T - PCRCP + Q
+    denom = max(np.abs(sc(AP)).max(), np.abs(sc(PCRCP)).max(), np.abs(sc(Q)).max())
+    return float(np.abs(sc(res)).max() / denom)
+
+
+def steady_state_gain(A, C, Q, R, *, return_covariance: bool = False, refine: int = 1):
+    """Steady-state Kalman-Bucy gain ``K = P C' R^-1`` from the continuous algebraic Riccati equation.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix [1/s].
+    C : array_like, shape (p, n)
+        Measurement matrix.
+    Q : array_like, shape (n, n)
+        Process noise intensity, ``E[w(t) w(s)'] = Q delta(t - s)`` [state unit^2/s].
+    R : array_like, shape (p, p)
+        Measurement noise intensity [measurement unit^2 s], positive definite.
+    return_covariance : bool
+        Also return the error covariance P.
+    refine : int
+        Number of re-scalings with ``sqrt(diag P)`` of the previous solution.
+
+    Returns
+    -------
+    K : numpy.ndarray, shape (n, p)
+        Steady-state gain [state unit / measurement unit / s].
+    P : numpy.ndarray, shape (n, n)
+        Steady-state error covariance (only with ``return_covariance``).
+
+    Notes
+    -----
+    P solves :math:`A P + P A^T - P C^T R^{-1} C P + Q = 0` and
+    :math:`K = P C^T R^{-1}` (Kalman & Bucy 1961; paper sec. III-B).
+    The problem is solved in the scaled coordinates ``x = D x_s``,
+    ``y = E y_s`` (``E = sqrt(diag R)``, D first ``sqrt(diag Q)`` and then
+    ``sqrt(diag P)`` of the previous pass), where it is well conditioned even
+    with the paper's 1e-10..1e20 spread, by ``scipy.linalg.solve_continuous_are``
+    on the dual problem. Scalar check: for x' = a x + w, y = x + v,
+    :math:`P = a r + \\sqrt{a^2 r^2 + q r}` and :math:`K = P / r`
+    (the positive root of :math:`2 a P - P^2/r + q = 0`).
+
+    References
+    ----------
+    Kalman, R. E., Bucy, R. S. (1961), New results in linear filtering and
+    prediction theory, J. Basic Eng. 83. Ward et al. (RSSB T959), eqs. 11-15.
+
+    Examples
+    --------
+    >>> K = steady_state_gain([[-1.0]], [[1.0]], [[3.0]], [[1.0]])
+    >>> round(float(K[0, 0]), 12)   # a r + sqrt(a^2 r^2 + q r) = -1 + 2
+    1.0
+    """
+    A, C, Q, R = (np.atleast_2d(np.asarray(X, dtype=float)) for X in (A, C, Q, R))
+    P = None
+    for _ in range(1 + max(0, int(refine))):
+        D, E = _scales(C, Q, R, P)
+        As, Cs, Qs, Rs = scale_model(A, C, Q, R, D, E)
+        Ps = sla.solve_continuous_are(As.T, Cs.T, Qs, Rs)
+        Ps = 0.5 * (Ps + Ps.T)
+        P = D[:, None] * Ps * D[None, :]
+    K = P @ C.T @ np.linalg.inv(R)
+    return (K, P) if return_covariance else K
+
+
+# ----------------------------------------------------------------------------- discretisation
+def discretize(A, Q, dt_s: float, *, method: str = "quadrature", nodes: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Exact sampling of ``x' = A x + w``: ``Ad = e^{A dt}`` and ``Qd = int_0^dt e^{A s} Q e^{A^T s} ds``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix [1/s].
+    Q : array_like, shape (n, n)
+        Process noise intensity, symmetric positive semi-definite [unit^2/s].
+    dt_s : float
+        Sample interval [s].
+    method : {"quadrature", "van_loan"}
+        How to evaluate the Qd integral (see Notes).
+    nodes : int
+        Gauss-Legendre nodes of the quadrature.
+
+    Returns
+    -------
+    Ad : numpy.ndarray, shape (n, n)
+        Transition matrix [-].
+    Qd : numpy.ndarray, shape (n, n)
+        Discrete process noise covariance [unit^2].
+
+    Notes
+    -----
+    ``"van_loan"`` (Van Loan 1978): with :math:`H = [[-A, Q], [0, A^T]] dt`,
+    :math:`e^H = [[\\cdot, G], [0, F^T]]`, :math:`A_d = F`, :math:`Q_d = F G`.
+    The product F G cancels: on the paper's model (Q from 1e-10 to 1e20) it keeps
+    only ~5 significant digits of Qd in the scaled sense. ``"quadrature"`` (default)
+    writes :math:`Q = L L^T` and sums :math:`w_k (e^{A s_k} L)(e^{A s_k} L)^T`
+    over Gauss-Legendre nodes :math:`s_k` in [0, dt]: a sum of positive
+    semi-definite terms, symmetric PSD by construction, and for an entire integrand with
+    :math:`\\|A\\| dt` of a few units 24 nodes are exact to rounding
+    (tests: scalar closed form :math:`q (e^{2 a dt} - 1) / (2 a)`, and
+    Van Loan on a well-scaled model).
+
+    References
+    ----------
+    Van Loan, C. F. (1978), Computing integrals involving the matrix
+    exponential, IEEE Trans. Automatic Control 23(3).
+    """
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    if not dt_s > 0:
+        raise ValueError(f"dt_s must be positive, got {dt_s!r}")
+    n = A.shape[0]
+    Ad = sla.expm(A * dt_s)
+    if method == "van_loan":
+        H = np.zeros((2 * n, 2 * n))
+        H[:n, :n] = -A
+        H[:n, n:] = Q
+        H[n:, n:] = A.T
+        E = sla.expm(H * dt_s)
+        Qd = E[n:, n:].T @ E[:n, n:]
+    elif method == "quadrature":
+        w_eig, U = np.linalg.eigh(0.5 * (Q + Q.T))
+        L = U * np.sqrt(np.clip(w_eig, 0.0, None))[None, :]
+        if np.allclose(Q, np.diag(np.diag(Q)), rtol=0.0, atol=0.0):
+            L = np.diag(np.sqrt(np.clip(np.diag(Q), 0.0, None)))  # exact for the diagonal Q of eq. 14
+        s, w = np.polynomial.legendre.leggauss(int(nodes))
+        s = 0.5 * dt_s * (s + 1.0)
+        w = 0.5 * dt_s * w
+        Qd = np.zeros((n, n))
+        for sk, wk in zip(s, w):
+            G = sla.expm(A * sk) @ L
+            Qd += wk * (G @ G.T)
+    else:
+        raise ValueError(f"unknown discretisation method {method!r}: expected 'quadrature' or 'van_loan'")
+    return Ad, 0.5 * (Qd + Qd.T)
+
+
+def discrete_steady_state_gain(Ad, C, Qd, Rd, *, return_covariance: bool = False, refine: int = 1):
+    """Steady-state gain of the sampled filter (predicted covariance from the DARE, scaled).
+
+    Parameters
+    ----------
+    Ad, C, Qd, Rd : array_like
+        Discrete model ``x[k+1] = Ad x[k] + w[k]``, ``z[k] = C x[k] + v[k]``,
+        ``cov w = Qd``, ``cov v = Rd``.
+    return_covariance : bool
+        Also return the predicted (a priori) covariance P.
+    refine : int
+        Re-scalings with ``sqrt(diag P)``.
+
+    Returns
+    -------
+    Kd : numpy.ndarray, shape (n, p)
+        Update gain :math:`K = P C^T (C P C^T + R_d)^{-1}` [-].
+    P : numpy.ndarray
+        A priori steady covariance (only with ``return_covariance``).
+
+    Notes
+    -----
+    P solves :math:`P = A_d P A_d^T - A_d P C^T (C P C^T + R_d)^{-1} C P A_d^T + Q_d`
+    (``scipy.linalg.solve_discrete_are`` on the dual problem, in scaled coordinates).
+    """
+    Ad, C, Qd, Rd = (np.atleast_2d(np.asarray(X, dtype=float)) for X in (Ad, C, Qd, Rd))
+    P = None
+    for _ in range(1 + max(0, int(refine))):
+        D, E = _scales(C, Qd, Rd, P)
+        As, Cs, Qs, Rs = scale_model(Ad, C, Qd, Rd, D, E)
+        Ps = sla.solve_discrete_are(As.T, Cs.T, Qs, Rs)
+        Ps = 0.5 * (Ps + Ps.T)
+        P = D[:, None] * Ps * D[None, :]
+    Ks = Ps @ Cs.T @ np.linalg.inv(Cs @ Ps @ Cs.T + Rs)
+    Kd = D[:, None] * Ks / E[None, :]
+    return (Kd, P) if return_covariance else Kd
+
+
+# ----------------------------------------------------------------------------- filters
+def time_varying_filter(Ad, C, Qd, Rd, z, x0=None, P0=None):
+    """Covariance-propagating Kalman filter (predict, then update, for each sample).
+
+    Parameters
+    ----------
+    Ad, C, Qd, Rd : array_like
+        Discrete model (see :func:`discrete_steady_state_gain`).
+    z : array_like, shape (N, p)
+        Measurements [unit].
+    x0 : array_like, shape (n,), optional
+        Initial state estimate (default zeros).
+    P0 : array_like, shape (n, n), optional
+        Initial covariance (default ``Qd * 1e3 + 0``-free: the steady a priori P x 10).
+
+    Returns
+    -------
+    x : numpy.ndarray, shape (N, n)
+        A posteriori estimates.
+    P : numpy.ndarray, shape (n, n)
+        Final a posteriori covariance.
+    K : numpy.ndarray, shape (n, p)
+        Final gain.
+
+    Notes
+    -----
+    Predict :math:`x^- = A_d x,\\ P^- = A_d P A_d^T + Q_d`; update
+    :math:`K = P^- C^T (C P^- C^T + R_d)^{-1}`, :math:`x = x^- + K (z - C x^-)`,
+    Joseph form :math:`P = (I - K C) P^- (I - K C)^T + K R_d K^T`.
+    A Python loop: for checks and short records.
+    """
+    Ad, C, Qd, Rd = (np.atleast_2d(np.asarray(X, dtype=float)) for X in (Ad, C, Qd, Rd))
+    z = np.asarray(z, dtype=float)
+    n = Ad.shape[0]
+    x = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
+    if P0 is None:
+        P0 = 10.0 * discrete_steady_state_gain(Ad, C, Qd, Rd, return_covariance=True)[1]
+    P = np.array(P0, dtype=float)
+    out = np.empty((z.shape[0], n))
+    I = np.eye(n)
+    K = np.zeros((n, C.shape[0]))
+    for k in range(z.shape[0]):
+        x = Ad @ x                                  # x- = Ad x
+        P = Ad @ P @ Ad.T + Qd                      # P- = Ad P Ad' + Qd
+        S = C @ P @ C.T + Rd                        # innovation covariance
+        K = np.linalg.solve(S, C @ P).T             # K = P- C' S^-1 (S, P symmetric)
+        x = x + K @ (z[k] - C @ x)                  # x = x- + K (z - C x-)
+        IKC = I - K @ C
+        P = IKC @ P @ IKC.T + K @ Rd @ K.T          # Joseph form
+        P = 0.5 * (P + P.T)
+        out[k] = x
+    return out, P, K
+
+
+@dataclass
+class SteadyStateFilter:
+    """Fast steady-state Kalman filter ``x[k] = Phi x[k-1] + Kd z[k]``, ``Phi = (I - Kd C) Ad``.
+
+    The closed loop is a linear time-invariant filter of the measurements. It
+    runs in modal coordinates ``xi = V^-1 x`` (``Phi = V diag(lam) V^-1``), one
+    first-order recursion per mode through ``scipy.signal.lfilter``, with two
+    matrix products per record. When ``V`` is ill-conditioned (``cond(V) >
+    max_modal_condition``) it falls back to a plain loop.
+
+    Parameters
+    ----------
+    Ad : numpy.ndarray, shape (n, n)
+        Transition matrix.
+    C : numpy.ndarray, shape (p, n)
+        Measurement matrix.
+    Kd : numpy.ndarray, shape (n, p)
+        Update gain (:func:`discrete_steady_state_gain`).
+    state_scale : numpy.ndarray, shape (n,), optional
+        Typical size of each state (e.g. ``sqrt(diag P)``) for conditioning the modal form.
+    max_modal_condition : float
+        Largest accepted condition number of the (scaled) eigenvector matrix.
+    """
+
+    Ad: np.ndarray
+    C: np.ndarray
+    Kd: np.ndarray
+    state_scale: np.ndarray | None = None
+    max_modal_condition: float = 1e6
+
+    def __post_init__(self) -> None:
+        n = self.Ad.shape[0]
+        self.Phi = (np.eye(n) - self.Kd @ self.C) @ self.Ad
+        # eigenvectors in diagonally scaled coordinates x = d x_s (the better of a
+        # matrix balancing of Phi and the caller's scale, e.g. sqrt(diag P))
+        candidates = [sla.matrix_balance(self.Phi, permute=False, separate=True)[1][0]]
+        if self.state_scale is not None:
+            candidates.append(np.asarray(self.state_scale, dtype=float))
+        best = None
+        for d in candidates:
+            lam, Vs = np.linalg.eig(self.Phi * d[None, :] / d[:, None])
+            cond = np.linalg.cond(Vs)
+            if best is None or cond < best[0]:
+                best = (cond, d, lam, Vs)
+        cond, d, lam, Vs = best
+        if np.max(np.abs(lam)) >= 1.0:
+            raise ValueError(f"closed-loop filter is unstable: max |eig(Phi)| = {np.max(np.abs(lam)):.6g}")
+        self.modal_condition = float(cond)
+        self.modal = bool(cond < self.max_modal_condition)
+        if self.modal:
+            Vsi = np.linalg.inv(Vs)
+            self._lam = lam
+            self._V = d[:, None] * Vs                 # x = V xi
+            self._Vi = Vsi / d[None, :]               # xi = V^-1 x
+            self._Vi_K = self._Vi @ self.Kd
+
+    def run(self, z, x0=None, outputs=None) -> np.ndarray:
+        """Filter a record.
+
+        Parameters
+        ----------
+        z : array_like, shape (N, p)
+            Measurements, one row per sample [unit].
+        x0 : array_like, shape (n,), optional
+            Estimate before the first sample (default zeros); pass the last row
+            of the previous chunk to filter a long record in pieces.
+        outputs : sequence of int, optional
+            State indices to return (default all); fewer outputs are cheaper.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N, len(outputs))
+            A posteriori state estimates.
+
+        Notes
+        -----
+        Per mode, :math:`\\xi_k = \\lambda \\xi_{k-1} + u_k` with
+        :math:`u = V^{-1} K_d z`. A conjugate pair is run once, in real
+        arithmetic: with :math:`p, q` the real and imaginary parts of u passed through
+        :math:`1 / (1 - 2\\,\\mathrm{Re}\\lambda\\, q^{-1} + |\\lambda|^2 q^{-2})`,
+        :math:`\\mathrm{Re}\\,\\xi_k = p_k - \\mathrm{Re}\\lambda\\, p_{k-1} - \\mathrm{Im}\\lambda\\, q_{k-1}`,
+        :math:`\\mathrm{Im}\\,\\xi_k = q_k - \\mathrm{Re}\\lambda\\, q_{k-1} + \\mathrm{Im}\\lambda\\, p_{k-1}`,
+        and :math:`x = \\sum 2 (\\mathrm{Re} v\\, \\mathrm{Re}\\xi - \\mathrm{Im} v\\, \\mathrm{Im}\\xi)`.
+        """
+        z = np.asarray(z, dtype=float)
+        if z.ndim != 2 or z.shape[1] != self.C.shape[0]:
+            raise ValueError(f"z must have shape (N, {self.C.shape[0]}), got {z.shape}")
+        n = self.Ad.shape[0]
+        rows = np.arange(n) if outputs is None else np.asarray(outputs, dtype=int)
+        x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
+        if not self.modal:
+            return self._run_loop(z, x0)[:, rows]
+        return self._run_modal(z, x0, rows)
+
+    def _prepare_real_modes(self) -> None:
+        """Real input and output weights: one row per real mode, two per conjugate pair."""
+        lam, n = self._lam, self.Ad.shape[0]
+        W, Vout, plan = [], [], []
+        for i in range(n):
+            L = lam[i]
+            if abs(L.imag) <= 1e-13 * max(abs(L), 1e-300):
+                plan.append((L.real, 0.0, len(W), -1, i))
+                W.append(self._Vi_K[i].real)
+                Vout.append(self._V[:, i].real)
+            elif L.imag > 0:
+                plan.append((L.real, L.imag, len(W), len(W) + 1, i))
+                W += [self._Vi_K[i].real, self._Vi_K[i].imag]
+                Vout += [2.0 * self._V[:, i].real, -2.0 * self._V[:, i].imag]
+        self._W = np.array(W)
+        self._Vout = np.array(Vout).T          # (n, n_real): x = Vout @ [Re xi; Im xi]
+        self._plan = plan
+
+    def _run_modal(self, z: np.ndarray, x0: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        if not hasattr(self, "_plan"):
+            self._prepare_real_modes()
+        u = self._W @ z.T                             # (n_real, N), rows contiguous
+        xi0 = self._Vi @ x0
+        s = np.empty_like(u)
+        for lr, li, r, ri, i in self._plan:
+            kick = (lr + 1j * li) * xi0[i]            # xi[-1] = xi0  <=>  u[0] += lam xi0
+            if ri < 0:
+                u[r, 0] += kick.real
+                s[r] = ssig.lfilter([1.0], [1.0, -lr], u[r])
+                continue
+            u[r, 0] += kick.real
+            u[ri, 0] += kick.imag
+            den = [1.0, -2.0 * lr, lr * lr + li * li]
+            pq = ssig.lfilter([1.0], den, u[r:ri + 1], axis=1)
+            p, q = pq[0], pq[1]
+            s[r] = p
+            s[ri] = q
+            s[r, 1:] -= lr * p[:-1] + li * q[:-1]     # Re xi
+            s[ri, 1:] -= lr * q[:-1] - li * p[:-1]    # Im xi
+        return (self._Vout[rows] @ s).T
+
+    def _run_loop(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        u = z @ self.Kd.T
+        out = np.empty((z.shape[0], self.Ad.shape[0]))
+        x = x0
+        PhiT = self.Phi.T
+        for k in range(z.shape[0]):
+            x = x @ PhiT + u[k]
+            out[k] = x
+        return out
+
+
+def estimate_creep_forces(model: EstimatorModel, z, dt_s: float, *, x0=None) -> dict[str, np.ndarray]:
+    """Steady-state KBF over a record: estimated F and M of wheelsets 1 (FF) and 2 (FR).
+
+    Parameters
+    ----------
+    model : features.kbf_model.EstimatorModel
+        Continuous-time model with its measurement names.
+    z : array_like, shape (N, p)
+        Measurements, columns in ``model.measurement_names`` order [SI].
+    dt_s : float
+        Sample interval [s] (0.01 at 100 Hz).
+    x0 : array_like, shape (18,), optional
+        Initial estimate (default zeros).
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``ws1_F_N``, ``ws2_F_N`` (creep + gravitational lateral force [N]),
+        ``ws1_M_Nm``, ``ws2_M_Nm`` (yaw moment [N m]), and ``states`` (N, 18).
+
+    Notes
+    -----
+    Model sampled exactly (:func:`discretize`, ``R_d = R / dt``), steady gain
+    from the DARE (:func:`discrete_steady_state_gain`), then
+    :class:`SteadyStateFilter`.
+    """
+    Ad, Qd = discretize(model.A, model.Q, dt_s)
+    Rd = model.R / dt_s
+    Kd, P = discrete_steady_state_gain(Ad, model.C, Qd, Rd, return_covariance=True)
+    x = SteadyStateFilter(Ad, model.C, Kd, state_scale=np.sqrt(np.abs(np.diag(P)))).run(z, x0)
+    return {"ws1_F_N": x[:, F_FF], "ws2_F_N": x[:, F_FR], "ws1_M_Nm": x[:, M_FF], "ws2_M_Nm": x[:, M_FR],
+            "states": x}

@@ -1,0 +1,212 @@
+"""Kalman-Bucy estimator: model assembly, Riccati gains, discretisation, filter forms against each other."""
+
+import numpy as np
+import pytest
+import scipy.signal as ssig
+from filterpy.kalman import KalmanFilter
+
+from features import kbf_model as km
+from features.kbf import (SteadyStateFilter, care_residual, discrete_steady_state_gain, discretize,
+                          estimate_creep_forces, scale_model, steady_state_gain, time_varying_filter)
+from features.sprague_geers import sprague_geers
+
+DT_S = 0.01  # 100 Hz sensors (paper sec. IV)
+
+
+@pytest.fixture(scope="module")
+def paper_model(vehicle):
+    return km.build_model(vehicle)
+
+
+@pytest.fixture(scope="module")
+def paper_discrete(paper_model):
+    Ad, Qd = discretize(paper_model.A, paper_model.Q, DT_S)
+    Rd = paper_model.R / DT_S
+    Kd, P = discrete_steady_state_gain(Ad, paper_model.C, Qd, Rd, return_covariance=True)
+    return Ad, Qd, Rd, Kd, P
+
+
+def test_model_shapes_names_and_paper_noise(paper_model):
+    assert paper_model.A.shape == (18, 18) and paper_model.C.shape == (14, 18)
+    assert paper_model.measurement_names == km.STATE_NAMES[:14]
+    np.testing.assert_array_equal(paper_model.C, np.eye(14, 18))  # eq. 11: the first 14 states
+    # eqs. 14-15 of the paper
+    assert np.diag(paper_model.Q)[km.F_FF] == 1e20 and np.diag(paper_model.Q)[km.Y_FF] == 1e-10
+    assert np.diag(paper_model.Q)[km.PSI_BF] == 1e10 and np.diag(paper_model.R)[km.Y_V] == 1e10
+
+
+def test_stiffness_is_symmetric_and_a_rigid_lateral_shift_is_free(vehicle, paper_model):
+    # energy conservation: mass x (d velocity / d position) is minus a symmetric stiffness matrix
+    A = paper_model.A
+    pos = [km.Y_FF, km.PSI_FF, km.Y_FR, km.PSI_FR, km.Y_BF, km.PSI_BF, km.Y_V]
+    vel = [km.DY_FF, km.DPSI_FF, km.DY_FR, km.DPSI_FR, km.DY_BF, km.DPSI_BF, km.DY_V]
+    mass = np.array([vehicle.wheelset_mass_kg, vehicle.wheelset_yaw_inertia_kg_m2] * 2
+                    + [vehicle.bogie_mass_kg, vehicle.bogie_yaw_inertia_kg_m2, 0.5 * vehicle.body_mass_kg])
+    K = -mass[:, None] * A[np.ix_(vel, pos)]
+    np.testing.assert_allclose(K, K.T, rtol=1e-12, atol=1e-6)
+    Cd = -mass[:, None] * A[np.ix_(vel, vel)]
+    np.testing.assert_allclose(Cd, Cd.T, rtol=1e-12, atol=1e-9)
+    # a rigid lateral shift of all bodies strains no spring (no ground spring: F holds gravity)
+    x = np.zeros(18)
+    x[[km.Y_FF, km.Y_FR, km.Y_BF, km.Y_V]] = 1.0
+    np.testing.assert_allclose(A @ x, 0.0, atol=1e-6)
+    # primary yaw stiffness 2 k_x b1^2 with coil + bush in parallel (DESIGN 3.1: about 32 MN m/rad)
+    assert K[1, 1] == pytest.approx(vehicle.primary_yaw_stiffness_Nm_rad, rel=1e-12)
+    assert 30e6 < vehicle.primary_yaw_stiffness_Nm_rad < 34e6
+
+
+def test_bogie_rigid_yaw_mode_on_the_secondary_yaw_stiffness(vehicle, paper_model):
+    # closed form with a rigid primary: omega^2 = k_psi2 / (I_b + 2 I_w + 2 m_w a^2)
+    v = vehicle
+    inertia = v.bogie_yaw_inertia_kg_m2 + 2 * v.wheelset_yaw_inertia_kg_m2 + 2 * v.wheelset_mass_kg * v.bogie_semi_wheelbase_m**2
+    expected = np.sqrt(v.secondary_yaw_stiffness_Nm_rad / inertia)
+    freqs = np.abs(np.linalg.eigvals(paper_model.A[:14, :14]).imag)
+    assert np.min(np.abs(freqs - expected)) / expected < 0.01
+
+
+def test_scalar_care_closed_form():
+    # x' = a x + w, y = x + v: 2 a P - P^2 / r + q = 0 -> P = a r + sqrt(a^2 r^2 + q r), K = P / r
+    for a, q, r in [(-1.3, 2.0, 0.5), (0.7, 1e-10, 1e-3), (-4.0, 1e20, 1e5)]:
+        K, P = steady_state_gain([[a]], [[1.0]], [[q]], [[r]], return_covariance=True)
+        P_ref = a * r + np.sqrt(a * a * r * r + q * r)
+        assert P[0, 0] == pytest.approx(P_ref, rel=1e-9)
+        assert K[0, 0] == pytest.approx(P_ref / r, rel=1e-9)
+
+
+def test_decoupled_states_with_thirty_decades_of_spread():
+    # block-diagonal: each state must match its own scalar closed form although Q spans 1e-10..1e20
+    a = np.array([-1.0, -2.0, 0.5, -0.1])
+    q = np.array([1e-10, 1e5, 1e10, 1e20])
+    r = np.array([1e-3, 1.0, 1e5, 1e10])
+    K, P = steady_state_gain(np.diag(a), np.eye(4), np.diag(q), np.diag(r), return_covariance=True)
+    P_ref = a * r + np.sqrt(a * a * r * r + q * r)
+    np.testing.assert_allclose(np.diag(P), P_ref, rtol=1e-9)
+    np.testing.assert_allclose(np.diag(K), P_ref / r, rtol=1e-9)
+
+
+@pytest.mark.parametrize("which", ["paper", "reduced"])
+def test_riccati_residual_of_the_half_vehicle_model(vehicle, which):
+    if which == "paper":
+        model = km.build_model(vehicle)
+    else:
+        model = km.build_model(vehicle, km.REDUCED_MEASUREMENTS, r_diag=[1e-8, 1e-8, 1e-8, 1e-8, 1e-8, 1e-6],
+                               q_diag=[1e-10] * 14 + [1e8] * 4, accelerometer_offset_m=1.0,
+                               force_time_constant_s=1.0)
+    K, P = steady_state_gain(model.A, model.C, model.Q, model.R, return_covariance=True)
+    assert care_residual(model.A, model.C, model.Q, model.R, P) < 1e-10
+    assert np.all(np.linalg.eigvals(model.A - K @ model.C).real < 0)  # stabilising solution
+    np.testing.assert_allclose(P, P.T, rtol=1e-12, atol=0)
+
+
+def test_discretisation_scalar_closed_form():
+    # ad = e^{a dt}, qd = q (e^{2 a dt} - 1) / (2 a)
+    a, q, dt = -3.0, 2.5, 0.01
+    for method in ("quadrature", "van_loan"):
+        Ad, Qd = discretize([[a]], [[q]], dt, method=method)
+        assert Ad[0, 0] == pytest.approx(np.exp(a * dt), rel=1e-14)
+        assert Qd[0, 0] == pytest.approx(q * np.expm1(2 * a * dt) / (2 * a), rel=1e-12)
+
+
+def test_quadrature_equals_van_loan_on_a_well_scaled_model(paper_model):
+    Q = np.diag(np.ones(18))
+    _, Qd_q = discretize(paper_model.A, Q, DT_S)
+    _, Qd_v = discretize(paper_model.A, Q, DT_S, method="van_loan")
+    np.testing.assert_allclose(Qd_q, Qd_v, rtol=1e-9, atol=1e-12 * np.abs(Qd_v).max())
+
+
+def test_quadrature_keeps_the_paper_covariance_positive(paper_model, paper_discrete):
+    _, Qd, *_ = paper_discrete
+    d = np.sqrt(np.diag(Qd))
+    assert np.all(np.diag(Qd) > 0)
+    assert np.linalg.eigvalsh(Qd / np.outer(d, d)).min() > -1e-9
+    # Van Loan agrees to the ~5 digits its F G product keeps on this model
+    _, Qd_v = discretize(paper_model.A, paper_model.Q, DT_S, method="van_loan")
+    np.testing.assert_allclose(Qd_v / np.outer(d, d), Qd / np.outer(d, d), rtol=0, atol=1e-4)
+
+
+def test_time_varying_filter_converges_to_the_steady_state_one(paper_model, paper_discrete, rng):
+    Ad, Qd, Rd, Kd, P = paper_discrete
+    z = rng.standard_normal((1500, 14)) * np.sqrt(np.diag(Rd))
+    x_tv, _, K_tv = time_varying_filter(Ad, paper_model.C, Qd, Rd, z)
+    np.testing.assert_allclose(K_tv, Kd, rtol=1e-6, atol=1e-9 * np.abs(Kd).max())
+    x_ss = SteadyStateFilter(Ad, paper_model.C, Kd).run(z)
+    scale = np.abs(x_ss).max(axis=0)
+    # transients decay at the closed loop's slowest rate (|lambda| = 0.984 per step)
+    assert np.max(np.abs(x_tv[1000:] - x_ss[1000:]) / scale) < 1e-5
+
+
+def test_time_varying_filter_equals_filterpy(paper_model, paper_discrete, rng):
+    # same discrete model in scaled coordinates (x = D xs, z = E zs) where both are well conditioned
+    Ad, Qd, Rd, Kd, P = paper_discrete
+    D, E = np.sqrt(np.diag(P)), np.sqrt(np.diag(Rd))
+    As, Cs, Qs, Rs = scale_model(Ad, paper_model.C, Qd, Rd, D, E)
+    zs = rng.standard_normal((200, 14))
+    P0 = np.eye(18)
+    ours, _, _ = time_varying_filter(As, Cs, Qs, Rs, zs, P0=P0)
+    kf = KalmanFilter(dim_x=18, dim_z=14)
+    kf.F, kf.H, kf.Q, kf.R, kf.P = As, Cs, Qs, Rs, P0.copy()
+    kf.x = np.zeros(18)  # 1-D state: filterpy 2.0.0 does not reshape z (ECOSYSTEM.md)
+    theirs = []
+    for z in zs:
+        kf.predict()
+        kf.update(z)
+        theirs.append(np.array(kf.x, dtype=float).ravel())
+    np.testing.assert_allclose(ours, np.array(theirs), rtol=1e-9, atol=1e-9)
+
+
+def test_modal_steady_state_filter_equals_the_plain_loop(paper_model, paper_discrete, rng):
+    Ad, Qd, Rd, Kd, P = paper_discrete
+    f = SteadyStateFilter(Ad, paper_model.C, Kd, state_scale=np.sqrt(np.diag(P)))
+    assert f.modal
+    z = rng.standard_normal((3000, 14)) * np.sqrt(np.diag(Rd))
+    x0 = rng.standard_normal(18) * np.sqrt(np.diag(P))
+    fast = f.run(z, x0)
+    slow = f._run_loop(z, x0)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-8 * np.abs(slow).max())
+    # chunked run with the carried state = one run
+    half = f.run(z[:1700], x0)
+    rest = f.run(z[1700:], half[-1])
+    np.testing.assert_allclose(np.vstack([half, rest]), fast, rtol=0, atol=1e-8 * np.abs(slow).max())
+    np.testing.assert_allclose(f.run(z, x0, outputs=[km.M_FF]), fast[:, [km.M_FF]], rtol=1e-12, atol=1e-6)
+
+
+def test_continuous_gain_is_the_small_step_limit_of_the_sampled_gain(vehicle):
+    # two routes to one gain: K_d / dt -> K as dt -> 0 (moderate noise so the filter is slow enough)
+    model = km.build_model(vehicle, km.FULL_MEASUREMENTS, q_diag=[1e-6] * 14 + [1e6] * 4, r_diag=[1e-2] * 14)
+    K = steady_state_gain(model.A, model.C, model.Q, model.R)
+    errs = []
+    for dt in (1e-3, 1e-4):  # (below ~1e-5 the DARE with R / dt loses digits)
+        Ad, Qd = discretize(model.A, model.Q, dt)
+        Kd = discrete_steady_state_gain(Ad, model.C, Qd, model.R / dt)
+        errs.append(np.abs(Kd / dt - K).max() / np.abs(K).max())
+    assert errs[1] < 1e-3 and errs[1] < 0.2 * errs[0]  # first-order convergence in dt
+
+
+def test_estimator_recovers_forces_on_its_own_model(vehicle, paper_model):
+    # synthetic truth: the 14-DOF model driven by known F, M (sums of sines, 1-6 Hz), exact sensors
+    t = np.arange(0, 20.0, DT_S)
+    rng = np.random.default_rng(7)
+    forces = np.zeros((t.size, 4))
+    for j, amp in enumerate([1300.0, 1300.0, 2900.0, 2900.0]):
+        for f_hz in (1.3, 2.9, 5.5):
+            forces[:, j] += amp / 3 * np.sin(2 * np.pi * f_hz * t + rng.uniform(0, 2 * np.pi))
+    A = paper_model.A
+    sys = ssig.StateSpace(A[:14, :14], A[:14, 14:], np.eye(14), np.zeros((14, 4)))
+    _, y, _ = ssig.lsim(sys, forces, t, interp=True)
+    est = estimate_creep_forces(paper_model, y, DT_S)
+    settled = slice(200, None)
+    # measured: combined 0.052 (F_FF), ~0.02 (M) with the paper's Q and R
+    for key, j, limit in (("ws1_M_Nm", 2, 0.05), ("ws1_F_N", 0, 0.1), ("ws2_M_Nm", 3, 0.05)):
+        r = sprague_geers(forces[settled, j], est[key][settled])
+        assert r.combined < limit, (key, r)
+
+
+def test_bad_inputs(vehicle):
+    with pytest.raises(ValueError, match="unknown KBF measurement channel 'ws9_yaw_rad'"):
+        km.build_model(vehicle, ["ws9_yaw_rad"], r_diag=[1.0])
+    with pytest.raises(ValueError, match="r_diag is required"):
+        km.build_model(vehicle, km.REDUCED_MEASUREMENTS)
+    with pytest.raises(ValueError, match="q_diag must hold 18"):
+        km.build_model(vehicle, q_diag=[1.0] * 3)
+    with pytest.raises(ValueError, match="shape"):
+        SteadyStateFilter(np.eye(2) * 0.5, np.eye(2), np.eye(2) * 0.1).run(np.zeros((5, 3)))
