@@ -248,7 +248,7 @@ class Steps:
         tcfg = train.load_train_config(_repo_path(self.cfg.train_config))
         splits = load_splits(_repo_path(self.cfg.splits_config))
         result = train.run(self.cfg.model, tcfg, splits, table, raw)
-        save_model(result.model, out_dir, feature_columns=result.columns or None)
+        save_model(result.model, out_dir)
         return out_dir
 
     def evaluate(self, model_dir: Path, table: pd.DataFrame, raw: np.ndarray | None) -> dict[str, Any]:

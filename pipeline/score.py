@@ -264,7 +264,7 @@ class LoadedModel:
         self.input_kind = "raw" if self.manifest.get("family") == "cnn" else "features"
         self.feature_columns_ = list(self.manifest.get("feature_columns") or
                                      getattr(model, "feature_names_in_", []) or [])
-        self.n_inputs_ = self.manifest.get("n_inputs")
+        self.n_inputs_ = self.manifest.get("n_features_in") if self.input_kind == "raw" else None
 
     def predict_proba(self, X):
         return self.model.predict_proba(X)
@@ -272,13 +272,9 @@ class LoadedModel:
 
 @functools.lru_cache(maxsize=2)
 def _load_model_cached(model_dir: str) -> LoadedModel:
-    from pipeline.model_io import load_model
+    from pipeline.model_io import load_model, read_manifest
 
-    manifest_path = Path(model_dir) / "manifest.json"
-    if not manifest_path.exists():
-        raise ValueError(f"model {model_dir}: no manifest.json (not an adhesion model folder)")
-    manifest = json.loads(manifest_path.read_text())
-    return LoadedModel(load_model(model_dir), manifest, where=str(model_dir))
+    return LoadedModel(load_model(model_dir), read_manifest(model_dir), where=str(model_dir))
 
 
 def score_task(task: ScoreTask) -> dict[str, Any]:
