@@ -126,7 +126,7 @@ def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = N
 
 def _plain(v):
     if hasattr(v, "tolist"):
-        return v.tolist()
+        v = v.tolist()
     if isinstance(v, float) and v != v:
         return None
     return v
