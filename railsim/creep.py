@@ -20,7 +20,7 @@ from railsim.contact import ContactPatch
 
 __all__ = ["initial_slope_N", "kalker_linear_forces", "polach_creep_forces"]
 
-_ATANC_SERIES_BELOW = 1e-4  # arctan(x)/x = 1 - x^2/3 + O(x^4): exact to 1e-17 below this
+_TINY = 1e-300  # floor of kS eps: arctan(x)/x -> 1 with no 0/0 at zero creepage
 
 
 def polach_creep_forces(xi_x, xi_y, speed_m_s, wheel_load_N, patch: ContactPatch,
@@ -69,8 +69,8 @@ def polach_creep_forces(xi_x, xi_y, speed_m_s, wheel_load_N, patch: ContactPatch
     exactly Kalker's linear law times (kA + kS)/2 in every direction:
     Fx = -(kA + kS)/2 f11 xi_x, Fy = -(kA + kS)/2 f22 xi_y. It is evaluated as
     F/eta = (G a b / 2) [kA / (1 + (kA eps)^2) + kS arctan(kS eps)/(kS eps)],
-    which has no 0/0 (arctan(x)/x by its series near 0), so the forces are
-    smooth at zero creepage. For large creepage |F| -> mu Q.
+    which has no 0/0 (kS eps is floored at 1e-300, where arctan(x)/x = 1
+    exactly in floating point), so the forces are smooth at zero creepage. For large creepage |F| -> mu Q.
     Spin creepage is neglected (plan-view model with conical wheels).
 
     References
@@ -90,18 +90,14 @@ def polach_creep_forces(xi_x, xi_y, speed_m_s, wheel_load_N, patch: ContactPatch
     1.0
     """
     G_ab = patch.shear_modulus_Pa * patch.a_m * patch.b_m
-    ex = patch.C11 * np.asarray(xi_x, dtype=float)
+    xi_x = np.asarray(xi_x, dtype=float)
+    ex = patch.C11 * xi_x
     ey = patch.C22 * np.asarray(xi_y, dtype=float)
-    eta = np.hypot(ex, ey)
-    s = np.hypot(xi_x, xi_y)
-    mu = mu0 * ((1.0 - A) * np.exp(-(B_s_m * speed_m_s) * s) + A)
-    eps = ((0.25 * np.pi) * G_ab / wheel_load_N) * eta / mu
+    mu = mu0 * ((1.0 - A) * np.exp(np.hypot(xi_x, xi_y) * (-(B_s_m * speed_m_s))) + A)
+    eps = np.hypot(ex, ey) * ((0.25 * np.pi) * G_ab / wheel_load_N) / mu
     ka_eps = kA * eps
-    ks_eps = kS * eps
-    small = ks_eps < _ATANC_SERIES_BELOW
-    atanc = np.where(small, 1.0 - ks_eps * ks_eps / 3.0,
-                     np.arctan(ks_eps) / np.where(small, 1.0, ks_eps))
-    f_over_eta = (-0.5 * G_ab) * (kA / (1.0 + ka_eps * ka_eps) + kS * atanc)
+    ks_eps = np.maximum(kS * eps, _TINY)  # arctan(x)/x is exact in floating point down to tiny x
+    f_over_eta = (-0.5 * G_ab) * (kA / (1.0 + ka_eps * ka_eps) + kS * np.arctan(ks_eps) / ks_eps)
     return f_over_eta * ex, f_over_eta * ey
 
 

@@ -14,6 +14,7 @@ distance along the track of the wheelset in question [m].
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -199,6 +200,7 @@ _PARAM_NAMES = ("mu0", "kA", "kS", "A", "B_s_m")
 _GEOMETRIC = ("mu0", "kA", "kS")  # interpolated log-linearly (they span an order of magnitude)
 
 
+@functools.lru_cache(maxsize=16)
 def _level_table(levels: AdhesionLevels) -> dict:
     """Per-parameter arrays over levels 0..3, with level 3 repeated (so u = 3 has a next row)."""
     params = levels.as_list()
@@ -254,9 +256,20 @@ def polach_arrays(profile: AdhesionProfile, levels: AdhesionLevels, time_s, dist
     ----------
     O. Polach, Wear 258 (2005) 992-1000 (the parameter sets); DESIGN.md 3.4.
     """
-    u = profile.level_coordinate(time_s, distance_m)
     table = _level_table(levels)
+    if profile.kind == "constant":  # fast path: no interpolation
+        shape = np.broadcast_shapes(np.shape(time_s), np.shape(distance_m))
+        p = levels[profile.level]
+        out = {name: np.full(shape, getattr(p, name)) for name in _PARAM_NAMES}
+        out.update(level=np.full(shape, int(profile.level), dtype=np.int8), u=np.full(shape, float(profile.level)))
+        out["mu"] = out["mu0"]
+        return out
+    u = profile.level_coordinate(time_s, distance_m)
     i = np.clip(np.floor(u).astype(np.intp), 0, _N_LEVELS - 1)
+    if profile.kind != "varying":  # integer levels only: a table look-up
+        out = {name: table[name][i] for name in _PARAM_NAMES}
+        out.update(level=i.astype(np.int8), mu=out["mu0"], u=u)
+        return out
     f = u - i
     out = {}
     for name in _PARAM_NAMES:

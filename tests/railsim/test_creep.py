@@ -109,13 +109,13 @@ def test_parameters_broadcast_per_run(patch, levels):
 
 
 def test_smooth_near_zero(patch, levels):
-    # the series branch of arctan(x)/x joins the direct branch continuously
+    # F/xi falls smoothly and monotonically from the initial slope (no branch switch, no noise)
     p = levels.dry
-    k = 0.25 * np.pi * patch.shear_modulus_Pa * patch.a_m * patch.b_m / patch.wheel_load_N / p.mu0
-    xi_switch = 1e-4 / (p.kS * k * patch.C11)
-    xi = xi_switch * np.array([1 - 1e-9, 1 + 1e-9])
+    xi = np.logspace(-14, -3, 221)
     Fx, _ = _forces(patch, p, xi, 0 * xi)
-    np.testing.assert_allclose(Fx[1] / Fx[0], xi[1] / xi[0], rtol=1e-8)
+    ratio = -Fx / xi / initial_slope_N(patch, p.kA, p.kS)
+    assert np.all(np.diff(ratio) <= 1e-15)
+    np.testing.assert_allclose(ratio[:100], 1.0, rtol=1e-9)
 
 
 def test_kalker_linear_and_bad_direction(patch):
