@@ -16,6 +16,8 @@ folds never put windows of one run on both sides.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.calibration import CalibratedClassifierCV
@@ -45,6 +47,10 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         "none" fits the booster alone. [-]
     cv : int, default 3
         Calibration folds (stratified, or grouped when ``groups`` is given). [-]
+    n_threads : int or None, default None
+        OpenMP threads of the booster during fit/predict (None: all cores). Set 1
+        when several processes share a small machine: OpenMP spin-waiting on
+        contended cores can be ten times slower than one thread. [-]
     random_state : None or int, default None
         Seed of the booster and of the fold shuffling. [-]
 
@@ -64,7 +70,7 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
 
     def __init__(self, feature_columns=None, learning_rate=0.1, max_iter=200, max_leaf_nodes=31,
                  min_samples_leaf=20, l2_regularization=0.0, calibration="isotonic", cv=3,
-                 random_state=None):
+                 n_threads=None, random_state=None):
         self.feature_columns = feature_columns
         self.learning_rate = learning_rate
         self.max_iter = max_iter
@@ -73,6 +79,7 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         self.l2_regularization = l2_regularization
         self.calibration = calibration
         self.cv = cv
+        self.n_threads = n_threads
         self.random_state = random_state
 
     def __sklearn_tags__(self):
@@ -110,6 +117,17 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
                              f"or 'none', got {self.calibration!r}")
         X = self._select(X, fitting=True)
         X, y = validate_data(self, X, y, ensure_all_finite="allow-nan", dtype=np.float64, reset=True)
+        with self._threads():
+            return self._fit(X, y, groups)
+
+    def _threads(self):
+        if self.n_threads is None:
+            return contextlib.nullcontext()
+        from threadpoolctl import threadpool_limits
+
+        return threadpool_limits(int(self.n_threads), user_api="openmp")
+
+    def _fit(self, X, y, groups):
         check_classification_targets(y)
         self.classes_, counts = np.unique(y, return_counts=True)
         if len(self.classes_) < 2:
@@ -142,7 +160,8 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         X = self._select(X, fitting=False)
         X = validate_data(self, X, ensure_all_finite="allow-nan", dtype=np.float64, reset=False)
         proba = np.zeros((X.shape[0], len(self.classes_)))
-        inner = self.estimator_.predict_proba(X)
+        with self._threads():
+            inner = self.estimator_.predict_proba(X)
         columns = np.searchsorted(self.classes_, self.estimator_.classes_)
         proba[:, columns] = inner
         total = proba.sum(axis=1, keepdims=True)

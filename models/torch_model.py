@@ -209,7 +209,7 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
                 loss = loss_fn(module(xb), yb)
                 loss.backward()
                 optimiser.step()
-                total += float(loss) * len(rows)
+                total += loss.item() * len(rows)
             record = {"epoch": epoch, "train_loss": total / max(len(order), 1), "val_loss": float("nan")}
             if len(val_idx):
                 module.eval()

@@ -1,0 +1,64 @@
+"""Calibrated gradient boosting over a synthetic feature table (NaN in reference-dependent columns)."""
+
+import numpy as np
+import pytest
+from models_synthetic import FEATURES, SG
+from numpy.testing import assert_allclose
+
+from models.classifier import GradientBoostingAdhesionClassifier
+from models.metrics import macro_f1
+from models.threshold import ThresholdClassifier
+
+SMALL = dict(max_iter=40, max_leaf_nodes=8, n_threads=1, random_state=0)
+
+
+def test_default_columns_are_the_contract_features(feature_table):
+    clf = GradientBoostingAdhesionClassifier(**SMALL).fit(feature_table, feature_table["label"])
+    # label, window_*, pass_index, speed and string columns are never features
+    assert clf.feature_columns_ == FEATURES
+    assert list(clf.feature_names_in_) == FEATURES
+
+
+def test_beats_threshold_on_unseen_runs_with_nan(split_tables):
+    train, test = split_tables
+    assert train[SG].isna().mean() > 0.05  # NaN rows are really there
+    gb = GradientBoostingAdhesionClassifier(**SMALL).fit(train, train["label"], groups=train["run_id"])
+    th = ThresholdClassifier().fit(train, train["label"])
+    y = test["label"].to_numpy()
+    f1_gb, f1_th = macro_f1(y, gb.predict(test)), macro_f1(y, th.predict(test))
+    # KBF moment RMS separates levels where the S&G column is NaN; the threshold must guess there
+    assert f1_gb > 0.95
+    assert f1_gb > f1_th + 0.03
+    p = gb.predict_proba(test)
+    assert_allclose(p.sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_calibration_mean_probability_matches_frequency(split_tables):
+    train, test = split_tables
+    gb = GradientBoostingAdhesionClassifier(**SMALL).fit(train, train["label"], groups=train["run_id"])
+    p = gb.predict_proba(test)
+    freq = np.bincount(test["label"], minlength=4) / len(test)
+    assert_allclose(p.mean(axis=0), freq, atol=0.03)
+
+
+def test_explicit_columns_order_and_missing_column_error(feature_table):
+    cols = ["kbf_M_rms__ws1_Nm", SG]
+    clf = GradientBoostingAdhesionClassifier(feature_columns=cols, calibration="sigmoid", **SMALL)
+    clf.fit(feature_table, feature_table["label"])
+    assert list(clf.feature_names_in_) == cols
+    # extra or reordered columns in the table are fine: selection is by name
+    shuffled = feature_table[feature_table.columns[::-1]]
+    assert_allclose(clf.predict_proba(shuffled), clf.predict_proba(feature_table), atol=0)
+    with pytest.raises(ValueError, match="kbf_M_rms__ws1_Nm"):
+        clf.predict(feature_table.drop(columns=["kbf_M_rms__ws1_Nm"]))
+
+
+def test_seeded_fit_is_reproducible_and_calibration_choices(feature_table):
+    y = feature_table["label"]
+    a = GradientBoostingAdhesionClassifier(**SMALL).fit(feature_table, y).predict_proba(feature_table)
+    b = GradientBoostingAdhesionClassifier(**SMALL).fit(feature_table, y).predict_proba(feature_table)
+    assert_allclose(a, b, atol=0)
+    raw = GradientBoostingAdhesionClassifier(calibration="none", **SMALL).fit(feature_table, y)
+    assert raw.n_iter_ == 40
+    with pytest.raises(ValueError, match="calibration"):
+        GradientBoostingAdhesionClassifier(calibration="platt").fit(feature_table, y)

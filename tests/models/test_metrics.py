@@ -1,0 +1,115 @@
+"""Metrics against scikit-learn computed another way, the FAR bound, hand-computed step delays."""
+
+import numpy as np
+import pytest
+import sklearn.metrics as skm
+from numpy.testing import assert_allclose, assert_array_equal
+
+from models.labels import low_adhesion_score
+from models.metrics import (accuracy, classification_report, confusion_matrix, detection_at_far, macro_f1,
+                            per_class_recall, step_detection_delay)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_classification_metrics_match_sklearn(seed):
+    rng = np.random.default_rng(seed)
+    present = rng.choice(4, size=rng.integers(2, 5), replace=False)  # some splits lack levels
+    y_true = rng.choice(present, size=300)
+    y_pred = np.where(rng.random(300) < 0.7, y_true, rng.integers(0, 4, 300))
+    assert_allclose(accuracy(y_true, y_pred), skm.accuracy_score(y_true, y_pred), rtol=0, atol=1e-12)
+    assert_allclose(macro_f1(y_true, y_pred), skm.f1_score(y_true, y_pred, average="macro"), rtol=0, atol=1e-12)
+    cm = confusion_matrix(y_true, y_pred)
+    assert cm.shape == (4, 4)
+    assert_array_equal(cm, skm.confusion_matrix(y_true, y_pred, labels=[0, 1, 2, 3]))
+    recall = per_class_recall(y_true, y_pred)
+    sk_recall = skm.recall_score(y_true, y_pred, labels=[0, 1, 2, 3], average=None, zero_division=np.nan)
+    assert list(recall) == ["dry", "wet", "low", "very_low"]
+    assert_allclose(list(recall.values()), sk_recall, rtol=0, atol=1e-12, equal_nan=True)
+
+
+def test_confusion_matrix_always_has_four_levels_and_rejects_unknown():
+    cm = confusion_matrix([0, 0, 1], [0, 1, 1])
+    assert_array_equal(cm, [[1, 1, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]])
+    with pytest.raises(ValueError, match="y_pred holds level"):
+        confusion_matrix([0, 1], [0, 7])
+    with pytest.raises(ValueError, match="2 windows"):
+        accuracy([0, 1], [0, 1, 2])
+
+
+def _brute_force_best(y, s, max_far):
+    """Best detection over every candidate threshold (each distinct score and +inf)."""
+    pos = np.isin(y, (2, 3))
+    best = 0.0
+    for t in np.concatenate([np.unique(s), [np.inf]]):
+        flagged = s >= t
+        if flagged[~pos].mean() <= max_far:
+            best = max(best, flagged[pos].mean())
+    return best
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_detection_meets_far_bound_and_is_optimal(seed):
+    rng = np.random.default_rng(100 + seed)
+    y = rng.integers(0, 4, 400)
+    s = np.clip(0.25 * np.isin(y, (2, 3)) + 0.3 * rng.random(400), 0, 1)
+    if seed % 2:
+        s = np.round(s, 1)  # heavy ties
+    result = detection_at_far(y, s, 0.02)
+    flagged = s >= result.threshold
+    neg = ~np.isin(y, (2, 3))
+    assert flagged[neg].mean() <= 0.02
+    assert_allclose(result.false_alarm_rate, flagged[neg].mean(), atol=0)
+    assert_allclose(result.detection_rate, _brute_force_best(y, s, 0.02), atol=1e-12)
+    assert result.n_positive + result.n_negative == 400
+
+
+def test_detection_hand_computed():
+    # 100 negatives scored 0.00..0.99, 4 positives; k = floor(0.02 * 100) = 2 false alarms allowed,
+    # so the threshold lies between the 3rd-largest negative 0.97 and the next score above it (0.975)
+    y = np.array([0] * 100 + [2, 3, 2, 3])
+    s = np.concatenate([np.arange(100) / 100, [0.5, 0.975, 0.99, 1.0]])
+    r = detection_at_far(y, s, 0.02)
+    assert_allclose(r.threshold, 0.9725, atol=1e-12)
+    assert_allclose(r.false_alarm_rate, 0.02, atol=1e-12)
+    assert_allclose(r.detection_rate, 0.75, atol=1e-12)
+
+
+def test_low_adhesion_score_sums_low_and_very_low_columns():
+    proba = np.array([[0.1, 0.2, 0.3, 0.4], [0.7, 0.1, 0.2, 0.0]])
+    assert_allclose(low_adhesion_score(proba, [0, 1, 2, 3]), [0.7, 0.2], atol=1e-12)
+    assert_allclose(low_adhesion_score(proba[:, :3] / proba[:, :3].sum(1, keepdims=True), [0, 1, 2]),
+                    [0.5, 0.2], atol=1e-12)
+
+
+def test_step_delay_hand_computed():
+    # window ends every 0.5 s from 20 s at 50 m/s; step at 30 s (distance 1500 m)
+    t = 20.0 + 0.5 * np.arange(60)
+    x = 50.0 * t
+    detected = np.zeros(60, bool)
+    detected[[4, 5, 6]] = True  # 22.0-23.0 s: a false alarm before the step, ignored
+    detected[[21, 23, 24]] = True  # 30.5, 31.5, 32.0 s: not three in a row
+    detected[26:] = True  # from 33.0 s on: sustained
+    r = step_detection_delay(t, x, detected, step_time_s=30.0, consecutive=3)
+    assert_allclose([r.delay_s, r.delay_m, r.detect_time_s], [3.0, 150.0, 33.0], atol=1e-12)
+    r1 = step_detection_delay(t, x, detected, step_time_s=30.0, consecutive=1)
+    assert_allclose([r1.delay_s, r1.delay_m], [0.5, 25.0], atol=1e-12)
+
+
+def test_step_delay_nan_when_never_sustained_and_validates():
+    t = np.arange(10.0)
+    r = step_detection_delay(t, 10 * t, np.array([0, 1, 1, 0, 1, 1, 0, 1, 1, 0], bool), 0.0, consecutive=3)
+    assert np.isnan(r.delay_s) and np.isnan(r.delay_m)
+    with pytest.raises(ValueError, match="increasing"):
+        step_detection_delay(t[::-1], t, np.ones(10, bool), 0.0)
+
+
+def test_classification_report_is_json_ready():
+    import json
+
+    y = np.array([0, 1, 2, 3, 2, 0])
+    proba = np.eye(4)[[0, 1, 2, 3, 1, 0]]
+    report = classification_report(y, proba.argmax(1), proba, [0, 1, 2, 3])
+    json.dumps(report)
+    assert report["confusion_labels"] == ["dry", "wet", "low", "very_low"]
+    assert_allclose(report["accuracy"], 5 / 6, atol=1e-12)
+    assert report["low_adhesion_detection"]["n_positive"] == 3
