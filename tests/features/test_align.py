@@ -44,8 +44,10 @@ def test_distance_alignment_undoes_a_speed_difference(rng):
     d_ref = np.arange(0, 1900.0, 55.6 / FS_HZ)
     d_cur = np.arange(3.0, 1800.0, 50.0 / FS_HZ)
     aligned = align_by_distance(d_ref, field(d_ref), d_cur)
-    # linear interpolation error bound h^2/8 max|f''|: (0.556 m)^2 / 8 x sum (2 pi / lambda)^2 = 0.02
-    np.testing.assert_allclose(aligned, field(d_cur), atol=0.02)
+    # linear interpolation error bound h^2/8 max|f''| = (0.556 m)^2 / 8 x sum (2 pi / lambda)^2 = 0.0224
+    bound = 0.556**2 / 8 * np.sum((2 * np.pi / wavelengths_m) ** 2)
+    np.testing.assert_allclose(aligned, field(d_cur), rtol=0, atol=bound)
+    assert np.max(np.abs(aligned - field(d_cur))) > 0.3 * bound  # the bound is tight, not vacuous
 
 
 @pytest.mark.parametrize("delay", [0, 10, 37, -23, 100])
