@@ -1,0 +1,123 @@
+"""pipeline.model_io: safe save/load round trips and clear errors on schema or file problems."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from numpy.testing import assert_allclose
+
+from models.classifier import GradientBoostingAdhesionClassifier
+from models.threshold import ThresholdClassifier
+from models.torch_model import CNNClassifier
+from pipeline.model_io import SKOPS_TRUSTED_TYPES, check_feature_schema, load_model, read_manifest, save_model
+
+SG = "sg_magnitude__bogie1_lateral_acc_m_s2"
+M = "kbf_M_rms__ws1_Nm"
+
+
+def _table(rng, n=400):
+    """Tiny feature table: S&G magnitude and KBF moment RMS falling with level, some S&G NaN."""
+    y = rng.integers(0, 4, n)
+    sg = np.array([0.0, -0.3, -0.5, -0.65])[y] + 0.05 * rng.standard_normal(n)
+    sg[rng.random(n) < 0.1] = np.nan
+    m = np.array([2900.0, 1500.0, 700.0, 310.0])[y] * np.exp(0.15 * rng.standard_normal(n))
+    return pd.DataFrame({"run_id": "r0", SG: sg, M: m, "label": y}), y
+
+
+@pytest.mark.parametrize("model", [
+    ThresholdClassifier(),
+    ThresholdClassifier(proba="hard"),
+    GradientBoostingAdhesionClassifier(max_iter=15, n_threads=1, random_state=0),
+    GradientBoostingAdhesionClassifier(max_iter=15, calibration="sigmoid", n_threads=1, random_state=0),
+], ids=["threshold_soft", "threshold_hard", "gb_isotonic", "gb_sigmoid"])
+def test_sklearn_round_trip_identical_proba(model, rng, tmp_path):
+    df, y = _table(rng)
+    model.fit(df, y)
+    save_model(model, tmp_path / "m")
+    manifest = read_manifest(tmp_path / "m")
+    assert manifest["feature_columns"] == list(model.feature_names_in_)
+    assert manifest["classes"] == [0, 1, 2, 3]
+    again = load_model(tmp_path / "m", feature_columns=df.columns)
+    assert type(again) is type(model)
+    assert_allclose(again.predict_proba(df), model.predict_proba(df), rtol=0, atol=0)
+
+
+def test_cnn_round_trip_identical_proba(rng, tmp_path):
+    X = rng.standard_normal((80, 2 * 16))
+    y = (X[:, :16].std(axis=1) > 1.0).astype(int) + 2 * (X[:, 16:].mean(axis=1) > 0)
+    model = CNNClassifier(n_channels=2, width=4, max_epochs=3, n_threads=1, random_state=0).fit(X, y)
+    save_model(model, tmp_path / "cnn")
+    assert sorted(p.name for p in (tmp_path / "cnn").iterdir()) == ["cnn.json", "manifest.json", "weights.pt"]
+    again = load_model(tmp_path / "cnn")
+    assert_allclose(again.predict_proba(X), model.predict_proba(X), rtol=0, atol=0)
+    assert again.get_params() == model.get_params()
+    assert again.n_epochs_ == model.n_epochs_
+
+
+def test_wrong_feature_schema_is_a_clear_error(rng, tmp_path):
+    df, y = _table(rng)
+    model = GradientBoostingAdhesionClassifier(max_iter=5, n_threads=1, random_state=0).fit(df, y)
+    save_model(model, tmp_path / "m")
+    with pytest.raises(ValueError, match=f"feature schema mismatch.*{M}"):
+        load_model(tmp_path / "m", feature_columns=["run_id", SG])
+    again = load_model(tmp_path / "m")
+    with pytest.raises(ValueError, match=M):
+        again.predict_proba(df.drop(columns=[M]))
+    check_feature_schema(again, df.columns)  # no error with the full table
+
+
+def test_tampered_file_and_untrusted_types_are_refused(rng, tmp_path):
+    import skops.io as sio
+
+    df, y = _table(rng)
+    save_model(ThresholdClassifier().fit(df, y), tmp_path / "m")
+    path = tmp_path / "m" / "model.skops"
+    path.write_bytes(path.read_bytes() + b"\0")
+    with pytest.raises(ValueError, match="SHA-256"):
+        load_model(tmp_path / "m")
+    # a file holding a type outside the trusted list, with a manifest hash that matches
+    sio.dump({"payload": np.float64(1.0), "func": np.sum}, path)
+    manifest = json.loads((tmp_path / "m" / "manifest.json").read_text())
+    from pipeline.storage import file_sha256
+
+    manifest["files"]["model.skops"] = file_sha256(path)
+    (tmp_path / "m" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="untrusted"):
+        load_model(tmp_path / "m")
+
+
+def test_cnn_weights_must_be_tensors_only(rng, tmp_path):
+    import torch
+
+    X = rng.standard_normal((40, 8))
+    y = rng.integers(0, 2, 40)
+    save_model(CNNClassifier(max_epochs=1, n_threads=1, random_state=0).fit(X, y), tmp_path / "cnn")
+    weights = tmp_path / "cnn" / "weights.pt"
+    torch.save({"w": torch.zeros(1), "evil": pd.Timestamp("2026-01-01")}, weights)
+    manifest = json.loads((tmp_path / "cnn" / "manifest.json").read_text())
+    from pipeline.storage import file_sha256
+
+    manifest["files"]["weights.pt"] = file_sha256(weights)
+    (tmp_path / "cnn" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="not tensors only"):
+        load_model(tmp_path / "cnn")
+
+
+def test_trusted_list_is_exactly_what_our_models_need(rng):
+    import skops.io as sio
+
+    df, y = _table(rng)
+    needed = set()
+    for model in (ThresholdClassifier(), GradientBoostingAdhesionClassifier(max_iter=3, n_threads=1),
+                  GradientBoostingAdhesionClassifier(max_iter=3, calibration="sigmoid", n_threads=1),
+                  GradientBoostingAdhesionClassifier(max_iter=3, calibration="none", n_threads=1)):
+        needed |= set(sio.get_untrusted_types(data=sio.dumps(model.fit(df, y))))
+    assert needed == set(SKOPS_TRUSTED_TYPES)
+
+
+def test_missing_manifest_and_unfitted_model(tmp_path):
+    with pytest.raises(FileNotFoundError, match="manifest"):
+        load_model(tmp_path)
+    with pytest.raises(ValueError, match="not fitted"):
+        save_model(ThresholdClassifier(), tmp_path / "x")
