@@ -26,6 +26,8 @@ raw_channels:
   - bogie1_yaw_rate_rad_s
   - ws1_yaw_rate_rad_s
 raw_decimate: 2          # raw windows at 50 Hz: the bogie/wheelset modes of interest are below 10 Hz
+remove_run_mean: true    # subtract each sensor channel's run mean first: gyro bias (~1 deg/s, configs/sensors.yaml) dwarfs wheelset yaw rates
+accelerometer_offset_m: 1.0   # bogie accelerometer ahead of the bogie centre, as configs/simulator.yaml (for the reduced KBF set)
 # the paper's Fig. 7 check: features of the repeat passes again with the reference delayed by these times
 misalignments_s: [0.1, 1.0]
 misalign_passes: [2]

@@ -68,6 +68,8 @@ class FeaturizeConfig:
     kbf_wheelsets: list[int] = field(default_factory=lambda: [1, 2])
     raw_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
     raw_decimate: int = 2
+    accelerometer_offset_m: float = 1.0
+    remove_run_mean: bool = True
     misalignments_s: list[float] = field(default_factory=list)
     misalign_passes: list[int] = field(default_factory=lambda: [2])
     reference: ReferencePolicy = field(default_factory=ReferencePolicy)
@@ -158,22 +160,10 @@ class RunFeatures:
     raw: np.ndarray  # (n_windows, 2 * n_raw_channels, window_samples // raw_decimate), float32
 
 
-def window_starts(n_samples: int, cfg: FeaturizeConfig) -> np.ndarray:
-    """Start indices of the windows that fit in a record of ``n_samples``."""
-    win, step = cfg.window_samples, cfg.step_samples
-    if n_samples < win:
-        return np.zeros(0, dtype=np.int64)
-    return np.arange(0, n_samples - win + 1, step, dtype=np.int64)
-
-
-def _window_matrix(x: np.ndarray, starts: np.ndarray, win: int) -> np.ndarray:
-    return np.lib.stride_tricks.sliding_window_view(x, win)[starts]
-
-
 def _lowpass(x: np.ndarray, cutoff_Hz: float, fs_Hz: float) -> np.ndarray:
     from features.windows import lowpass
 
-    return lowpass(x, cutoff_Hz, fs_Hz)
+    return lowpass(x, fs_Hz, cutoff_Hz)
 
 
 def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.DataFrame | None,
@@ -203,7 +193,10 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
                if c not in run_df.columns]
     if missing:
         raise ValueError(f"run {run_meta.get('run_id')}: missing channel(s) {', '.join(sorted(set(missing)))}")
-    starts = window_starts(n, cfg)
+    if cfg.remove_run_mean:
+        run_df = remove_sensor_bias(run_df)
+        ref_df = remove_sensor_bias(ref_df) if ref_df is not None else None
+    starts = windows.window_starts(n, win, step)
     nw = len(starts)
     time_s = run_df["time_s"].to_numpy(float)
     dist_m = run_df["distance_m"].to_numpy(float)
@@ -251,7 +244,7 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     f_kin = speed / vehicle.kinematic_wavelength_m
     for ch in cfg.stat_channels:
         x = run_df[ch].to_numpy(float)
-        out[f"rms__{ch}"] = windows.windowed_rms(x, win, step)[:nw]
+        out[f"rms__{ch}"] = windows.window_rms(x, win, step)[:nw]
         out[f"band_power__{ch}"] = windows.band_power(x, win, step, fs, f_kin - cfg.band_halfwidth_Hz,
                                                       f_kin + cfg.band_halfwidth_Hz)[:nw]
 
@@ -271,7 +264,7 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     table["misalignment_s"] = float(ref_delay_s) if has_ref else 0.0
     if "adhesion_level" in run_df.columns and nw:
         levels = run_df["adhesion_level"].to_numpy()
-        label, frac = windows.majority_label(levels, win, step)
+        label, frac = windows.window_labels(levels, win, step)
         table["label"] = np.asarray(label[:nw]).astype("int64")
         table["label_fraction"] = np.asarray(frac[:nw], dtype=float)
         # First change of the true level under wheelset 1 (step runs: the step), for detection delays.
@@ -281,23 +274,39 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     cols = [c for c in META_COLUMNS if c in table] + [c for c in table if c not in META_COLUMNS]
     table = table[cols]
 
-    raw = _raw_windows(run_df, ref_aligned, starts, cfg)
+    raw = _raw_windows(run_df, ref_aligned, len(starts), cfg)
     return RunFeatures(table=table, raw=raw)
 
 
-def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], starts: np.ndarray,
+def remove_sensor_bias(df: pd.DataFrame) -> pd.DataFrame:
+    """Subtract each sensor channel's run mean (gyro bias ~1 deg/s dwarfs a wheelset's few mrad/s).
+
+    Sensor channels are the measured ones of docs/contracts.md: ``ws*``, ``bogie*`` and ``body_*``
+    columns that are not truth-only (creep, gravitational) and not ``true_*``. On straight track
+    their true mean is about zero, so the run mean estimates the bias.
+    """
+    truth_only = ("_creep_force_N", "_creep_moment_Nm", "_gravitational_force_N")
+    cols = [c for c in df.columns if c.startswith(("ws", "bogie", "body_")) and not c.endswith(truth_only)]
+    out = df.copy()
+    means = out[cols].mean()
+    out[cols] = out[cols] - means
+    return out
+
+
+def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], n_windows: int,
                  cfg: FeaturizeConfig) -> np.ndarray:
     """Channel-major raw windows: each raw channel, then its aligned reference (zeros without one)."""
-    win, dec = cfg.window_samples, cfg.raw_decimate
+    from features.windows import frames
+
+    win, step, dec = cfg.window_samples, cfg.step_samples, cfg.raw_decimate
     length = len(range(0, win, dec))
-    raw = np.zeros((len(starts), 2 * len(cfg.raw_channels), length), dtype=np.float32)
-    if not len(starts):
+    raw = np.zeros((n_windows, 2 * len(cfg.raw_channels), length), dtype=np.float32)
+    if not n_windows:
         return raw
     for i, ch in enumerate(cfg.raw_channels):
-        x = run_df[ch].to_numpy(float)
-        raw[:, 2 * i] = _window_matrix(x, starts, win)[:, ::dec]
+        raw[:, 2 * i] = frames(run_df[ch].to_numpy(float), win, step)[:n_windows, ::dec]
         if ch in ref_aligned:
-            raw[:, 2 * i + 1] = _window_matrix(ref_aligned[ch], starts, win)[:, ::dec]
+            raw[:, 2 * i + 1] = np.nan_to_num(frames(ref_aligned[ch], win, step)[:n_windows, ::dec])
     return raw
 
 
@@ -305,7 +314,7 @@ def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, 
                   win: int, step: int, nw: int) -> dict[str, np.ndarray]:
     from features import kbf, windows
 
-    model = kbf.half_vehicle_model(vehicle, speed_m_s, sensor_set=cfg.kbf_sensor_set)
+    model = _estimator_model(vehicle, cfg)
     names = list(model.measurement_names)
     cols: dict[str, np.ndarray] = {}
     if any(n not in run_df.columns for n in names):
@@ -315,16 +324,58 @@ def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, 
             cols[f"creep_coeff_eff__ws{k}_N"] = np.full(nw, np.nan)
         return cols
     Y = np.column_stack([run_df[n].to_numpy(float) for n in names])
-    est = kbf.estimate_forces(model, Y, dt_s=1.0 / cfg.sample_rate_Hz)
+    est = _steady_state_filter(model, 1.0 / cfg.sample_rate_Hz).run(Y)
+    est = {"ws1_F_N": est[:, kbf.F_FF], "ws2_F_N": est[:, kbf.F_FR],
+           "ws1_M_Nm": est[:, kbf.M_FF], "ws2_M_Nm": est[:, kbf.M_FR]}
     for k in cfg.kbf_wheelsets:
-        F = est.force_N[:, k - 1]
-        M = est.moment_Nm[:, k - 1]
-        cols[f"kbf_F_rms__ws{k}_N"] = windows.windowed_rms(F, win, step)[:nw]
-        cols[f"kbf_M_rms__ws{k}_Nm"] = windows.windowed_rms(M, win, step)[:nw]
-        cols[f"creep_coeff_eff__ws{k}_N"] = windows.effective_creep_coefficient(
+        F = est[f"ws{k}_F_N"]
+        M = est[f"ws{k}_M_Nm"]
+        cols[f"kbf_F_rms__ws{k}_N"] = windows.window_rms(F, win, step)[:nw]
+        cols[f"kbf_M_rms__ws{k}_Nm"] = windows.window_rms(M, win, step)[:nw]
+        cols[f"creep_coeff_eff__ws{k}_N"] = windows.creep_coefficient(
             M, run_df[f"ws{k}_lateral_disp_m"].to_numpy(float), run_df[f"ws{k}_yaw_rate_rad_s"].to_numpy(float),
-            speed_m_s, vehicle.conicity, vehicle.wheel_radius_m, vehicle.contact_semi_distance_m, win, step)[:nw]
+            speed_m_s, win, step, conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
+            contact_semi_distance_m=vehicle.contact_semi_distance_m)[:nw]
     return cols
+
+
+def _estimator_model(vehicle: VehicleParams, cfg: FeaturizeConfig):
+    """The KBF half-vehicle model for the configured sensor set (cached per process)."""
+    key = (vehicle, cfg.kbf_sensor_set)
+    model = _MODEL_CACHE.get(key)
+    if model is None:
+        from features import kbf_model
+
+        if cfg.kbf_sensor_set == "full":
+            model = kbf_model.build_model(vehicle)
+        else:
+            model = kbf_model.build_model(vehicle, kbf_model.REDUCED_MEASUREMENTS,
+                                          r_diag=kbf_model.REDUCED_R_DIAG,
+                                          accelerometer_offset_m=cfg.accelerometer_offset_m)
+        _MODEL_CACHE[key] = model
+    return model
+
+
+_MODEL_CACHE: dict = {}
+_FILTER_CACHE: dict = {}
+
+
+def _steady_state_filter(model, dt_s: float):
+    """The sampled steady-state KBF of ``model`` (as features.kbf.estimate_creep_forces builds it).
+
+    The estimator model does not depend on speed (creep forces are states), so the
+    discretisation and the DARE (about 0.5 s) are done once per process, not per run.
+    """
+    key = (id(model), dt_s)
+    filt = _FILTER_CACHE.get(key)
+    if filt is None:
+        from features import kbf
+
+        Ad, Qd = kbf.discretize(model.A, model.Q, dt_s)
+        Kd, P = kbf.discrete_steady_state_gain(Ad, model.C, Qd, model.R / dt_s, return_covariance=True)
+        filt = kbf.SteadyStateFilter(Ad, model.C, Kd, state_scale=np.sqrt(np.abs(np.diag(P))))
+        _FILTER_CACHE[key] = filt
+    return filt
 
 
 # --------------------------------------------------------------------------- the stage
