@@ -13,6 +13,8 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, load_adhesion_levels,
                              load_config, load_vehicle)
 from railsim.params import AdhesionLevel
@@ -80,29 +82,20 @@ def parse_scenario(name: str) -> dict:
     raise ValueError(f"unknown scenario {name!r}: expected constant_<level>, step_<level>_to_<level> or varying")
 
 
-def make_profile(details: dict, step_at_s: float = 30.0, duration_s: float = 60.0):
-    """The adhesion profile of a scenario (``railsim.scenarios`` when available)."""
-    try:
-        from railsim import scenarios
-    except ImportError:
-        scenarios = None
-    kind = details["kind"]
-    if scenarios is not None:
-        P = scenarios.AdhesionProfile
-        if kind == "constant":
-            return P.constant(AdhesionLevel.parse(details["level"]))
-        if kind == "step":
-            return P.step(AdhesionLevel.parse(details["level"]), AdhesionLevel.parse(details["step_to"]),
-                          at_s=step_at_s)
-        return P.varying(duration_s=duration_s)
-    from railsim.simulator import StandinProfile
+def make_profile(details: dict, step_at_s: float = 30.0, length_m: float = 5000.0, seed: int = 0):
+    """The ``railsim.scenarios.AdhesionProfile`` of a scenario (``varying``: seeded by ``seed``)."""
+    from railsim.scenarios import AdhesionProfile
 
+    kind = details["kind"]
     if kind == "constant":
-        return StandinProfile(int(AdhesionLevel.parse(details["level"])))
+        return AdhesionProfile.constant(details["level"])
     if kind == "step":
-        return StandinProfile(int(AdhesionLevel.parse(details["level"])),
-                              int(AdhesionLevel.parse(details["step_to"])), step_at_s)
-    return StandinProfile(0, varying_period_s=duration_s / 8)
+        return AdhesionProfile.step(details["level"], details["step_to"], at_s=step_at_s)
+    return AdhesionProfile.varying(np.random.default_rng(seed), length_m=length_m)
+
+
+def _profile_length_m(speed_kmh: float, duration_s: float) -> float:
+    return 500.0 + 1.1 * speed_kmh / 3.6 * duration_s
 
 
 def run_id_for(section: str, pass_index: int, scenario: str, speed_kmh: float, scale: float) -> str:
@@ -112,8 +105,6 @@ def run_id_for(section: str, pass_index: int, scenario: str, speed_kmh: float, s
 
 def grid_specs(cfg: GridConfig) -> list[RunSpec]:
     """All RunSpecs of the grid (reference, condition and repeat passes)."""
-    import numpy as np
-
     specs: list[RunSpec] = []
     counter = 0
 
@@ -127,7 +118,8 @@ def grid_specs(cfg: GridConfig) -> list[RunSpec]:
         specs.append(RunSpec(
             run_id=run_id_for(section, pass_index, scenario, kmh, scale),
             speed_m_s=kmh / 3.6 * speed_factor, duration_s=cfg.duration_s,
-            profile=make_profile(details, cfg.step_at_s, cfg.duration_s), irregularity_scale=scale,
+            profile=make_profile(details, cfg.step_at_s, length_m=_profile_length_m(kmh, cfg.duration_s),
+                                 seed=kseed * 1000 + pass_index), irregularity_scale=scale,
             track_seed=kseed, noise_seed=cfg.noise_seed_base + counter, section=section,
             pass_index=pass_index, scenario=scenario, degrade_fraction=degrade,
             degrade_seed=kseed * 100 + pass_index, extra={"scenario_details": details}))
@@ -170,7 +162,8 @@ def single_spec(speed_kmh: float, level: str, duration_s: float, seed: int, scal
         details["step_at_s"] = step_at_s
     section = f"S{seed:02d}"
     return RunSpec(run_id=run_id_for(section, 1, scenario, speed_kmh, scale), speed_m_s=speed_kmh / 3.6,
-                   duration_s=duration_s, profile=make_profile(details, step_at_s or 0.0, duration_s),
+                   duration_s=duration_s,
+                   profile=make_profile(details, step_at_s or 0.0, _profile_length_m(speed_kmh, duration_s), seed),
                    irregularity_scale=scale, track_seed=seed, noise_seed=seed + 7919, section=section,
                    pass_index=1, scenario=scenario, extra={"scenario_details": details})
 

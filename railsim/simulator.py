@@ -396,6 +396,7 @@ class Simulator:
             "start_distance_m": float(s.start_distance_m), "interference": s.interference,
             "irregularity_amplitude_factor": float(s.irregularity_amplitude_factor),
             "step_s": float(s.step_s), **spec.extra,
+            "adhesion_profile": spec.profile.to_dict() if hasattr(spec.profile, "to_dict") else repr(spec.profile),
         }
         return RunResult(spec, cols, meta)
 
@@ -431,8 +432,6 @@ class _Parts:
 
     @staticmethod
     def polach_arrays(profile, levels, time_s, distance_m):
-        if isinstance(profile, StandinProfile):
-            return profile.arrays(levels, time_s, distance_m)
         from railsim.scenarios import polach_arrays
 
         return polach_arrays(profile, levels, time_s, distance_m)
@@ -452,27 +451,3 @@ class _Parts:
 
 
 _parts = _Parts()
-
-
-@dataclass(frozen=True)
-class StandinProfile:
-    """Constant level or a step in time (stand-in until railsim.scenarios lands)."""
-
-    level: int = 0
-    step_to: int | None = None
-    step_at_s: float = 0.0
-    varying_period_s: float = 0.0
-
-    def arrays(self, levels, time_s, distance_m):
-        t = np.asarray(time_s, dtype=float)
-        lev = np.full(t.shape, int(self.level), dtype=np.int8)
-        if self.step_to is not None:
-            lev[t >= self.step_at_s] = int(self.step_to)
-        if self.varying_period_s > 0:
-            lev = (np.floor(np.maximum(t, 0) / self.varying_period_s) % 4).astype(np.int8)
-        out = {"level": lev}
-        plist = levels.as_list()
-        for key in ("mu0", "kA", "kS", "A", "B_s_m"):
-            out[key] = np.array([getattr(p, key) for p in plist])[lev]
-        out["mu"] = out["mu0"]
-        return out

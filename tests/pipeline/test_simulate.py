@@ -1,0 +1,137 @@
+"""End-to-end tests of the `adhesion simulate` stage on tiny configs in a temporary folder."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import ConfigError, load_config
+from pipeline.simulate import GridConfig, grid_specs
+from pipeline.storage import read_parquet_metadata
+
+TINY_GRID = """
+duration_s: 0.5
+speeds_kmh: [200.0]
+irregularity_scales: [1.0]
+scenarios: [constant_very_low, step_dry_to_very_low]
+step_at_s: 0.25
+train_sections: [S01]
+unseen_sections: [S04]
+repeat_passes: 1
+"""
+
+FAST_SIM = """
+step_s: 0.001
+output_rate_Hz: 100.0
+cutoff_Hz: 40.0
+irregularity_amplitude_factor: 1.0
+settle_s: 0.2
+start_distance_m: 150.0
+batch_size: 16
+"""
+
+
+@pytest.fixture
+def configs(tmp_path):
+    grid = tmp_path / "grid.yaml"
+    grid.write_text(TINY_GRID)
+    sim = tmp_path / "sim.yaml"
+    sim.write_text(FAST_SIM)
+    return grid, sim
+
+
+def test_grid_end_to_end(tmp_path, configs, capsys):
+    grid, sim = configs
+    out = tmp_path / "runs"
+    assert main(["simulate", "--config", str(grid), "--simulator-config", str(sim), "--out", str(out)]) == 0
+    files = sorted(out.glob("*.parquet"))
+    # S01: reference + 2 conditions + 2 repeats; S04: reference + 2 conditions
+    assert len(files) == 8
+    assert not list(out.glob(".*"))  # no temporary files left behind
+    df = pd.read_parquet(out / "S01_p1_step_dry_to_very_low_200kmh_sc100.parquet")
+    meta = read_parquet_metadata(out / "S01_p1_step_dry_to_very_low_200kmh_sc100.parquet")
+    assert len(df) == 50
+    np.testing.assert_allclose(np.diff(df["time_s"]), 0.01, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.diff(df["distance_m"]), 0.01 * 200 / 3.6, rtol=1e-9)
+    assert df["adhesion_level"].dtype == np.int8
+    assert df["adhesion_level"].iloc[0] == 0 and df["adhesion_level"].iloc[-1] == 3
+    np.testing.assert_allclose(df["mu"].iloc[[0, -1]], [0.55, 0.038], rtol=1e-12)
+    for k in range(1, 5):
+        for q in ("lateral_creep_force_N", "creep_moment_Nm", "gravitational_force_N", "lateral_disp_m",
+                  "lateral_vel_m_s", "yaw_rad", "yaw_rate_rad_s"):
+            assert f"ws{k}_{q}" in df
+    for j in (1, 2):
+        for q in ("lateral_acc_m_s2", "lateral_disp_m", "lateral_vel_m_s", "yaw_rad", "yaw_rate_rad_s"):
+            assert f"bogie{j}_{q}" in df and f"true_bogie{j}_{q}" in df
+    assert {"body_lateral_disp_m", "body_lateral_vel_m_s", "body_lateral_acc_m_s2", "track_alignment_m"} <= set(df)
+    assert df.notna().all().all()
+    for key in ("run_id", "source", "vehicle", "section", "track_seed", "noise_seed", "pass_index",
+                "speed_m_s", "speed_kmh", "irregularity_scale", "scenario", "duration_s", "sample_rate_Hz",
+                "code_version"):
+        assert key in meta
+    assert meta["scenario"] == "step_dry_to_very_low" and meta["pass_index"] == 1 and meta["source"] == "sim"
+    rep = read_parquet_metadata(out / "S01_p2_constant_very_low_200kmh_sc100.parquet")
+    assert rep["degrade_fraction"] > 0 and abs(rep["speed_kmh"] / 200 - 1) <= 0.05 + 1e-12
+    assert rep["noise_seed"] != meta["noise_seed"]
+
+
+def test_single_run_flags_and_determinism(tmp_path, configs):
+    _, sim = configs
+    a, b = tmp_path / "a", tmp_path / "b"
+    argv = ["simulate", "--simulator-config", str(sim), "--speed-kmh", "100", "--level", "wet",
+            "--duration-s", "0.3", "--seed", "3", "--irregularity-scale", "0.5"]
+    assert main(argv + ["--out", str(a)]) == 0
+    assert main(argv + ["--out", str(b)]) == 0
+    (fa,), (fb,) = list(a.glob("*.parquet")), list(b.glob("*.parquet"))
+    assert fa.name == "S03_p1_constant_wet_100kmh_sc050.parquet"
+    pd.testing.assert_frame_equal(pd.read_parquet(fa), pd.read_parquet(fb))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--level", "sticky"], "unknown adhesion level"),
+    (["--speed-kmh", "-5"], "--speed-kmh must be positive"),
+    (["--step-to", "very_low"], "--step-to needs --step-at-s"),
+])
+def test_bad_flags_give_clear_error_and_write_nothing(tmp_path, configs, capsys, argv, message):
+    _, sim = configs
+    out = tmp_path / "runs"
+    rc = main(["simulate", "--simulator-config", str(sim), "--duration-s", "0.2", "--out", str(out)] + argv)
+    assert rc == 1
+    assert message in capsys.readouterr().err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_unknown_config_key_names_the_key(tmp_path):
+    bad = tmp_path / "grid.yaml"
+    bad.write_text(TINY_GRID + "speeds_mph: [100]\n")
+    with pytest.raises(ConfigError, match="speeds_mph"):
+        load_config(GridConfig, bad)
+
+
+def test_unknown_scenario_rejected(tmp_path):
+    bad = tmp_path / "grid.yaml"
+    bad.write_text(TINY_GRID.replace("constant_very_low", "constant_icy"))
+    with pytest.raises(ConfigError, match="icy"):
+        load_config(GridConfig, bad)
+
+
+def test_unstable_run_raises_naming_the_run_and_writes_nothing(tmp_path, configs, capsys):
+    """An absurd irregularity (x 200) drives the wheelsets beyond the flange clearance."""
+    _, sim = configs
+    out = tmp_path / "runs"
+    rc = main(["simulate", "--simulator-config", str(sim), "--duration-s", "0.5", "--irregularity-scale", "200",
+               "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert "unstable" in err and "S01_p1_constant_dry_200kmh_sc20000" in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_default_grid_has_reference_condition_and_repeat_passes():
+    from pipeline.simulate import DEFAULT_GRID
+
+    specs = grid_specs(load_config(GridConfig, DEFAULT_GRID))
+    passes = {(s.section, s.pass_index) for s in specs}
+    assert {("S01", 0), ("S01", 1), ("S01", 2), ("S04", 0), ("S04", 1)} <= passes
+    assert ("S04", 2) not in passes
+    assert len({s.run_id for s in specs}) == len(specs)
