@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy import signal
 
 from pipeline.adapters.base import (
@@ -180,13 +179,13 @@ def resample_block(t: np.ndarray, X: np.ndarray, t_out: np.ndarray, fs_in_Hz: fl
         xu = np.column_stack([np.interp(tu, ts, xs[:, j]) for j in range(c)])
         half = len(h) // 2
         xp = np.pad(xu, ((half, half), (0, 0)), mode="edge")
-        win = sliding_window_view(xp, len(h), axis=0)  # (len(tu), c, N)
         pos = (to - t_origin) * fs_in_Hz - j_lo
         q0 = np.clip(np.floor(pos).astype(np.int64), 0, len(tu) - 2)
         frac = np.clip(pos - q0, 0.0, 1.0)[:, None]
-        y0 = win[q0] @ h
-        y1 = win[q0 + 1] @ h
-        Y[sel] = y0 * (1.0 - frac) + y1 * frac
+        # direct (not FFT) convolution: each filtered sample is the same dot product whatever the
+        # chunking, so streamed and one-shot results agree exactly
+        yf = np.column_stack([np.convolve(xp[:, j], h, mode="valid") for j in range(c)])
+        Y[sel] = yf[q0] * (1.0 - frac) + yf[q0 + 1] * frac
     # flag output samples that fall in an input interval longer than 1.5 nominal samples
     # (an output time that coincides with an input sample is not interpolated)
     if len(t) > 1:
