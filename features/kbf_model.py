@@ -251,3 +251,38 @@ def build_model(vehicle: VehicleParams, measurement_names=FULL_MEASUREMENTS, *, 
     if r.shape != (len(names),) or np.any(r <= 0):
         raise ValueError(f"r_diag must hold {len(names)} positive values (one per measurement), got shape {r.shape}")
     return EstimatorModel(A=A, C=C, Q=np.diag(q), R=np.diag(r), measurement_names=names)
+
+
+def sensor_kind(name: str) -> str:
+    """Noise-model kind of a run-file channel: ``disp``, ``vel``, ``yaw``, ``gyro`` or ``acc``."""
+    for suffix, kind in (("_disp_m", "disp"), ("_vel_m_s", "vel"), ("_yaw_rate_rad_s", "gyro"),
+                         ("_yaw_rad", "yaw"), ("_acc_m_s2", "acc")):
+        if name.endswith(suffix):
+            return kind
+    raise ValueError(f"cannot tell the sensor kind of channel {name!r} from its unit suffix")
+
+
+def r_diag_from_noise_density(names, noise_density_by_kind: dict) -> np.ndarray:
+    """Measurement noise intensity R from one-sided white-noise densities.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Run-file channels (units in the suffix).
+    noise_density_by_kind : dict of str to float
+        One-sided density per kind (``configs/sensors.yaml`` ``noise_density``) [unit/sqrt(Hz)].
+
+    Returns
+    -------
+    numpy.ndarray
+        Diagonal of R [unit^2 s]: ``N^2 / 2`` (one-sided density N to the
+        two-sided intensity of continuous white noise; sampled at dt that is a
+        variance of ``N^2 / (2 dt)``, i.e. ``N^2`` times the Nyquist band).
+    """
+    out = []
+    for n in names:
+        kind = sensor_kind(n)
+        if kind not in noise_density_by_kind:
+            raise ValueError(f"no noise density for sensor kind {kind!r} (channel {n!r})")
+        out.append(float(noise_density_by_kind[kind]) ** 2 / 2.0)
+    return np.array(out)

@@ -1,0 +1,165 @@
+"""Benchmarks of the features hot paths, and the KBF report against simulator truth.
+
+    .venv/bin/python bench/features.py                 # throughput + ratios (prints both)
+    .venv/bin/python bench/features.py --n 1e7 --kbf-n 2e6
+    .venv/bin/python bench/features.py --report RUN.parquet [RUN.parquet ...]   # Table IV + creep coefficient
+
+Throughput: ``features.sprague_geers.windowed`` on 10^7 samples against a direct
+per-window numpy loop (measured on a slice, scaled per sample); the modal
+steady-state KBF (18 states, 14 measurements) against filterpy's
+``KalmanFilter`` predict/update loop on the same discrete model. Numbers are
+wall-clock on whatever else the machine is running: report the load with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from features import kbf_model as km  # noqa: E402
+from features.kbf import SteadyStateFilter, discrete_steady_state_gain, discretize, estimate_creep_forces  # noqa: E402
+from features.sprague_geers import sprague_geers, windowed  # noqa: E402
+
+#: Recommended estimator noise for measured (noisy) runs, found on the 200 km/h runs (docs/features.md).
+#: Q: wheelset position/velocity 1e-14/1e-8, bogie and body 1e-10/1e2 (the half-vehicle model
+#: leaves out body yaw and the friction yaw damper), F and M random walks 1e8 [unit^2/s].
+TUNED_Q_DIAG = (1e-14, 1e-8) * 4 + (1e-10, 1e2) * 3 + (1e8,) * 4
+NOISE_DENSITY = {"disp": 1.0e-5, "vel": 1.0e-4, "yaw": 1.0e-5, "gyro": 1.2217e-4, "acc": 1.0e-3}  # configs/sensors.yaml
+
+
+def _best(f, repeat=3):
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        f()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def bench_windowed(n: int, window: int = 500, step: int = 50) -> None:
+    rng = np.random.default_rng(1)
+    m = 5.0 + rng.standard_normal(n)
+    c = 5.0 + 0.8 * rng.standard_normal(n)
+    t_fast = _best(lambda: windowed(m, c, window, step))
+    n_slow = min(n, 400_000)
+    nw = (n_slow - window) // step + 1
+
+    def loop():
+        for i in range(nw):
+            sprague_geers(m[i * step:i * step + window], c[i * step:i * step + window])
+
+    t_slow = _best(loop, repeat=1) * (n / n_slow)
+    print(f"windowed S&G, n={n:.0e}, window={window}, step={step}: {n / t_fast / 1e6:8.1f} M samples/s "
+          f"({t_fast * 1e3:.0f} ms); direct per-window loop {n / t_slow / 1e6:.2f} M samples/s; "
+          f"ratio {t_slow / t_fast:.0f}x")
+
+
+def bench_kbf(n: int, n_filterpy: int = 5000) -> None:
+    from filterpy.kalman import KalmanFilter
+
+    from pipeline.config import load_vehicle
+
+    model = km.build_model(load_vehicle())
+    dt = 0.01
+    Ad, Qd = discretize(model.A, model.Q, dt)
+    Rd = model.R / dt
+    Kd, P = discrete_steady_state_gain(Ad, model.C, Qd, Rd, return_covariance=True)
+    f = SteadyStateFilter(Ad, model.C, Kd, state_scale=np.sqrt(np.diag(P)))
+    rng = np.random.default_rng(2)
+    z = rng.standard_normal((n, 14)) * np.sqrt(np.diag(Rd))
+    t_all = _best(lambda: f.run(z), repeat=2)
+    t_fm = _best(lambda: f.run(z, outputs=[km.F_FF, km.F_FR, km.M_FF, km.M_FR]), repeat=2)
+    zl = z[:200_000]
+    t_loop = _best(lambda: f._run_loop(zl, np.zeros(18)), repeat=1) * (n / zl.shape[0])
+    kf = KalmanFilter(dim_x=18, dim_z=14)
+    kf.F, kf.H, kf.Q, kf.R, kf.P = Ad, model.C, Qd, Rd, P.copy()
+    kf.x = np.zeros(18)
+    zf = z[:n_filterpy]
+
+    def fp():
+        for zk in zf:
+            kf.predict()
+            kf.update(zk)
+
+    t_fp = _best(fp, repeat=1) * (n / n_filterpy)
+    print(f"KBF steady state (18 states, 14 meas), n={n:.0e}: modal {n / t_all / 1e6:.2f} M samples/s "
+          f"(all states), {n / t_fm / 1e6:.2f} M samples/s (F, M only); plain numpy loop "
+          f"{n / t_loop / 1e6:.3f} M/s; filterpy predict/update {n / t_fp / 1e3:.1f} k samples/s; "
+          f"ratio vs filterpy {t_fp / t_all:.0f}x (all) / {t_fp / t_fm:.0f}x (F, M); modal cond {f.modal_condition:.3g}")
+
+
+def report(paths) -> None:
+    import pandas as pd
+
+    from features.windows import creep_coefficient
+    from pipeline.config import load_adhesion_levels, load_vehicle
+    from railsim.params import AdhesionLevel
+
+    vehicle = load_vehicle()
+    levels = load_adhesion_levels()
+    sets = {
+        "paper Q,R / full": km.build_model(vehicle),
+        "tuned / full": km.build_model(vehicle, km.FULL_MEASUREMENTS, q_diag=TUNED_Q_DIAG,
+                                       r_diag=km.r_diag_from_noise_density(km.FULL_MEASUREMENTS, NOISE_DENSITY)),
+        "tuned / reduced": km.build_model(
+            vehicle, km.REDUCED_MEASUREMENTS, q_diag=TUNED_Q_DIAG,
+            r_diag=km.r_diag_from_noise_density(km.REDUCED_MEASUREMENTS, NOISE_DENSITY),
+            accelerometer_offset_m=1.0, force_time_constant_s=1.0),
+    }
+    print("| run | level | estimator | sensors | M_FF gain | phase | combined | F_FF combined | f11_eff median [MN] |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for path in paths:
+        df = pd.read_parquet(path)
+        level = AdhesionLevel(int(np.bincount(df["adhesion_level"].to_numpy()).argmax()))
+        skip = 200  # 2 s start transient of the filter
+        M_true = df["ws1_creep_moment_Nm"].to_numpy()
+        F_true = (df["ws1_lateral_creep_force_N"] + df["ws1_gravitational_force_N"]).to_numpy()
+        for label, model in sets.items():
+            for prefix in ("", "true_"):
+                z = np.column_stack([df[prefix + n].to_numpy() for n in model.measurement_names])
+                z = z - z.mean(axis=0)  # constant sensor biases (straight track: zero-mean signals)
+                est = estimate_creep_forces(model, z, 1.0 / 100.0)
+                rM = sprague_geers(M_true[skip:], est["ws1_M_Nm"][skip:])
+                rF = sprague_geers(F_true[skip:], est["ws1_F_N"][skip:])
+                f11 = creep_coefficient(est["ws1_M_Nm"], df["ws1_lateral_disp_m"].to_numpy(),
+                                        df["ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(), 500, 500,
+                                        conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
+                                        contact_semi_distance_m=vehicle.contact_semi_distance_m,
+                                        track_alignment_m=df["track_alignment_m"].to_numpy())
+                print(f"| {os.path.basename(path)[:28]} | {level.label} | {label} | {'noise-free' if prefix else 'measured'} "
+                      f"| {rM.magnitude:+.3f} | {rM.phase:.3f} | {rM.combined:.3f} | {rF.combined:.3f} "
+                      f"| {np.nanmedian(f11[1:]) / 1e6:.3f} |")
+        # the reference-free creep coefficient from the TRUE moment: what the regression can give at best
+        f11_true = creep_coefficient(M_true, df["true_ws1_lateral_disp_m"].to_numpy(),
+                                     df["true_ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(), 500, 500,
+                                     conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
+                                     contact_semi_distance_m=vehicle.contact_semi_distance_m,
+                                     track_alignment_m=df["track_alignment_m"].to_numpy())
+        p = levels[level]
+        print(f"|   | {level.label} | true moment, true states | - | | | | | {np.nanmedian(f11_true) / 1e6:.3f} "
+              f"(configured kA+kS = {p.kA + p.kS:.3f}) |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=float, default=1e7, help="samples for the windowed S&G benchmark")
+    ap.add_argument("--kbf-n", type=float, default=1e6, help="samples for the KBF benchmark")
+    ap.add_argument("--report", nargs="+", metavar="RUN", help="simulated run files: print the Table IV report")
+    args = ap.parse_args(argv)
+    if args.report:
+        report(args.report)
+        return 0
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (numbers are noisy under contention)")
+    bench_windowed(int(args.n))
+    bench_kbf(int(args.kbf_n))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
