@@ -400,7 +400,9 @@ def _retrain(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
             np.savez(fh, raw=raw, run_id=table["run_id"].to_numpy(str))
 
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ") + f"-{os.getpid()}"
-    challenger_dir = steps.train(table, raw, paths.work / f"challenger-{stamp}")
+    # Folder named model_dir: MLflow keeps the artifact under its basename, and
+    # pipeline.tracking.resolve_model looks for artifacts/model_dir.
+    challenger_dir = steps.train(table, raw, paths.work / f"challenger-{stamp}" / "model_dir")
     ch_metrics = steps.evaluate(challenger_dir, table, raw)
     champ = steps.champion(paths.work)
     champ_metrics = steps.evaluate(champ[0], table, raw) if champ else None
