@@ -289,7 +289,8 @@ def run(cfg: IngestConfig, inputs: list[str | Path], dataset_dir: str | Path, so
     dataset_dir.mkdir(parents=True, exist_ok=True)
     for orphan in dataset_dir.rglob(".*.tmp"):  # left by a killed run; never under a final name
         orphan.unlink()
-    files = collect_inputs(inputs)
+    root = dataset_dir.resolve()
+    files = [f for f in collect_inputs(inputs) if not f.resolve().is_relative_to(root)]  # never our own output
     cat = read_catalogue(dataset_dir)
     rejects = {(r["file"], r.get("content_sha256")): r for r in read_rejects(dataset_dir)}
     known = set(cat["content_sha256"]) if len(cat) else set()

@@ -190,3 +190,10 @@ def test_raw_inputs_are_only_read(tmp_path, rng):
     ingest.run(small_config(), [src], tmp_path / "ds")
     assert (src.read_bytes(), src.stat().st_mtime_ns) == before
     assert pq.read_metadata(src).num_rows == 300
+
+
+def test_the_dataset_folder_is_never_an_input(tmp_path, rng):
+    write_sim_run(tmp_path / "r.parquet", rng, run_id="r")
+    ingest.run(small_config(), [tmp_path], tmp_path / "ds")
+    again = ingest.run(small_config(), [tmp_path], tmp_path / "ds")  # tmp_path contains ds/
+    assert again.ingested == [] and again.duplicates == [str(tmp_path / "r.parquet")] and not again.rejected
