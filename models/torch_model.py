@@ -97,7 +97,9 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
     window_len_ : int
         Samples per channel [samples].
     channel_mean_, channel_std_ : ndarray of shape (n_channels,)
-        Per-channel standardisation learned in fit [channel unit].
+        Per-channel standardisation learned in fit, NaN ignored [channel unit].
+        NaN samples (a window without an aligned reference) are set to the
+        channel mean (0 after standardisation).
     module_ : torch.nn.Module
         The trained network (eval mode).
     n_epochs_ : int
@@ -120,6 +122,11 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         self.n_threads = n_threads
         self.random_state = random_state
 
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.input_tags.allow_nan = True  # NaN samples (e.g. no reference run) become the channel mean
+        return tags
+
     # -- helpers -------------------------------------------------------------
     def _reshape(self, X: np.ndarray) -> np.ndarray:
         n_channels = int(self.n_channels)
@@ -129,7 +136,8 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         return X.reshape(X.shape[0], n_channels, X.shape[1] // n_channels)
 
     def _standardised(self, X3: np.ndarray) -> np.ndarray:
-        return ((X3 - self.channel_mean_[None, :, None]) / self.channel_std_[None, :, None]).astype(np.float32)
+        Z = (X3 - self.channel_mean_[None, :, None]) / self.channel_std_[None, :, None]
+        return np.nan_to_num(Z, nan=0.0).astype(np.float32)  # NaN (no reference) -> the channel mean
 
     def _seed(self) -> int:
         if self.random_state is None:
@@ -148,14 +156,18 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(f"CNNClassifier.n_channels must be >= 1, got {self.n_channels!r}")
         if not 0.0 <= float(self.validation_fraction) < 1.0:
             raise ValueError(f"CNNClassifier.validation_fraction must be in [0, 1), got {self.validation_fraction!r}")
-        X, y = validate_data(self, X, y, dtype=np.float64, reset=True)
+        X, y = validate_data(self, X, y, dtype=np.float64, ensure_all_finite="allow-nan", reset=True)
         check_classification_targets(y)
         X3 = self._reshape(X)
         self.window_len_ = X3.shape[2]
         self.classes_, y_index = np.unique(y, return_inverse=True)
-        self.channel_mean_ = X3.mean(axis=(0, 2))
-        std = X3.std(axis=(0, 2))
-        self.channel_std_ = np.where(std > 0, std, 1.0)
+        finite = np.isfinite(X3)
+        count = finite.sum(axis=(0, 2))
+        X0 = np.where(finite, X3, 0.0)
+        mean = X0.sum(axis=(0, 2)) / np.maximum(count, 1)
+        var = (np.where(finite, X3 - mean[None, :, None], 0.0) ** 2).sum(axis=(0, 2)) / np.maximum(count, 1)
+        self.channel_mean_ = mean
+        self.channel_std_ = np.where(var > 0, np.sqrt(var), 1.0)
         Xs = self._standardised(X3)
         seed = self._seed()
         train_idx, val_idx = self._split(y_index, seed)
@@ -259,7 +271,7 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
     def predict_proba(self, X) -> np.ndarray:
         """Softmax class probabilities, columns in ``classes_`` order [-]."""
         check_is_fitted(self, "module_")
-        X = validate_data(self, X, dtype=np.float64, reset=False)
+        X = validate_data(self, X, dtype=np.float64, ensure_all_finite="allow-nan", reset=False)
         Xs = self._standardised(self._reshape(X))
         out = np.empty((Xs.shape[0], len(self.classes_)))
         with _torch_settings(self.n_threads) as torch:

@@ -78,3 +78,17 @@ def test_pickle_round_trip_keeps_predictions():
     clf = CNNClassifier(random_state=0, **dict(SMALL, max_epochs=2)).fit(X, y)
     again = pickle.loads(pickle.dumps(clf))
     assert_allclose(again.predict_proba(X), clf.predict_proba(X), rtol=0, atol=0)
+
+
+def test_nan_samples_become_channel_mean():
+    rng = np.random.default_rng(10)
+    X, y = _windows(rng, 60, length=16)
+    X[:10, :16] = np.nan  # no reference for ten windows
+    clf = CNNClassifier(random_state=0, **dict(SMALL, max_epochs=2)).fit(X, y)
+    assert_allclose(clf.channel_mean_[0], np.nanmean(X[:, :16]), rtol=1e-12)
+    assert_allclose(clf.channel_std_[0], np.nanstd(X[:, :16]), rtol=1e-12)
+    filled = X.copy()
+    filled[:10, :16] = clf.channel_mean_[0]
+    assert_allclose(clf.predict_proba(X), clf.predict_proba(filled), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="infinity"):
+        clf.predict(np.where(np.isnan(X), np.inf, X))
