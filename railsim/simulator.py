@@ -271,8 +271,21 @@ class Simulator:
                 progress(len(specs[i:i + bs]))
         return out
 
-    def simulate_batch(self, specs: Sequence[RunSpec], record: bool = True):
-        """Integrate ``specs`` in one pass. With ``record=False`` return the final states only."""
+    def simulate_batch(self, specs: Sequence[RunSpec], record: bool = True, x0: np.ndarray | None = None,
+                       keep_raw: bool = False):
+        """Integrate ``specs`` in one pass.
+
+        Parameters
+        ----------
+        specs : sequence of RunSpec
+            Runs of equal ``duration_s``.
+        record : bool
+            If False, return the final states (N_STATES, n_runs) only (benchmarks, checks).
+        x0 : ndarray, optional
+            Initial states (N_STATES, n_runs) at the start of the settling time; default zero.
+        keep_raw : bool
+            Keep the noise-free 1 kHz record in ``self.last_raw_record`` (checks only: large).
+        """
         s = self.settings
         n = len(specs)
         h = s.step_s
@@ -285,8 +298,17 @@ class Simulator:
         n_total = n_settle + n_rec
         tracks = [self.alignment(sp) for sp in specs]
         V = np.array([sp.speed_m_s for sp in specs], dtype=float)
-        X = np.zeros((N_STATES, n))
-        rec = np.empty((n_rec, len(_REC), n), dtype=np.float32) if record else None
+        X = np.zeros((N_STATES, n)) if x0 is None else np.array(x0, dtype=float).reshape(N_STATES, n)
+        raw = [] if keep_raw else None
+        if record:
+            # streaming anti-alias filter + decimation of the 1 kHz record, chunk by chunk
+            q = int(round(1.0 / (h * s.output_rate_Hz)))
+            n_out = -(-n_rec // q)
+            sos = _parts.butterworth_sos(1.0 / h, s.cutoff_Hz)
+            buf = np.empty((s.chunk_steps, len(_REC), n))
+            dec = np.empty((n_out, len(_REC), n), dtype=np.float32)
+            zi = None
+            n_done = 0  # recorded samples filtered so far
         model = self.model
 
         def f(Xs, u):
@@ -322,14 +344,28 @@ class Simulator:
                 step = c0 + m
                 if record and step >= n_settle:
                     k1, Fc, Mc = model.rhs_fast(X, u0[0], u0[1], pk, return_forces=True)
-                    self._record(rec[step - n_settle], X, k1, Fc, Mc, yt[2 * m])
+                    self._record(buf[step - max(c0, n_settle)], X, k1, Fc, Mc, yt[2 * m])
                     X = rk4_step(f, X, h, u0, uh, u1, k1=k1)
                 else:
                     X = rk4_step(f, X, h, u0, uh, u1)
             self._check(X, yt[-1], specs, (c0 + kc - n_settle) * h)
+            if record and c0 + kc > n_settle:
+                seg = buf[:c0 + kc - max(c0, n_settle)]
+                if raw is not None:
+                    raw.append(seg.copy())
+                if zi is None:  # filter starts settled on the first sample (as anti_alias_decimate)
+                    zi = _parts.sosfilt_zi(sos)[:, :, None, None] * seg[0][None, None]
+                y, zi = _parts.sosfilt(sos, seg, zi)
+                first = (-n_done) % q
+                picked = y[first::q]
+                k0 = -(-n_done // q)
+                dec[k0:k0 + len(picked)] = picked
+                n_done += len(seg)
         if not record:
             return X
-        return [self._finish(sp, rec[:, :, r], tracks[r]) for r, sp in enumerate(specs)]
+        if raw is not None:
+            self.last_raw_record = np.concatenate(raw)
+        return [self._finish(sp, dec[:, :, r], n_rec) for r, sp in enumerate(specs)]
 
     def _record(self, row, X, k1, Fc, Mc, yt):
         off = self.settings.accelerometer_offset_m
@@ -353,23 +389,36 @@ class Simulator:
                 f"simulation unstable or NaN by t = {t_s:.2f} s in run(s) {names}: wheelset lateral "
                 f"displacement beyond {self.settings.max_wheelset_lateral_m} m relative to the track")
 
-    def _finish(self, spec: RunSpec, rec: np.ndarray, track) -> RunResult:
+    def _finish(self, spec: RunSpec, dec: np.ndarray, n_rec: int) -> RunResult:
+        """Columns and metadata of one run from its filtered, decimated record (n_out, n_channels).
+
+        The noise-free channels are the record itself. Measured channels use the linearity of the
+        anti-alias filter: ``filter(truth + bias + noise) = filter(truth) + filter(bias + noise)``,
+        the second term from ``railsim.sensors.measure`` on a zero truth (its noise model and draw
+        order), then the suite's quantisation.
+        """
         s = self.settings
         fs_in = 1.0 / s.step_s
+        n_out = dec.shape[0]
         rng = np.random.default_rng(spec.noise_seed)
-        truth = {name: rec[:, _RI[src]][None, :].astype(float) for name, (src, _) in SENSOR_CHANNELS.items()}
         kinds = {name: kind for name, (_, kind) in SENSOR_CHANNELS.items()}
-        measured, true = _parts.measure(truth, kinds, self.suite, fs_in, rng,
-                                        fs_out_Hz=s.output_rate_Hz, cutoff_Hz=s.cutoff_Hz)
-        other = {}
+        zeros = np.zeros((1, n_rec))
+        suite, quant = _parts.unquantised(self.suite)
+        noise, _ = _parts.measure({name: zeros for name in SENSOR_CHANNELS}, kinds, suite, fs_in, rng,
+                                  fs_out_Hz=s.output_rate_Hz, cutoff_Hz=s.cutoff_Hz)
+        dec = dec.astype(float)
+        true = {name: dec[:, _RI[src]] for name, (src, _) in SENSOR_CHANNELS.items()}
+        measured = {}
+        for name, kind in kinds.items():
+            y = true[name] + np.asarray(noise[name]).reshape(-1)
+            qz = quant[kind]
+            measured[name] = np.round(y / qz) * qz if qz > 0 else y
+        dec_truth = {"track_alignment_m": dec[:, _RI["yt1"]]}
         for k in range(1, 5):
-            other[f"ws{k}_lateral_creep_force_N"] = rec[:, _RI[f"Fc{k}"]]
-            other[f"ws{k}_creep_moment_Nm"] = rec[:, _RI[f"Mc{k}"]]
-            other[f"ws{k}_gravitational_force_N"] = rec[:, _RI[f"Fg{k}"]]
-        other["track_alignment_m"] = rec[:, _RI["yt1"]]
-        dec = {key: _parts.decimate(val.astype(float), fs_in, s.output_rate_Hz, s.cutoff_Hz)
-               for key, val in other.items()}
-        n_out = len(next(iter(dec.values())))
+            dec_truth[f"ws{k}_lateral_creep_force_N"] = dec[:, _RI[f"Fc{k}"]]
+            dec_truth[f"ws{k}_creep_moment_Nm"] = dec[:, _RI[f"Mc{k}"]]
+            dec_truth[f"ws{k}_gravitational_force_N"] = dec[:, _RI[f"Fg{k}"]]
+        dec = dec_truth
         t = np.arange(n_out) / s.output_rate_Hz
         x1 = s.start_distance_m + spec.speed_m_s * t
         arr = _parts.polach_arrays(spec.profile, self.levels, t, x1)
@@ -438,16 +487,39 @@ class _Parts:
 
     @staticmethod
     def measure(truth, kinds, suite, fs_in_Hz, rng, fs_out_Hz, cutoff_Hz):
-        from railsim.sensors import SensorSuite, measure
+        from railsim.sensors import measure
 
-        return measure(truth, kinds, suite or SensorSuite.noiseless(), fs_in_Hz, rng,
+        return measure(truth, kinds, suite, fs_in_Hz, rng,
                        fs_out_Hz=fs_out_Hz, cutoff_Hz=cutoff_Hz)
 
     @staticmethod
-    def decimate(x, fs_in_Hz, fs_out_Hz, cutoff_Hz):
-        from railsim.sensors import anti_alias_decimate
+    def butterworth_sos(fs_in_Hz, cutoff_Hz):
+        from railsim.sensors import butterworth_sos
 
-        return anti_alias_decimate(x, fs_in_Hz, fs_out_Hz=fs_out_Hz, cutoff_Hz=cutoff_Hz)
+        return butterworth_sos(fs_in_Hz, cutoff_Hz)
+
+    @staticmethod
+    def sosfilt_zi(sos):
+        from scipy.signal import sosfilt_zi
+
+        return sosfilt_zi(sos)
+
+    @staticmethod
+    def sosfilt(sos, x, zi):
+        from scipy.signal import sosfilt
+
+        return sosfilt(sos, x, axis=0, zi=zi)
+
+    @staticmethod
+    def unquantised(suite):
+        """(suite without quantisation, {kind: quantisation step}) (noiseless suite if None)."""
+        import dataclasses
+
+        from railsim.sensors import SENSOR_KINDS, SensorSuite
+
+        suite = suite or SensorSuite.noiseless()
+        quant = {k: suite[k].quantisation for k in SENSOR_KINDS}
+        return SensorSuite(**{k: dataclasses.replace(suite[k], quantisation=0.0) for k in SENSOR_KINDS}), quant
 
 
 _parts = _Parts()
