@@ -99,6 +99,8 @@ def report(paths) -> None:
 
     from features.windows import creep_coefficient
     from pipeline.config import load_adhesion_levels, load_vehicle
+    from railsim.contact import contact_patch
+    from railsim.creep import initial_slope_N
     from railsim.params import AdhesionLevel
 
     vehicle = load_vehicle()
@@ -112,8 +114,8 @@ def report(paths) -> None:
             r_diag=km.r_diag_from_noise_density(km.REDUCED_MEASUREMENTS, NOISE_DENSITY),
             accelerometer_offset_m=1.0, force_time_constant_s=1.0),
     }
-    print("| run | level | estimator | sensors | M_FF gain | phase | combined | F_FF combined | f11_eff median [MN] |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| run | level | estimator | sensors | M_FF gain | phase | combined | F_FF combined | f11_eff median [MN] | f11_eff, no track alignment [MN] |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for path in paths:
         df = pd.read_parquet(path)
         level = AdhesionLevel(int(np.bincount(df["adhesion_level"].to_numpy()).argmax()))
@@ -127,14 +129,18 @@ def report(paths) -> None:
                 est = estimate_creep_forces(model, z, 1.0 / 100.0)
                 rM = sprague_geers(M_true[skip:], est["ws1_M_Nm"][skip:])
                 rF = sprague_geers(F_true[skip:], est["ws1_F_N"][skip:])
-                f11 = creep_coefficient(est["ws1_M_Nm"], df["ws1_lateral_disp_m"].to_numpy(),
-                                        df["ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(), 500, 500,
+                f11 = creep_coefficient(est["ws1_M_Nm"], df[prefix + "ws1_lateral_disp_m"].to_numpy(),
+                                        df[prefix + "ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(), 500, 500,
                                         conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
                                         contact_semi_distance_m=vehicle.contact_semi_distance_m,
                                         track_alignment_m=df["track_alignment_m"].to_numpy())
+                f11_na = creep_coefficient(est["ws1_M_Nm"], df[prefix + "ws1_lateral_disp_m"].to_numpy(),
+                                           df[prefix + "ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(),
+                                           500, 500, conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
+                                           contact_semi_distance_m=vehicle.contact_semi_distance_m)
                 print(f"| {os.path.basename(path)[:28]} | {level.label} | {label} | {'noise-free' if prefix else 'measured'} "
                       f"| {rM.magnitude:+.3f} | {rM.phase:.3f} | {rM.combined:.3f} | {rF.combined:.3f} "
-                      f"| {np.nanmedian(f11[1:]) / 1e6:.3f} |")
+                      f"| {np.nanmedian(f11[1:]) / 1e6:.3f} | {np.nanmedian(f11_na[1:]) / 1e6:.3f} |")
         # the reference-free creep coefficient from the TRUE moment: what the regression can give at best
         f11_true = creep_coefficient(M_true, df["true_ws1_lateral_disp_m"].to_numpy(),
                                      df["true_ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(), 500, 500,
@@ -142,8 +148,9 @@ def report(paths) -> None:
                                      contact_semi_distance_m=vehicle.contact_semi_distance_m,
                                      track_alignment_m=df["track_alignment_m"].to_numpy())
         p = levels[level]
+        slope = initial_slope_N(contact_patch(vehicle), p.kA, p.kS, "x")
         print(f"|   | {level.label} | true moment, true states | - | | | | | {np.nanmedian(f11_true) / 1e6:.3f} "
-              f"(configured kA+kS = {p.kA + p.kS:.3f}) |")
+              f"(configured initial slope {float(slope) / 1e6:.3f}) | |")
 
 
 def main(argv=None) -> int:
