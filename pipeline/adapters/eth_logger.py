@@ -16,6 +16,7 @@ GNSS speed and position (``gnss_lat_deg``, ``gnss_lon_deg``) are interpolated.
 
 from __future__ import annotations
 
+import csv
 import struct
 from pathlib import Path
 
@@ -89,10 +90,15 @@ def open_eth(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) -> SourceR
     """An ETH IMU+GNSS log as one sorted IMU chunk plus a slow GNSS frame."""
     check_kind(path, ("text",), "ETH logger CSV")
     try:
-        df = pd.read_csv(path, header=None, names=["TIMESTAMP", "DATA_TYPE", "DATA"], dtype=str,
-                         usecols=[0, 1, 2], on_bad_lines="skip", engine="python")
+        # whole lines with the fast C reader, then split on the first two commas (NMEA rows have more)
+        lines = pd.read_csv(path, header=None, names=["line"], sep="\x1f", dtype=str, engine="c",
+                            quoting=csv.QUOTE_NONE, skip_blank_lines=True)["line"]
     except pd.errors.EmptyDataError:
         raise EmptyFileError(path, "file has no rows") from None
+    df = lines.str.split(",", n=2, expand=True)
+    if df.shape[1] != 3:
+        raise CorruptFileError(path, "expected rows TIMESTAMP,DATA_TYPE,DATA")
+    df.columns = ["TIMESTAMP", "DATA_TYPE", "DATA"]
     df = df.dropna(subset=["TIMESTAMP", "DATA_TYPE"])
     t = parse_timestamps(df["TIMESTAMP"], path)
     kind = df["DATA_TYPE"].str.strip().to_numpy()
@@ -102,8 +108,8 @@ def open_eth(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) -> SourceR
     counts = decode_imu(df["DATA"][imu], path).astype(float)
     raw = pd.DataFrame(counts, columns=list(IMU_FIELDS))
     raw.insert(0, "timestamp", t[imu])
-    gnss_rows = [(ti, decode_nav_pvt(d)) for ti, k, d in zip(t, kind, df["DATA"]) if k == "U" and
-                 isinstance(d, str) and d.lower().startswith(NAV_PVT)]
+    pvt = (kind == "U") & df["DATA"].fillna("").str.lower().str.startswith(NAV_PVT).to_numpy()
+    gnss_rows = [(ti, decode_nav_pvt(d)) for ti, d in zip(t[pvt], df["DATA"][pvt])]
     good = [(ti, g) for ti, g in gnss_rows if g is not None]
     if not good:
         raise IngestError(path, "no valid UBX NAV-PVT (01 07) message: no GNSS speed", column="DATA")
