@@ -195,7 +195,7 @@ def test_estimator_recovers_forces_on_its_own_model(vehicle, paper_model):
     _, y, _ = ssig.lsim(sys, forces, t, interp=True)
     est = estimate_creep_forces(paper_model, y, DT_S)
     settled = slice(200, None)
-    # measured: combined 0.052 (F_FF), ~0.02 (M) with the paper's Q and R
+    # measured: combined 0.015 (M_FF), 0.009 (M_FR), 0.052 (F_FF) with the paper's Q and R
     for key, j, limit in (("ws1_M_Nm", 2, 0.05), ("ws1_F_N", 0, 0.1), ("ws2_M_Nm", 3, 0.05)):
         r = sprague_geers(forces[settled, j], est[key][settled])
         assert r.combined < limit, (key, r)
@@ -210,3 +210,22 @@ def test_bad_inputs(vehicle):
         km.build_model(vehicle, q_diag=[1.0] * 3)
     with pytest.raises(ValueError, match="shape"):
         SteadyStateFilter(np.eye(2) * 0.5, np.eye(2), np.eye(2) * 0.1).run(np.zeros((5, 3)))
+
+
+def test_measurement_noise_from_densities():
+    # one-sided density N -> continuous intensity N^2 / 2 (configs/sensors.yaml densities)
+    r = km.r_diag_from_noise_density(["ws1_yaw_rate_rad_s", "bogie1_lateral_acc_m_s2", "ws1_yaw_rad"],
+                                     {"gyro": 1.2217e-4, "acc": 1.0e-3, "yaw": 1.0e-5})
+    np.testing.assert_allclose(r, [1.2217e-4**2 / 2, 1e-6 / 2, 1e-10 / 2], rtol=1e-12)
+    with pytest.raises(ValueError, match="no noise density for sensor kind 'disp'"):
+        km.r_diag_from_noise_density(["ws1_lateral_disp_m"], {"gyro": 1.0})
+    with pytest.raises(ValueError, match="sensor kind of channel 'speed'"):
+        km.sensor_kind("speed")
+
+
+def test_accelerometer_row_reads_bogie_acceleration_at_its_offset(vehicle, rng):
+    # the accelerometer row is d/dt of (lateral velocity + offset x yaw rate) of the bogie
+    model = km.build_model(vehicle, ["bogie1_lateral_acc_m_s2"], r_diag=[1.0], accelerometer_offset_m=1.0)
+    x = rng.standard_normal(18)
+    xdot = model.A @ x
+    assert (model.C @ x)[0] == pytest.approx(xdot[km.DY_BF] + 1.0 * xdot[km.DPSI_BF], rel=1e-12)
