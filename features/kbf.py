@@ -479,3 +479,40 @@ def estimate_creep_forces(model: EstimatorModel, z, dt_s: float, *, x0=None) -> 
     x = SteadyStateFilter(Ad, model.C, Kd, state_scale=np.sqrt(np.abs(np.diag(P)))).run(z, x0)
     return {"ws1_F_N": x[:, F_FF], "ws2_F_N": x[:, F_FR], "ws1_M_Nm": x[:, M_FF], "ws2_M_Nm": x[:, M_FR],
             "states": x}
+
+
+def estimate_from_columns(model: EstimatorModel, columns, dt_s: float, *, remove_mean: bool = True,
+                          x0=None) -> dict[str, np.ndarray]:
+    """:func:`estimate_creep_forces` on run-file columns picked by the model's measurement names.
+
+    Parameters
+    ----------
+    model : features.kbf_model.EstimatorModel
+        Model; ``model.measurement_names`` are the run-file columns read.
+    columns : mapping of str to array_like
+        Run columns (a ``pandas.DataFrame`` or a dict of arrays), each shape (N,) [SI].
+    dt_s : float
+        Sample interval [s].
+    remove_mean : bool
+        Subtract each channel's mean first: removes the constant per-run sensor
+        biases (gyro bias ~1 deg/s against ~9 mrad/s of true wheelset yaw rate);
+        on straight track every channel has zero mean.
+    x0 : array_like, shape (18,), optional
+        Initial estimate.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        As :func:`estimate_creep_forces`.
+    """
+    missing = [n for n in model.measurement_names if n not in columns]
+    if missing:
+        raise ValueError(f"KBF measurement column(s) missing from the run: {', '.join(missing)}")
+    z = np.column_stack([np.asarray(columns[n], dtype=float) for n in model.measurement_names])
+    bad = ~np.all(np.isfinite(z), axis=0)
+    if bad.any():
+        names = [n for n, b in zip(model.measurement_names, bad) if b]
+        raise ValueError(f"KBF measurement column(s) with non-finite samples: {', '.join(names)}")
+    if remove_mean:
+        z = z - z.mean(axis=0)
+    return estimate_creep_forces(model, z, dt_s, x0=x0)

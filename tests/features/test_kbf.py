@@ -229,3 +229,19 @@ def test_accelerometer_row_reads_bogie_acceleration_at_its_offset(vehicle, rng):
     x = rng.standard_normal(18)
     xdot = model.A @ x
     assert (model.C @ x)[0] == pytest.approx(xdot[km.DY_BF] + 1.0 * xdot[km.DPSI_BF], rel=1e-12)
+
+
+def test_estimate_from_columns_names_missing_and_bad_columns(paper_model, rng):
+    cols = {n: rng.standard_normal(300) * 1e-4 for n in paper_model.measurement_names}
+    from features.kbf import estimate_from_columns
+    out = estimate_from_columns(paper_model, cols, DT_S)
+    # a constant bias on every channel changes nothing when the mean is removed (two routes)
+    biased = {n: v + 0.02 for n, v in cols.items()}
+    np.testing.assert_allclose(estimate_from_columns(paper_model, biased, DT_S)["ws1_M_Nm"], out["ws1_M_Nm"],
+                               rtol=0, atol=1e-9 * np.abs(out["ws1_M_Nm"]).max())
+    del cols["ws2_yaw_rad"]
+    with pytest.raises(ValueError, match="missing from the run: ws2_yaw_rad"):
+        estimate_from_columns(paper_model, cols, DT_S)
+    biased["ws1_yaw_rad"][5] = np.nan
+    with pytest.raises(ValueError, match="non-finite samples: ws1_yaw_rad"):
+        estimate_from_columns(paper_model, biased, DT_S)
