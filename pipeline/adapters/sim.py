@@ -24,7 +24,8 @@ def open_parquet(path: Path) -> pq.ParquetFile:
     """Open a Parquet file; truncated or corrupt files raise :class:`CorruptFileError`."""
     check_kind(path, ("parquet",), "Parquet")
     try:
-        return pq.ParquetFile(path)
+        # no pre-buffering: with it, Arrow keeps whole column chunks and RSS grows with the file
+        return pq.ParquetFile(path, pre_buffer=False, buffer_size=1 << 20)
     except Exception as exc:  # pyarrow raises ArrowInvalid / OSError for truncated footers
         raise CorruptFileError(path, f"truncated or corrupt Parquet: {exc}") from None
 
