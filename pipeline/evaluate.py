@@ -62,13 +62,12 @@ def model_input(model, manifest: dict[str, Any], table: pd.DataFrame, raw: np.nd
 def split_metrics(y_true: np.ndarray, proba: np.ndarray, classes: np.ndarray, cfg: EvaluateConfig) -> dict[str, Any]:
     """Classification and low-adhesion detection metrics of one split."""
     from models import metrics
-    from models.labels import low_adhesion_score
 
     pred = classes[np.argmax(proba, axis=1)]
-    out = metrics.classification_summary(y_true, pred)
-    det = metrics.detection_at_false_alarm(y_true, low_adhesion_score(proba, classes), cfg.max_false_alarm_rate)
-    out.update({f"low_adhesion_{k}": v for k, v in det.items()})
-    out["n_windows"] = int(len(y_true))
+    out = metrics.classification_report(y_true, pred, proba, classes, cfg.max_false_alarm_rate)
+    det = out["low_adhesion_detection"]
+    out["low_adhesion_detection_rate"] = det["detection_rate"]
+    out["low_adhesion_false_alarm_rate"] = det["false_alarm_rate"]
     return out
 
 
@@ -85,10 +84,9 @@ def step_delays(table: pd.DataFrame, pred: np.ndarray, cfg: EvaluateConfig, rows
         idx = g.index.to_numpy()[order]
         low = is_low_adhesion(pred[table.index.get_indexer(idx)])
         d = metrics.step_detection_delay(
-            window_end_s=g["window_end_s"].to_numpy()[order], window_end_m=g["window_end_m"].to_numpy()[order],
-            predicted_low=low, step_time_s=float(g["level_change_s"].iloc[0]),
-            step_distance_m=float(g["level_change_m"].iloc[0]), sustained=cfg.sustained_windows)
-        out.append({"run_id": run_id, "speed_m_s": float(g["speed_m_s"].iloc[0]), **d})
+            g["window_end_s"].to_numpy()[order], g["window_end_m"].to_numpy()[order], low,
+            step_time_s=float(g["level_change_s"].iloc[0]), consecutive=cfg.sustained_windows)
+        out.append({"run_id": run_id, "speed_m_s": float(g["speed_m_s"].iloc[0]), **d.as_dict()})
     return pd.DataFrame(out)
 
 

@@ -161,9 +161,19 @@ class RunFeatures:
 
 
 def _lowpass(x: np.ndarray, cutoff_Hz: float, fs_Hz: float) -> np.ndarray:
+    """Zero-phase low-pass that tolerates NaN (samples outside the reference's range stay NaN).
+
+    NaN samples are filled with zero for the filter and set back to NaN after it, so only the
+    windows that hold them are NaN (the S&G metric propagates NaN to its window).
+    """
     from features.windows import lowpass
 
-    return lowpass(x, fs_Hz, cutoff_Hz)
+    bad = ~np.isfinite(x)
+    if not bad.any():
+        return lowpass(x, fs_Hz, cutoff_Hz)
+    y = lowpass(np.where(bad, 0.0, x), fs_Hz, cutoff_Hz)
+    y[bad] = np.nan
+    return y
 
 
 def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.DataFrame | None,

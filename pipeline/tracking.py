@@ -147,19 +147,22 @@ def resolve_model(uri_or_path: str | Path, dst: str | Path | None = None) -> Pat
     ``model_dir`` artifact returned.
     """
     text = str(uri_or_path)
-    if "://" not in text and ":/" not in text:
+    if not text.startswith(("models:/", "runs:/", "mlflow-artifacts:/")):
         path = Path(text)
         if not path.exists():
             raise FileNotFoundError(f"model {path}: no such folder")
         return path
     mlflow = mlflow_module()
+    if dst is not None:
+        Path(dst).mkdir(parents=True, exist_ok=True)
     try:
         local = Path(mlflow.artifacts.download_artifacts(artifact_uri=text, dst_path=str(dst) if dst else None))
     except Exception as exc:  # mlflow raises its own exception types
         raise ValueError(f"model {text}: cannot be resolved from {tracking_uri()}: {exc}") from None
-    for candidate in (local / "artifacts" / "model_dir", local / "model_dir", local):
-        if (candidate / "manifest.json").exists():
-            return candidate
+    # mlflow copies the `model_dir` artifact under artifacts/ by its folder name.
+    manifests = sorted(local.glob("manifest.json")) + sorted(local.glob("artifacts/*/manifest.json"))
+    if manifests:
+        return manifests[0].parent
     raise ValueError(f"model {text}: downloaded to {local} but holds no manifest.json (not an adhesion model)")
 
 
@@ -178,6 +181,6 @@ def champion_version(name: str = REGISTERED_MODEL) -> str | None:
     from mlflow.exceptions import MlflowException
 
     try:
-        return MlflowClient().get_model_version_by_alias(name, CHAMPION_ALIAS).version
+        return str(MlflowClient().get_model_version_by_alias(name, CHAMPION_ALIAS).version)
     except MlflowException:
         return None

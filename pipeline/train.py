@@ -177,7 +177,7 @@ def run_cli(args: argparse.Namespace) -> int:
     splits = load_splits(args.splits)
     table, raw = read_inputs(args.features, args.raw)
     result = run(args.model, cfg, splits, table, raw)
-    save_model(result.model, args.out, feature_columns=result.columns or None)
+    save_model(result.model, args.out)
     info: dict[str, Any] = {"model": args.model, "n_train": result.n_train, "fit_seconds": round(result.fit_seconds, 2),
                             "train_accuracy": result.train_accuracy}
     if not args.no_mlflow:
