@@ -304,7 +304,7 @@ class Simulator:
             # streaming anti-alias filter + decimation of the 1 kHz record, chunk by chunk
             q = int(round(1.0 / (h * s.output_rate_Hz)))
             n_out = -(-n_rec // q)
-            sos = _parts.butterworth_sos(1.0 / h, s.cutoff_Hz)
+            sos = self._sos()
             buf = np.empty((s.chunk_steps, len(_REC), n))
             dec = np.empty((n_out, len(_REC), n), dtype=np.float32)
             zi = None
@@ -389,29 +389,62 @@ class Simulator:
                 f"simulation unstable or NaN by t = {t_s:.2f} s in run(s) {names}: wheelset lateral "
                 f"displacement beyond {self.settings.max_wheelset_lateral_m} m relative to the track")
 
+    def _suite(self):
+        from railsim.sensors import SensorSuite
+
+        return self.suite or SensorSuite.noiseless()
+
+    def _filtered_noise(self, noise_seed: int, n_in: int, n_out: int) -> dict:
+        """Filtered, decimated bias + white noise of every sensor channel of one run.
+
+        The noise model and the draw order of ``railsim.sensors.measure`` (channels in sorted-name
+        order; per channel a bias N(0, bias_std^2), then white noise N(0, density^2 fs/2) per input
+        sample; the filter settled on the bias), with the filter designed once instead of per
+        channel. A test checks the result against ``measure`` itself.
+        """
+        s = self.settings
+        fs_in = 1.0 / s.step_s
+        rng = np.random.default_rng(noise_seed)
+        suite = self._suite()
+        sigma_scale = np.sqrt(fs_in / 2.0)
+        names = sorted(SENSOR_CHANNELS)
+        raw = np.zeros((len(names), n_in))
+        bias = np.zeros(len(names))
+        for i, name in enumerate(names):
+            spec = suite[SENSOR_CHANNELS[name][1]]
+            if spec.bias_std > 0:
+                bias[i] = rng.normal(0.0, spec.bias_std, size=(1,))[0]
+            if spec.noise_density > 0:
+                raw[i] = rng.normal(0.0, spec.noise_density * sigma_scale, size=n_in)
+        raw += bias[:, None]
+        sos = self._sos()
+        zi = _parts.sosfilt_zi(sos)[:, :, None] * bias[None, None, :]
+        y, _ = _parts.sosfilt(sos, raw.T, zi)
+        q = int(round(fs_in / s.output_rate_Hz))
+        y = y[::q][:n_out]
+        return {name: y[:, i] for i, name in enumerate(names)}
+
+    def _sos(self):
+        if getattr(self, "_sos_cache", None) is None:
+            self._sos_cache = _parts.butterworth_sos(1.0 / self.settings.step_s, self.settings.cutoff_Hz)
+        return self._sos_cache
+
     def _finish(self, spec: RunSpec, dec: np.ndarray, n_rec: int) -> RunResult:
         """Columns and metadata of one run from its filtered, decimated record (n_out, n_channels).
 
         The noise-free channels are the record itself. Measured channels use the linearity of the
         anti-alias filter: ``filter(truth + bias + noise) = filter(truth) + filter(bias + noise)``,
-        the second term from ``railsim.sensors.measure`` on a zero truth (its noise model and draw
-        order), then the suite's quantisation.
+        then the suite's quantisation, as ``railsim.sensors.measure`` does it.
         """
         s = self.settings
-        fs_in = 1.0 / s.step_s
         n_out = dec.shape[0]
-        rng = np.random.default_rng(spec.noise_seed)
-        kinds = {name: kind for name, (_, kind) in SENSOR_CHANNELS.items()}
-        zeros = np.zeros((1, n_rec))
-        suite, quant = _parts.unquantised(self.suite)
-        noise, _ = _parts.measure({name: zeros for name in SENSOR_CHANNELS}, kinds, suite, fs_in, rng,
-                                  fs_out_Hz=s.output_rate_Hz, cutoff_Hz=s.cutoff_Hz)
         dec = dec.astype(float)
         true = {name: dec[:, _RI[src]] for name, (src, _) in SENSOR_CHANNELS.items()}
+        noise = self._filtered_noise(spec.noise_seed, n_rec, n_out)
         measured = {}
-        for name, kind in kinds.items():
-            y = true[name] + np.asarray(noise[name]).reshape(-1)
-            qz = quant[kind]
+        for name, (_, kind) in SENSOR_CHANNELS.items():
+            y = true[name] + noise[name]
+            qz = self._suite()[kind].quantisation
             measured[name] = np.round(y / qz) * qz if qz > 0 else y
         dec_truth = {"track_alignment_m": dec[:, _RI["yt1"]]}
         for k in range(1, 5):
@@ -486,13 +519,6 @@ class _Parts:
         return polach_arrays(profile, levels, time_s, distance_m)
 
     @staticmethod
-    def measure(truth, kinds, suite, fs_in_Hz, rng, fs_out_Hz, cutoff_Hz):
-        from railsim.sensors import measure
-
-        return measure(truth, kinds, suite, fs_in_Hz, rng,
-                       fs_out_Hz=fs_out_Hz, cutoff_Hz=cutoff_Hz)
-
-    @staticmethod
     def butterworth_sos(fs_in_Hz, cutoff_Hz):
         from railsim.sensors import butterworth_sos
 
@@ -509,17 +535,6 @@ class _Parts:
         from scipy.signal import sosfilt
 
         return sosfilt(sos, x, axis=0, zi=zi)
-
-    @staticmethod
-    def unquantised(suite):
-        """(suite without quantisation, {kind: quantisation step}) (noiseless suite if None)."""
-        import dataclasses
-
-        from railsim.sensors import SENSOR_KINDS, SensorSuite
-
-        suite = suite or SensorSuite.noiseless()
-        quant = {k: suite[k].quantisation for k in SENSOR_KINDS}
-        return SensorSuite(**{k: dataclasses.replace(suite[k], quantisation=0.0) for k in SENSOR_KINDS}), quant
 
 
 _parts = _Parts()

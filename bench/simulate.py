@@ -1,0 +1,147 @@
+"""Benchmark of the batched simulator against scipy.integrate.solve_ivp (RK45) on the same RHS.
+
+Prints simulated seconds per CPU second (= per core: the process is single-threaded numpy) and
+per wall second, for one run and for the default grid (configs/simulate.yaml) as one batch, and
+the ratio against solve_ivp at matched accuracy. Also, with --rms-table, the DESIGN 3.8 RMS table.
+
+    .venv/bin/python bench/simulate.py [--duration-s 5] [--rms-table]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from pipeline.config import load_config  # noqa: E402
+from pipeline.simulate import DEFAULT_GRID, GridConfig, build_simulator, grid_specs  # noqa: E402
+from railsim.dynamics import N_STATES, CreepInputs  # noqa: E402
+from railsim.scenarios import AdhesionProfile  # noqa: E402
+from railsim.simulator import RunSpec  # noqa: E402
+
+
+def timed(fn):
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
+def with_duration(specs, duration_s):
+    import dataclasses
+
+    return [dataclasses.replace(s, duration_s=duration_s) for s in specs]
+
+
+def single_run_ode(sim, spec):
+    """``f(t, x)`` for solve_ivp: the model's RHS with the run's track and adhesion inputs."""
+    track = sim.alignment(spec)
+    lev = sim.levels[int(spec.profile.level)]
+    inp = CreepInputs(np.array([spec.speed_m_s]),
+                      *(np.full((4, 1), getattr(lev, k)) for k in ("mu0", "kA", "kS", "A", "B_s_m")))
+    offsets = sim.offsets_m
+    x0 = sim.settings.start_distance_m
+
+    def y_track(t):
+        return track.at(x0 + spec.speed_m_s * t - offsets)
+
+    return lambda t, x: sim.model.rhs(t, x, y_track, lambda t: inp)
+
+
+def accuracy_match(sim, spec, t_end_s):
+    """RK4 at the simulator's step against a tight DOP853 reference; RK45 rtol giving the same error."""
+    from scipy.integrate import solve_ivp
+
+    f = single_run_ode(sim, spec)
+    x0 = np.zeros(N_STATES)
+    ref = solve_ivp(f, (0, t_end_s), x0, method="DOP853", rtol=1e-11, atol=1e-14).y[:, -1]
+    import dataclasses
+
+    from railsim.simulator import Simulator
+
+    s0 = dataclasses.replace(spec, duration_s=t_end_s)
+    sim0 = Simulator(sim.vehicle, sim.levels, dataclasses.replace(sim.settings, settle_s=0.0), sim.suite)
+    (x_rk4, w_rk4, c_rk4) = timed(lambda: sim0.simulate_batch([s0], record=False)[:, 0])
+    scale = np.abs(ref[6:10]).max()
+    err_rk4 = np.abs(x_rk4[6:10] - ref[6:10]).max() / scale
+    rows = []
+    for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8):
+        sol, w, c = timed(lambda: solve_ivp(f, (0, t_end_s), x0, method="RK45", rtol=rtol, atol=rtol * 1e-3))
+        err = np.abs(sol.y[6:10, -1] - ref[6:10]).max() / scale
+        rows.append((rtol, err, w, c, sol.nfev))
+        if err <= err_rk4:
+            break
+    return err_rk4, w_rk4, c_rk4, rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration-s", type=float, default=5.0, help="simulated time per run [s]")
+    ap.add_argument("--ivp-s", type=float, default=1.0, help="simulated time for the solve_ivp comparison [s]")
+    ap.add_argument("--rms-table", action="store_true", help="also print the DESIGN 3.8 RMS table (slow)")
+    args = ap.parse_args(argv)
+    sim = build_simulator()
+    settle = sim.settings.settle_s
+    grid = grid_specs(load_config(GridConfig, DEFAULT_GRID))
+    print(f"simulator: RK4 h = {sim.settings.step_s * 1e3:g} ms, settle {settle} s; "
+          f"{os.cpu_count()} CPUs on the machine (shared: numbers are noisy under contention)")
+
+    one = with_duration(grid[:1], args.duration_s)
+    _, w1, c1 = timed(lambda: sim.simulate_batch(one, record=False))
+    sim_s1 = args.duration_s + settle
+    print(f"one run, integrate only : {sim_s1 / c1:8.1f} sim-s per CPU-s ({sim_s1 / w1:8.1f} per wall-s)")
+
+    batch = with_duration(grid, args.duration_s)
+    _, wb, cb = timed(lambda: sim.simulate_batch(batch, record=False))
+    sim_sb = len(batch) * sim_s1
+    print(f"default grid ({len(batch)} runs) as one batch, integrate only: {sim_sb / cb:8.1f} sim-s per CPU-s "
+          f"({sim_sb / wb:8.1f} per wall-s)")
+    rec = batch[:128]
+    _, wr, cr = timed(lambda: sim.simulate_batch(rec, record=True))
+    print(f"{len(rec)} runs with recording, sensors and 100 Hz output: {len(rec) * sim_s1 / cr:8.1f} sim-s per "
+          f"CPU-s ({len(rec) * sim_s1 / wr:8.1f} per wall-s)")
+    full_grid_s = len(grid) * (grid[0].duration_s + settle) / (len(rec) * sim_s1 / cr)
+    print(f"  -> the default grid ({len(grid)} runs x {grid[0].duration_s:g} s) would take about "
+          f"{full_grid_s:.0f} CPU-s on one core")
+
+    spec = RunSpec("ivp", 200 / 3.6, args.ivp_s, AdhesionProfile.constant("dry"), track_seed=1001)
+    err_rk4, w_rk4, c_rk4, rows = accuracy_match(sim, spec, args.ivp_s)
+    print(f"accuracy match over {args.ivp_s:g} s (error of wheelset lateral displacement vs DOP853 rtol 1e-11):")
+    print(f"  RK4 h = 1 ms (simulator, 1 run): rel. error {err_rk4:.2e}, {c_rk4:.3f} CPU-s")
+    for rtol, err, w, c, nfev in rows:
+        print(f"  solve_ivp RK45 rtol {rtol:.0e}: rel. error {err:.2e}, {c:.3f} CPU-s, {nfev} RHS evaluations")
+    c_ivp = rows[-1][3]
+    print(f"ratio solve_ivp (matched) / simulator, one run : {c_ivp / c_rk4:8.1f}x")
+    per_run_batch = cb / len(batch) * args.ivp_s / sim_s1
+    print(f"ratio solve_ivp (matched) / simulator, per run in the batch: {c_ivp / per_run_batch:8.1f}x")
+    if args.rms_table:
+        rms_table(sim)
+    return 0
+
+
+def rms_table(sim, sections=(1001, 1002, 1003, 1004), duration_s=60.0):
+    """RMS of wheelset 1 forces at 100/200 km/h, full-scale irregularity, dry/very low (DESIGN 3.8)."""
+    specs = [RunSpec(f"t{sec}_{kmh}_{lev}", kmh / 3.6, duration_s, AdhesionProfile.constant(lev), track_seed=sec)
+             for sec in sections for kmh in (200, 100) for lev in ("dry", "very_low")]
+    res = sim.simulate(specs)
+    cols = ["ws1_lateral_creep_force_N", "ws1_creep_moment_Nm", "ws1_gravitational_force_N",
+            "true_bogie1_lateral_acc_m_s2"]
+    print("RMS, wheelset 1, full-scale low-interference irregularity, mean over sections "
+          f"{sections} ({duration_s:g} s each):")
+    for kmh in (200, 100):
+        for lev in ("dry", "very_low"):
+            vals = np.array([[np.sqrt(np.mean(r.columns[c] ** 2)) for c in cols] for r in res
+                             if r.spec.run_id.endswith(f"_{kmh}_{lev}")])
+            m = vals.mean(axis=0)
+            print(f"  {kmh} km/h {lev:8s}: Fc {m[0]:7.0f} N  Mc {m[1]:7.0f} N m  Fg {m[2]:7.0f} N  "
+                  f"bogie acc {m[3]:.3f} m/s^2  (section spread {vals.std(axis=0)[0]:.0f} N)")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
