@@ -30,6 +30,10 @@ from features.sprague_geers import sprague_geers, windowed  # noqa: E402
 #: Q: wheelset position/velocity 1e-14/1e-8, bogie and body 1e-10/1e2 (the half-vehicle model
 #: leaves out body yaw and the friction yaw damper), F and M random walks 1e8 [unit^2/s].
 TUNED_Q_DIAG = (1e-14, 1e-8) * 4 + (1e-10, 1e2) * 3 + (1e8,) * 4
+#: Reduced sets: bogie and body 1e-10/1e-2 (trust the model more: fewer channels), forces leak 0.3 s / 1 s.
+TUNED_REDUCED_Q_DIAG = (1e-14, 1e-8) * 4 + (1e-10, 1e-2) * 3 + (1e8,) * 4
+#: The reduced set plus wheelset and bogie yaw angles (e.g. axlebox longitudinal displacement transducers).
+REDUCED_PLUS_YAW = km.REDUCED_MEASUREMENTS + ("ws1_yaw_rad", "ws2_yaw_rad", "bogie1_yaw_rad")
 NOISE_DENSITY = {"disp": 1.0e-5, "vel": 1.0e-4, "yaw": 1.0e-5, "gyro": 1.2217e-4, "acc": 1.0e-3}  # configs/sensors.yaml
 
 
@@ -110,8 +114,12 @@ def report(paths) -> None:
         "tuned / full": km.build_model(vehicle, km.FULL_MEASUREMENTS, q_diag=TUNED_Q_DIAG,
                                        r_diag=km.r_diag_from_noise_density(km.FULL_MEASUREMENTS, NOISE_DENSITY)),
         "tuned / reduced": km.build_model(
-            vehicle, km.REDUCED_MEASUREMENTS, q_diag=TUNED_Q_DIAG,
+            vehicle, km.REDUCED_MEASUREMENTS, q_diag=TUNED_REDUCED_Q_DIAG,
             r_diag=km.r_diag_from_noise_density(km.REDUCED_MEASUREMENTS, NOISE_DENSITY),
+            accelerometer_offset_m=1.0, force_time_constant_s=0.3),
+        "tuned / reduced + yaw angles": km.build_model(
+            vehicle, REDUCED_PLUS_YAW, q_diag=TUNED_REDUCED_Q_DIAG,
+            r_diag=km.r_diag_from_noise_density(REDUCED_PLUS_YAW, NOISE_DENSITY),
             accelerometer_offset_m=1.0, force_time_constant_s=1.0),
     }
     print("| run | level | estimator | sensors | M_FF gain | phase | combined | F_FF combined | f11_eff median [MN] | f11_eff, no track alignment [MN] |")

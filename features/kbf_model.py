@@ -47,7 +47,8 @@ FULL_MEASUREMENTS = STATE_NAMES[:14]
 #: bogie-frame lateral accelerometer (the S&G channel), plus track-relative lateral displacement
 #: of each wheelset (an axlebox laser/optical sensor, as on track-recording vehicles). Rate gyros
 #: and an accelerometer alone leave the vehicle's lateral position and the zero-frequency part of
-#: the moments unobservable (no detectable Riccati solution); see ``force_time_constant_s``.
+#: the moments unobservable (no detectable Riccati solution): use ``force_time_constant_s``
+#: (0.3 s worked best on the 200 km/h runs, docs/features.md); adding ws1/ws2/bogie1 yaw angles helps most.
 REDUCED_MEASUREMENTS = (
     "ws1_lateral_disp_m", "ws1_yaw_rate_rad_s", "ws2_lateral_disp_m", "ws2_yaw_rate_rad_s",
     "bogie1_yaw_rate_rad_s", "bogie1_lateral_acc_m_s2",
