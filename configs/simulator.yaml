@@ -13,5 +13,5 @@ accelerometer_offset_m: 1.0   # [assumed] bogie accelerometer 1.0 m ahead of the
 settle_s: 2.0                 # simulated before t = 0 and discarded (start transient) [s]
 start_distance_m: 150.0       # wheelset 1 position along the section at t = 0 [m]
 max_wheelset_lateral_m: 0.02  # |y_w - y_t| beyond this counts as unstable (flange contact) [m]
-batch_size: 128               # runs integrated together in one pass (~110 MB of 100 Hz record per 128 runs of 60 s)
+batch_size: 256               # runs integrated together in one pass: the default grid (212 runs) is one batch (~0.3 GB)
 chunk_steps: 1000             # steps whose inputs (and 1 kHz record) are held at once
