@@ -54,6 +54,13 @@ REDUCED_MEASUREMENTS = (
     "bogie1_yaw_rate_rad_s", "bogie1_lateral_acc_m_s2",
 )
 
+#: R for ``REDUCED_MEASUREMENTS`` from the sensor noise densities of configs/sensors.yaml
+#: (disp 1e-5 m/sqrt(Hz), gyro 1.2217e-4 rad/s/sqrt(Hz), acc 1e-3 m/s^2/sqrt(Hz)) as N^2 / 2
+#: (:func:`r_diag_from_noise_density`); recompute from the config when it changes.
+REDUCED_R_DIAG = (5.0e-11, 7.4630e-9, 5.0e-11, 7.4630e-9, 7.4630e-9, 5.0e-7)
+#: Force-state leak used when the wheelset yaw angles are not measured [s] (docs/features.md).
+REDUCED_FORCE_TIME_CONSTANT_S = 0.3
+
 #: Paper eq. 14, diagonal of Q (process noise intensity, state units^2 / s).
 PAPER_Q_DIAG = (1e-10,) * 8 + (1e5, 1e5, 1e10, 1e10, 1e5, 1e5) + (1e20,) * 4
 #: Paper eq. 15, diagonal of R for the eq.-11 measurements (measurement units^2 s).
@@ -215,7 +222,7 @@ def measurement_matrix(A: np.ndarray, names, accelerometer_offset_m: float = 0.0
 
 def build_model(vehicle: VehicleParams, measurement_names=FULL_MEASUREMENTS, *, q_diag=None, r_diag=None,
                 accelerometer_offset_m: float = 0.0,
-                force_time_constant_s: float | None = None) -> EstimatorModel:
+                force_time_constant_s: "float | None | str" = "auto") -> EstimatorModel:
     """The half-vehicle estimator model with a chosen measurement set and noise intensities.
 
     Parameters
@@ -231,14 +238,22 @@ def build_model(vehicle: VehicleParams, measurement_names=FULL_MEASUREMENTS, *, 
         for the eq.-11 set (required for any other set).
     accelerometer_offset_m : float
         Bogie accelerometer position ahead of the bogie centre [m].
-    force_time_constant_s : float, optional
-        Leak of the force states (see :func:`state_matrix`) [s]; None = eq. 13.
+    force_time_constant_s : float, None or "auto"
+        Leak of the force states (see :func:`state_matrix`) [s]; None = pure
+        random walks (eq. 13). ``"auto"`` (default): None when both wheelset
+        yaw angles are measured, else ``REDUCED_FORCE_TIME_CONSTANT_S`` (without
+        the angles a pure random walk leaves the model undetectable).
 
     Returns
     -------
     EstimatorModel
     """
     names = tuple(measurement_names)
+    if isinstance(force_time_constant_s, str):
+        if force_time_constant_s != "auto":
+            raise ValueError(f"force_time_constant_s must be a number, None or 'auto', got {force_time_constant_s!r}")
+        has_angles = "ws1_yaw_rad" in names and "ws2_yaw_rad" in names
+        force_time_constant_s = None if has_angles else REDUCED_FORCE_TIME_CONSTANT_S
     A = state_matrix(vehicle, force_time_constant_s)
     C = measurement_matrix(A, names, accelerometer_offset_m)
     q = np.asarray(PAPER_Q_DIAG if q_diag is None else q_diag, dtype=float)

@@ -245,3 +245,19 @@ def test_estimate_from_columns_names_missing_and_bad_columns(paper_model, rng):
     biased["ws1_yaw_rad"][5] = np.nan
     with pytest.raises(ValueError, match="non-finite samples: ws1_yaw_rad"):
         estimate_from_columns(paper_model, biased, DT_S)
+
+
+def test_reduced_defaults_match_the_sensor_config_and_leak_only_without_yaw_angles(vehicle):
+    from pipeline.config import load_config
+    from railsim.sensors import SensorSuite
+
+    suite = load_config(SensorSuite, "configs/sensors.yaml")
+    dens = {k: suite[k].noise_density for k in ("disp", "gyro", "acc")}
+    np.testing.assert_allclose(km.REDUCED_R_DIAG, km.r_diag_from_noise_density(km.REDUCED_MEASUREMENTS, dens),
+                               rtol=1e-4)
+    reduced = km.build_model(vehicle, km.REDUCED_MEASUREMENTS, r_diag=km.REDUCED_R_DIAG, accelerometer_offset_m=1.0)
+    assert reduced.A[km.M_FF, km.M_FF] == pytest.approx(-1.0 / km.REDUCED_FORCE_TIME_CONSTANT_S)
+    assert km.build_model(vehicle).A[km.M_FF, km.M_FF] == 0.0  # eq. 13 when the yaw angles are measured
+    K, P = steady_state_gain(reduced.A, reduced.C, reduced.Q, reduced.R, return_covariance=True)
+    assert care_residual(reduced.A, reduced.C, reduced.Q, reduced.R, P) < 1e-8
+    assert np.all(np.linalg.eigvals(reduced.A - K @ reduced.C).real < 0)
