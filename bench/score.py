@@ -162,7 +162,10 @@ def main() -> None:
     print(f"local engine, 2 processes: {rate(local1):,.0f} track-km/min ({local1['elapsed_s']:.1f} s) | "
           f"serial loop: {rate(serial):,.0f} track-km/min ({serial['elapsed_s']:.1f} s) | "
           f"ratio local/serial = {rate(local1) / rate(serial):.2f}x | goal >= 10,000 track-km/min")
-    print(f"local engine at 4x ({4 * args.runs} runs, {local4['track_km']:.0f} km): {rate(local4):,.0f} track-km/min")
+    marginal = (local4["track_km"] - local1["track_km"]) / ((local4["elapsed_s"] - local1["elapsed_s"]) / 60.0)
+    print(f"local engine at 4x ({4 * args.runs} runs, {local4['track_km']:.0f} km): {rate(local4):,.0f} track-km/min; "
+          f"steady state (4x minus 1x, start-up excluded): {marginal:,.0f} track-km/min; "
+          f"fixed start-up ~{local1['elapsed_s'] - local1['track_km'] / marginal * 60:.0f} s per call")
     print(f"peak RSS main/worker: 1x {local1['maxrss_main_MB']:.0f}/{local1['maxrss_worker_MB']:.0f} MB, "
           f"4x {local4['maxrss_main_MB']:.0f}/{local4['maxrss_worker_MB']:.0f} MB "
           f"(ratio 4x/1x worker {local4['maxrss_worker_MB'] / local1['maxrss_worker_MB']:.2f}, "
