@@ -120,8 +120,9 @@ def band_power(x, window: int, step: int, sample_rate_Hz: float, f_lo_Hz: float,
     sample_rate_Hz : float
         Sampling rate [Hz].
     f_lo_Hz, f_hi_Hz : float
-        Band edges [Hz], ``0 <= f_lo < f_hi <= sample_rate / 2``; e.g. the
-        kinematic frequency +-1 Hz (:func:`kinematic_frequency_Hz`).
+        Band edges [Hz], ``f_lo < f_hi <= sample_rate / 2``; a negative
+        ``f_lo`` is taken as 0; e.g. the kinematic frequency +-1 Hz
+        (:func:`kinematic_frequency_Hz`).
     batch_windows : int
         Windows transformed at once (memory bound).
 
@@ -140,6 +141,7 @@ def band_power(x, window: int, step: int, sample_rate_Hz: float, f_lo_Hz: float,
     and over the whole band P equals the window's variance up to the taper.
     """
     x = _as_1d(x, "x")
+    f_lo_Hz = max(float(f_lo_Hz), 0.0)  # a band centred near 0 Hz (slow running) starts at DC
     if not 0.0 <= f_lo_Hz < f_hi_Hz <= sample_rate_Hz / 2 + 1e-12:
         raise ValueError(f"band [{f_lo_Hz}, {f_hi_Hz}] Hz must satisfy 0 <= f_lo < f_hi <= fs/2 = {sample_rate_Hz / 2}")
     fr = frames(x, window, step)

@@ -49,6 +49,9 @@ def test_band_power_of_a_sine_and_parseval(rng):
     w = rng.standard_normal(200_000)
     full = band_power(w, 1000, 1000, fs, 0.0, fs / 2)
     assert np.mean(full) == pytest.approx(1.0, rel=0.02)
+    np.testing.assert_allclose(band_power(x, 500, 250, fs, -1.0, 1.0), band_power(x, 500, 250, fs, 0.0, 1.0))
+    with pytest.raises(ValueError, match="band"):
+        band_power(x, 500, 250, fs, 6.0, 60.0)
 
 
 def test_lowpass_is_zero_phase_and_rejects_nan():
