@@ -214,11 +214,15 @@ def build_report(sections: pd.DataFrame, summary: Mapping[str, Any], max_section
         trs = "".join(
             f"<tr><td>{r.bin_start_m / 1000:.2f}-{r.bin_end_m / 1000:.2f}</td><td>{e(r.most_likely_label)}</td>"
             f"<td>{r.confidence:.2f}</td><td>{e(r.worst_label)}</td><td>{r.passes}</td>"
-            f"<td>{e(_fmt(r.last_seen))}</td></tr>" for r in worst.itertuples())
+            f"<td>{e(_fmt(r.last_seen))}</td><td>{r.reference_free_fraction:.0%}</td></tr>"
+            for r in worst.itertuples())
+        ref_free = float((sec["reference_free_fraction"] * sec["n_windows"]).sum() / max(sec["n_windows"].sum(), 1))
+        note = (f"<p class='flag'>{ref_free:.0%} of this section's windows were scored without a dry reference."
+                f"</p>" if ref_free > 0 else "")
         parts.append(
-            f"<h2>Section {e(str(name))}</h2><img alt='adhesion level along section {e(str(name))}' src='{uri}'>"
-            f"<table><tr><th>km</th><th>most likely</th><th>confidence</th><th>worst</th><th>passes</th>"
-            f"<th>last seen</th></tr>{trs}</table>")
+            f"<h2>Section {e(str(name))}</h2>{note}<img alt='adhesion level along section {e(str(name))}' "
+            f"src='{uri}'><table><tr><th>km</th><th>most likely</th><th>confidence</th><th>worst</th>"
+            f"<th>passes</th><th>last seen</th><th>without reference</th></tr>{trs}</table>")
     parts.append("</body></html>")
     return "\n".join(parts)
 

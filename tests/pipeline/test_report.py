@@ -23,6 +23,7 @@ def test_report_self_contained_with_one_plot_per_section(tmp_path):
         assert f"Section {name}" in text
     # S03 runs have no reference: the report says so.
     assert "no dry reference" in text
+    assert text.count("scored without a dry reference") == 1  # S03 only: S01/S02 runs all have one
 
 
 def test_report_escapes_section_names():
