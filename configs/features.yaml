@@ -18,7 +18,15 @@ stat_channels:
   - ws1_yaw_rate_rad_s
   - body_lateral_acc_m_s2
 band_halfwidth_Hz: 1.0   # band power around the bogie kinematic frequency V / Klingel wavelength
-kbf_sensor_set: full     # full (paper eq. 11) | reduced
+kbf_sensor_set: full     # full (paper eq. 11) | reduced (features/kbf_model.py REDUCED_MEASUREMENTS)
+# Process noise Q of the estimator, diagonal (18: y, dy, psi, dpsi of FF and FR; y, dy, psi, dpsi of the
+# bogie; y, dy of the body; F_FF, F_FR, M_FF, M_FR) [state unit^2/s]. Empty = the paper's eq. 14.
+# [assumed] tuned on measured (noisy) 200 km/h runs (docs/features.md): M_FF S&G combined 0.13 dry /
+# 4.4 very low against 0.37 / 12.0 with the paper's Q and R on the same runs.
+kbf_q_diag: [1.0e-14, 1.0e-8, 1.0e-14, 1.0e-8, 1.0e-14, 1.0e-8, 1.0e-14, 1.0e-8,
+             1.0e-10, 1.0e+2, 1.0e-10, 1.0e+2, 1.0e-10, 1.0e+2,
+             1.0e+8, 1.0e+8, 1.0e+8, 1.0e+8]
+kbf_r_source: sensors    # paper (eq. 15) | sensors (R = N^2/2 from the noise densities of configs/sensors.yaml)
 kbf_wheelsets: [1, 2]    # FF and FR of the front bogie (half-vehicle estimator)
 # raw window channels for the CNN (current run, and the aligned reference beside each)
 raw_channels:

@@ -69,6 +69,9 @@ class FeaturizeConfig:
     raw_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
     raw_decimate: int = 2
     accelerometer_offset_m: float = 1.0
+    kbf_q_diag: list[float] = field(default_factory=list)
+    kbf_r_source: str = "paper"
+    noise_density: dict[str, float] = field(default_factory=dict)
     remove_run_mean: bool = True
     misalignments_s: list[float] = field(default_factory=list)
     misalign_passes: list[int] = field(default_factory=lambda: [2])
@@ -85,6 +88,11 @@ class FeaturizeConfig:
             raise ValueError("kbf_wheelsets: the half-vehicle estimator covers wheelsets 1 and 2 only")
         if self.raw_decimate < 1:
             raise ValueError("raw_decimate must be >= 1")
+        if self.kbf_q_diag and len(self.kbf_q_diag) != 18:
+            raise ValueError(f"kbf_q_diag must hold the 18 diagonal entries of Q, got {len(self.kbf_q_diag)}")
+        if self.kbf_r_source not in ("paper", "sensors"):
+            raise ValueError(f"kbf_r_source must be 'paper' (eq. 15) or 'sensors' (noise densities), "
+                             f"got {self.kbf_r_source!r}")
 
     @property
     def window_samples(self) -> int:
@@ -102,6 +110,22 @@ class FeaturizeConfig:
 def load_featurize_config(path: str | Path = DEFAULT_CONFIG) -> FeaturizeConfig:
     """The features stage config from YAML (unknown keys are an error naming the key)."""
     return load_config(FeaturizeConfig, path)
+
+
+def with_noise_densities(cfg: FeaturizeConfig, sensors_path: str | Path) -> FeaturizeConfig:
+    """``cfg`` with the noise density of each sensor kind from ``configs/sensors.yaml`` filled in."""
+    import dataclasses
+
+    from pipeline.config import read_yaml
+
+    if cfg.kbf_r_source != "sensors" or cfg.noise_density:
+        return cfg
+    data = read_yaml(sensors_path)
+    try:
+        dens = {kind: float(spec["noise_density"]) for kind, spec in data.items() if isinstance(spec, dict)}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{sensors_path}: every sensor kind needs a numeric noise_density ({exc})") from None
+    return dataclasses.replace(cfg, noise_density=dens)
 
 
 # --------------------------------------------------------------------------- references
@@ -351,17 +375,21 @@ def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, 
 
 def _estimator_model(vehicle: VehicleParams, cfg: FeaturizeConfig):
     """The KBF half-vehicle model for the configured sensor set (cached per process)."""
-    key = (vehicle, cfg.kbf_sensor_set)
+    key = (vehicle, cfg.kbf_sensor_set, tuple(cfg.kbf_q_diag), cfg.kbf_r_source, tuple(sorted(cfg.noise_density.items())))
     model = _MODEL_CACHE.get(key)
     if model is None:
         from features import kbf_model
 
-        if cfg.kbf_sensor_set == "full":
-            model = kbf_model.build_model(vehicle)
+        names = kbf_model.FULL_MEASUREMENTS if cfg.kbf_sensor_set == "full" else kbf_model.REDUCED_MEASUREMENTS
+        q_diag = list(cfg.kbf_q_diag) or None
+        if cfg.kbf_r_source == "sensors":
+            if not cfg.noise_density:
+                raise ValueError("kbf_r_source 'sensors' needs the sensor noise densities (configs/sensors.yaml)")
+            r_diag = kbf_model.r_diag_from_noise_density(names, cfg.noise_density)
         else:
-            model = kbf_model.build_model(vehicle, kbf_model.REDUCED_MEASUREMENTS,
-                                          r_diag=kbf_model.REDUCED_R_DIAG,
-                                          accelerometer_offset_m=cfg.accelerometer_offset_m)
+            r_diag = None if cfg.kbf_sensor_set == "full" else kbf_model.REDUCED_R_DIAG
+        model = kbf_model.build_model(vehicle, names, q_diag=q_diag, r_diag=r_diag,
+                                      accelerometer_offset_m=cfg.accelerometer_offset_m)
         _MODEL_CACHE[key] = model
     return model
 
@@ -477,11 +505,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--raw-out", type=Path, default=None, help="raw windows for the CNN (.npz)")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="features config (default: %(default)s)")
     p.add_argument("--vehicle", type=Path, default=None, help="vehicle parameters YAML (default: configs/vehicles/mk3.yaml)")
+    p.add_argument("--sensors", type=Path, default=CONFIG_DIR / "sensors.yaml",
+                   help="sensor noise densities for the KBF's R when kbf_r_source is 'sensors' (default: %(default)s)")
     p.add_argument("--workers", type=int, default=2, help="processes (default: %(default)s)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    cfg = load_featurize_config(args.config)
+    cfg = with_noise_densities(load_featurize_config(args.config), args.sensors)
     vehicle = load_vehicle(args.vehicle) if args.vehicle else load_vehicle()
     result = run(cfg, args.dataset, vehicle, workers=args.workers)
     write_outputs(result, args.out, args.raw_out, cfg)

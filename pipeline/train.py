@@ -107,8 +107,12 @@ def training_rows(table: pd.DataFrame, splits: SplitConfig, cfg: TrainConfig, na
     return idx
 
 
-def build_model(name: str, cfg: TrainConfig, n_channels: int | None = None):
-    """A fresh, unfitted estimator of family ``name`` with the configured settings."""
+def build_model(name: str, cfg: TrainConfig, n_channels: int | None = None, columns: list[str] | None = None):
+    """A fresh, unfitted estimator of family ``name`` with the configured settings.
+
+    ``columns`` fixes the gradient-boosting model's inputs to the feature columns chosen by
+    :func:`feature_columns` (its own default would drop the extras such as ``speed_m_s``).
+    """
     from models.factory import make_model
 
     if name not in MODEL_NAMES:
@@ -116,6 +120,8 @@ def build_model(name: str, cfg: TrainConfig, n_channels: int | None = None):
     params: dict[str, Any] = asdict(getattr(cfg, name))
     if name == "cnn":
         params["n_channels"] = n_channels
+    if name == "gradient_boosting" and columns is not None:
+        params["feature_columns"] = list(columns)
     return make_model(name, random_state=cfg.random_state, **params)
 
 
@@ -138,7 +144,7 @@ def run(name: str, cfg: TrainConfig, splits: SplitConfig, table: pd.DataFrame,
     X = X_all.iloc[idx] if isinstance(X_all, pd.DataFrame) else X_all[idx]
     y = table["label"].to_numpy()[idx].astype(int)
     n_channels = raw.shape[1] if (name == "cnn" and raw is not None) else None
-    model = build_model(name, cfg, n_channels=n_channels)
+    model = build_model(name, cfg, n_channels=n_channels, columns=columns)
     t0 = time.perf_counter()
     model.fit(X, y)
     fit_s = time.perf_counter() - t0

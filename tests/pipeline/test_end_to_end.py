@@ -108,5 +108,5 @@ def test_pipeline_end_to_end(configs, mlflow_env, capsys):
     pyfunc = mlflow.pyfunc.load_model("models:/adhesion-classifier@champion")
     cols = json.loads((local / "manifest.json").read_text())["feature_columns"]
     proba = pyfunc.predict(table[cols].iloc[:7])
-    assert proba.shape == (7, 4)
+    assert proba.shape == (7, len(json.loads((local / "manifest.json").read_text())["classes"]))
     np.testing.assert_allclose(proba.sum(axis=1), 1.0, rtol=1e-9)
