@@ -18,8 +18,8 @@ from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 
-def build_network(n_channels: int, n_classes: int, width: int, kernel_size: int):
-    """The CNN: three strided conv blocks, global average and max pooling, a linear head."""
+def build_network(n_channels: int, n_classes: int, width: int, kernel_size: int, first_stride: int = 4):
+    """The CNN: three strided conv blocks (strides first_stride, 2, 2), global average and max pooling, a linear head."""
     import torch
     from torch import nn
 
@@ -28,7 +28,7 @@ def build_network(n_channels: int, n_classes: int, width: int, kernel_size: int)
             super().__init__()
             pad = kernel_size // 2
             self.features = nn.Sequential(
-                nn.Conv1d(n_channels, width, kernel_size, stride=2, padding=pad), nn.BatchNorm1d(width), nn.ReLU(),
+                nn.Conv1d(n_channels, width, kernel_size, stride=first_stride, padding=pad), nn.BatchNorm1d(width), nn.ReLU(),
                 nn.Conv1d(width, 2 * width, kernel_size, stride=2, padding=pad), nn.BatchNorm1d(2 * width),
                 nn.ReLU(),
                 nn.Conv1d(2 * width, 2 * width, kernel_size, stride=2, padding=pad), nn.BatchNorm1d(2 * width),
@@ -72,6 +72,10 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         Filters of the first conv layer (then 2 * width). [-]
     kernel_size : int, default 7
         Conv kernel length [samples].
+    first_stride : int, default 4
+        Stride of the first conv layer [samples]: 100 Hz windows carry the
+        dynamics below about 10 Hz, so early down-sampling loses little and
+        halves the cost against stride 2. [-]
     max_epochs : int, default 30
         Upper bound on training epochs. [-]
     batch_size : int, default 64
@@ -108,11 +112,12 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         Per epoch: ``train_loss`` and ``val_loss`` (NaN without validation) [-].
     """
 
-    def __init__(self, n_channels=1, width=16, kernel_size=7, max_epochs=30, batch_size=64, lr=3e-3,
+    def __init__(self, n_channels=1, width=16, kernel_size=7, first_stride=4, max_epochs=30, batch_size=64, lr=3e-3,
                  weight_decay=0.0, validation_fraction=0.15, patience=5, n_threads=None, random_state=None):
         self.n_channels = n_channels
         self.width = width
         self.kernel_size = kernel_size
+        self.first_stride = first_stride
         self.max_epochs = max_epochs
         self.batch_size = batch_size
         self.lr = lr
@@ -147,7 +152,8 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         return int(self.random_state)
 
     def _network(self, n_classes: int):
-        return build_network(int(self.n_channels), n_classes, int(self.width), int(self.kernel_size))
+        return build_network(int(self.n_channels), n_classes, int(self.width), int(self.kernel_size),
+                             int(self.first_stride))
 
     # -- fit -----------------------------------------------------------------
     def fit(self, X, y):

@@ -13,7 +13,7 @@ ESTIMATORS = [
     ThresholdClassifier(feature=0, random_state=0),
     ThresholdClassifier(feature=0, proba="hard", random_state=0),
     GradientBoostingAdhesionClassifier(max_iter=5, max_leaf_nodes=7, cv=2, random_state=0),
-    CNNClassifier(n_channels=1, width=4, kernel_size=3, max_epochs=40, batch_size=32, lr=0.02,
+    CNNClassifier(n_channels=1, width=4, kernel_size=3, max_epochs=10, batch_size=32, lr=0.05,
                   validation_fraction=0.0, n_threads=1, random_state=0),
 ]
 
