@@ -6,8 +6,8 @@ Prints, all measured in this run:
 
 - CNNClassifier: full training (early stopping) on ``--windows`` windows of
   ``--channels`` x ``--samples`` raw samples: wall time, epochs, windows*epochs/s,
-  held-out accuracy; and one epoch with torch on 2 threads against 1 thread
-  (the obvious alternative): ratio;
+  held-out accuracy; and one epoch with the first conv at stride 4 against
+  stride 2 (the obvious alternative) and on 2 threads against 1: ratios;
 - GradientBoostingAdhesionClassifier on a 10k-window feature table: calibrated
   (isotonic, 3 folds) against the plain HistGradientBoostingClassifier it wraps:
   ratio of fit times and absolute windows/s.
