@@ -473,10 +473,35 @@ def estimate_creep_forces(model: EstimatorModel, z, dt_s: float, *, x0=None) -> 
     from the DARE (:func:`discrete_steady_state_gain`), then
     :class:`SteadyStateFilter`.
     """
+    x = sampled_filter(model, dt_s).run(z, x0)
+    return forces_from_states(x)
+
+
+def sampled_filter(model: EstimatorModel, dt_s: float) -> SteadyStateFilter:
+    """The steady-state KBF of ``model`` sampled exactly at ``dt_s``.
+
+    Model sampled exactly (:func:`discretize`, ``R_d = R / dt``), steady gain from the
+    DARE (:func:`discrete_steady_state_gain`). Build it once and run it on many
+    records: the estimator model does not depend on the run.
+
+    Parameters
+    ----------
+    model : features.kbf_model.EstimatorModel
+        Continuous-time model.
+    dt_s : float
+        Sample interval [s].
+
+    Returns
+    -------
+    SteadyStateFilter
+    """
     Ad, Qd = discretize(model.A, model.Q, dt_s)
-    Rd = model.R / dt_s
-    Kd, P = discrete_steady_state_gain(Ad, model.C, Qd, Rd, return_covariance=True)
-    x = SteadyStateFilter(Ad, model.C, Kd, state_scale=np.sqrt(np.abs(np.diag(P)))).run(z, x0)
+    Kd, P = discrete_steady_state_gain(Ad, model.C, Qd, model.R / dt_s, return_covariance=True)
+    return SteadyStateFilter(Ad, model.C, Kd, state_scale=np.sqrt(np.abs(np.diag(P))))
+
+
+def forces_from_states(x: np.ndarray) -> dict[str, np.ndarray]:
+    """Named force/moment estimates from filter states (N, 18): ``ws1_F_N`` ... ``ws2_M_Nm``, ``states``."""
     return {"ws1_F_N": x[:, F_FF], "ws2_F_N": x[:, F_FR], "ws1_M_Nm": x[:, M_FF], "ws2_M_Nm": x[:, M_FR],
             "states": x}
 

@@ -358,9 +358,7 @@ def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, 
             cols[f"creep_coeff_eff__ws{k}_N"] = np.full(nw, np.nan)
         return cols
     Y = np.column_stack([run_df[n].to_numpy(float) for n in names])
-    est = _steady_state_filter(model, 1.0 / cfg.sample_rate_Hz).run(Y)
-    est = {"ws1_F_N": est[:, kbf.F_FF], "ws2_F_N": est[:, kbf.F_FR],
-           "ws1_M_Nm": est[:, kbf.M_FF], "ws2_M_Nm": est[:, kbf.M_FR]}
+    est = kbf.forces_from_states(_steady_state_filter(model, 1.0 / cfg.sample_rate_Hz).run(Y))
     for k in cfg.kbf_wheelsets:
         F = est[f"ws{k}_F_N"]
         M = est[f"ws{k}_M_Nm"]
@@ -399,7 +397,7 @@ _FILTER_CACHE: dict = {}
 
 
 def _steady_state_filter(model, dt_s: float):
-    """The sampled steady-state KBF of ``model`` (as features.kbf.estimate_creep_forces builds it).
+    """The sampled steady-state KBF of ``model``, cached.
 
     The estimator model does not depend on speed (creep forces are states), so the
     discretisation and the DARE (about 0.5 s) are done once per process, not per run.
@@ -409,10 +407,7 @@ def _steady_state_filter(model, dt_s: float):
     if filt is None:
         from features import kbf
 
-        Ad, Qd = kbf.discretize(model.A, model.Q, dt_s)
-        Kd, P = kbf.discrete_steady_state_gain(Ad, model.C, Qd, model.R / dt_s, return_covariance=True)
-        filt = kbf.SteadyStateFilter(Ad, model.C, Kd, state_scale=np.sqrt(np.abs(np.diag(P))))
-        _FILTER_CACHE[key] = filt
+        filt = _FILTER_CACHE[key] = kbf.sampled_filter(model, dt_s)
     return filt
 
 
