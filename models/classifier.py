@@ -138,13 +138,14 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
             self.n_iter_ = int(model.n_iter_)
         else:
             n_splits = int(self.cv)
-            if groups is not None:
+            if groups is not None:  # grouped folds need at least two groups
                 groups = np.asarray(groups)
                 if groups.shape[0] != X.shape[0]:
                     raise ValueError(f"groups has {groups.shape[0]} entries for {X.shape[0]} rows")
                 n_splits = min(n_splits, len(np.unique(groups)))
+            if groups is not None and n_splits >= 2:
                 splits = list(GroupKFold(n_splits=n_splits).split(X, y, groups))
-            else:
+            else:  # no groups, or a single group: stratified folds over windows
                 n_splits = max(2, min(n_splits, int(counts.min())))
                 splits = list(StratifiedKFold(n_splits=n_splits, shuffle=True,
                                               random_state=self.random_state).split(X, y))

@@ -126,8 +126,8 @@ class ThresholdClassifier(ClassifierMixin, BaseEstimator):
     def _feature_column(self, X: np.ndarray) -> np.ndarray:
         return X[:, self.feature_index_]
 
-    def fit(self, X, y):
-        """Fit thresholds from labelled windows; returns self."""
+    def fit(self, X, y, groups=None):
+        """Fit thresholds from labelled windows; ``groups`` is accepted for a uniform API and unused. Returns self."""
         if self.proba not in ("soft", "hard"):
             raise ValueError(f"ThresholdClassifier.proba must be 'soft' or 'hard', got {self.proba!r}")
         if not float(self.softness) > 0:

@@ -156,8 +156,12 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
                              int(self.first_stride))
 
     # -- fit -----------------------------------------------------------------
-    def fit(self, X, y):
-        """Train with Adam on cross-entropy, early stopping on a validation split; returns self."""
+    def fit(self, X, y, groups=None):
+        """Train with Adam on cross-entropy, early stopping on a validation split; returns self.
+
+        ``groups`` (n_samples,), e.g. ``run_id``: the validation split then holds
+        whole groups, so early stopping is judged on runs it never trained on.
+        """
         if int(self.n_channels) < 1:
             raise ValueError(f"CNNClassifier.n_channels must be >= 1, got {self.n_channels!r}")
         if not 0.0 <= float(self.validation_fraction) < 1.0:
@@ -176,7 +180,7 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         self.channel_std_ = np.where(var > 0, np.sqrt(var), 1.0)
         Xs = self._standardised(X3)
         seed = self._seed()
-        train_idx, val_idx = self._split(y_index, seed)
+        train_idx, val_idx = self._split(y_index, seed, groups)
         with _torch_settings(self.n_threads) as torch:
             torch.manual_seed(seed)
             module = self._network(len(self.classes_))
@@ -186,12 +190,23 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         self.module_ = module
         return self
 
-    def _split(self, y_index: np.ndarray, seed: int):
+    def _split(self, y_index: np.ndarray, seed: int, groups=None):
         n = y_index.shape[0]
         idx = np.arange(n)
         n_val = int(round(float(self.validation_fraction) * n))
         if n_val < 1 or n - n_val < 1:
             return idx, idx[:0]
+        if groups is not None:
+            groups = np.asarray(groups)
+            if groups.shape[0] != n:
+                raise ValueError(f"groups has {groups.shape[0]} entries for {n} rows")
+            if len(np.unique(groups)) >= 2:
+                from sklearn.model_selection import GroupShuffleSplit
+
+                splitter = GroupShuffleSplit(n_splits=1, test_size=float(self.validation_fraction),
+                                             random_state=seed)
+                train_idx, val_idx = next(splitter.split(idx, y_index, groups))
+                return np.sort(train_idx), np.sort(val_idx)
         counts = np.bincount(y_index)
         stratify = y_index if counts.min() >= 2 and n_val >= len(counts) else None
         train_idx, val_idx = train_test_split(idx, test_size=n_val, random_state=seed, stratify=stratify)

@@ -62,3 +62,21 @@ def test_seeded_fit_is_reproducible_and_calibration_choices(feature_table):
     assert raw.n_iter_ == 40
     with pytest.raises(ValueError, match="calibration"):
         GradientBoostingAdhesionClassifier(calibration="platt").fit(feature_table, y)
+
+
+def test_grouped_calibration_folds_never_split_a_run(feature_table, monkeypatch):
+    import models.classifier as mc
+
+    seen = []
+    real = mc.CalibratedClassifierCV
+
+    def spy(estimator, method, cv):
+        seen.extend(cv)
+        return real(estimator, method=method, cv=cv)
+
+    monkeypatch.setattr(mc, "CalibratedClassifierCV", spy)
+    groups = feature_table["run_id"].to_numpy()
+    GradientBoostingAdhesionClassifier(**SMALL).fit(feature_table, feature_table["label"], groups=groups)
+    assert len(seen) == 3
+    for train_idx, test_idx in seen:
+        assert set(groups[train_idx]).isdisjoint(groups[test_idx])

@@ -92,3 +92,13 @@ def test_nan_samples_become_channel_mean():
     assert_allclose(clf.predict_proba(X), clf.predict_proba(filled), rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="infinity"):
         clf.predict(np.where(np.isnan(X), np.inf, X))
+
+
+def test_grouped_validation_split_holds_whole_groups():
+    rng = np.random.default_rng(11)
+    _, y = _windows(rng, 120, length=8)
+    groups = np.repeat(np.arange(12), 10)  # twelve "runs" of ten windows
+    clf = CNNClassifier(validation_fraction=0.25)
+    train_idx, val_idx = clf._split(y, seed=0, groups=groups)
+    assert set(groups[train_idx]).isdisjoint(groups[val_idx])
+    assert len(train_idx) + len(val_idx) == 120 and len(val_idx) == 30
