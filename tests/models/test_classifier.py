@@ -6,7 +6,8 @@ from models_synthetic import FEATURES, SG
 from numpy.testing import assert_allclose
 
 from models.classifier import GradientBoostingAdhesionClassifier
-from models.metrics import macro_f1
+from models.labels import low_adhesion_score
+from models.metrics import detection_at_far, macro_f1
 from models.threshold import ThresholdClassifier
 
 SMALL = dict(max_iter=40, max_leaf_nodes=8, n_threads=1, random_state=0)
@@ -31,6 +32,12 @@ def test_beats_threshold_on_unseen_runs_with_nan(split_tables):
     assert f1_gb > f1_th + 0.03
     p = gb.predict_proba(test)
     assert_allclose(p.sum(axis=1), 1.0, atol=1e-12)
+    # detection of low + very low at <= 2 % false alarms, both models through the same metric
+    det_gb = detection_at_far(y, low_adhesion_score(p, gb.classes_), 0.02)
+    det_th = detection_at_far(y, low_adhesion_score(th.predict_proba(test), th.classes_), 0.02)
+    assert det_gb.false_alarm_rate <= 0.02 and det_th.false_alarm_rate <= 0.02
+    assert det_gb.detection_rate > 0.95
+    assert det_gb.detection_rate > det_th.detection_rate  # NaN S&G rows cannot be detected by the baseline
 
 
 def test_calibration_mean_probability_matches_frequency(split_tables):
