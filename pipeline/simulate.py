@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, load_adhesion_levels,
+from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, ConfigError, load_adhesion_levels,
                              load_config, load_vehicle)
 from railsim.params import AdhesionLevel
 from railsim.simulator import RunSpec, Simulator, SimulatorSettings
@@ -25,6 +25,7 @@ log = logging.getLogger(__name__)
 DEFAULT_SIMULATOR = CONFIG_DIR / "simulator.yaml"
 DEFAULT_GRID = CONFIG_DIR / "simulate.yaml"
 DEFAULT_SENSORS = CONFIG_DIR / "sensors.yaml"
+DEFAULT_TRACK = CONFIG_DIR / "track.yaml"
 
 
 @dataclass(frozen=True)
@@ -210,20 +211,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
     p.add_argument("--levels", type=Path, default=DEFAULT_LEVELS)
     p.add_argument("--sensors", type=Path, default=DEFAULT_SENSORS)
+    p.add_argument("--track", type=Path, default=DEFAULT_TRACK)
 
 
 def build_simulator(vehicle_path=DEFAULT_VEHICLE, levels_path=DEFAULT_LEVELS,
-                    simulator_path=DEFAULT_SIMULATOR, sensors_path=DEFAULT_SENSORS) -> Simulator:
-    """Simulator from the config files (vehicle, adhesion levels, numerics, sensor noise)."""
-    settings = load_config(SimulatorSettings, simulator_path)
-    from railsim.sensors import SensorSuite
+                    simulator_path=DEFAULT_SIMULATOR, sensors_path=DEFAULT_SENSORS,
+                    track_path=DEFAULT_TRACK) -> Simulator:
+    """Simulator from the config files (vehicle, adhesion levels, numerics, sensor noise, track band).
 
+    The calibrated irregularity amplitude factor and the spectrum level live in configs/simulator.yaml;
+    configs/track.yaml gives the grid and band and must not set a second, different factor or level.
+    """
+    from railsim.sensors import SensorSuite
+    from railsim.track import TrackSpec
+
+    settings = load_config(SimulatorSettings, simulator_path)
     suite = load_config(SensorSuite, sensors_path)
-    return Simulator(load_vehicle(vehicle_path), load_adhesion_levels(levels_path), settings, suite)
+    track = load_config(TrackSpec, track_path)
+    if track.amplitude_factor != 1.0 and track.amplitude_factor != settings.irregularity_amplitude_factor:
+        raise ConfigError(f"{track_path}: amplitude_factor = {track.amplitude_factor} conflicts with "
+                          f"irregularity_amplitude_factor = {settings.irregularity_amplitude_factor} in "
+                          f"{simulator_path} (the calibrated factor lives there; leave 1.0 in {track_path})")
+    if track.interference != settings.interference:
+        raise ConfigError(f"{track_path}: interference = {track.interference!r} conflicts with "
+                          f"interference = {settings.interference!r} in {simulator_path}")
+    return Simulator(load_vehicle(vehicle_path), load_adhesion_levels(levels_path), settings, suite, track)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    sim = build_simulator(args.vehicle, args.levels, args.simulator_config, args.sensors)
+    sim = build_simulator(args.vehicle, args.levels, args.simulator_config, args.sensors, args.track)
     if args.config is not None:
         specs = grid_specs(load_config(GridConfig, args.config))
     else:

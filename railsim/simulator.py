@@ -222,14 +222,18 @@ class Simulator:
     settings : SimulatorSettings
     suite : object, optional
         ``railsim.sensors.SensorSuite`` (noise and bias of each sensor kind).
+    track_spec : object, optional
+        ``railsim.track.TrackSpec``: grid step, wavelength band and margin of the alignment.
+        The spectrum level and the amplitude factor come from ``settings``.
     """
 
     def __init__(self, vehicle: VehicleParams, levels: AdhesionLevels,
-                 settings: SimulatorSettings | None = None, suite=None):
+                 settings: SimulatorSettings | None = None, suite=None, track_spec=None):
         self.vehicle = vehicle
         self.levels = levels
         self.settings = settings or SimulatorSettings()
         self.suite = suite
+        self.track_spec = track_spec
         self.patch = _parts.contact_patch(vehicle)
         self.model = PlanViewModel(vehicle, self.patch, damper_exponent=self.settings.damper_exponent)
         self.offsets_m = np.asarray(vehicle.wheelset_offsets_m, dtype=float)
@@ -238,10 +242,13 @@ class Simulator:
     def alignment(self, spec: RunSpec):
         """Track alignment of the run's section (scaled, degraded for the pass)."""
         s = self.settings
-        length = s.start_distance_m + spec.speed_m_s * spec.duration_s + 50.0
+        ts = self.track_spec
+        band = {} if ts is None else dict(dx_m=ts.dx_m, wavelength_min_m=ts.wavelength_min_m,
+                                          wavelength_max_m=ts.wavelength_max_m)
+        length = s.start_distance_m + spec.speed_m_s * spec.duration_s + (50.0 if ts is None else ts.margin_m)
         track = _parts.generate_alignment(np.random.default_rng(spec.track_seed), length,
                                           interference=s.interference, scale=spec.irregularity_scale,
-                                          amplitude_factor=s.irregularity_amplitude_factor)
+                                          amplitude_factor=s.irregularity_amplitude_factor, **band)
         if spec.degrade_fraction > 0:
             track = _parts.degrade_alignment(track, np.random.default_rng(spec.degrade_seed),
                                              spec.degrade_fraction)
@@ -500,11 +507,11 @@ class _Parts:
         return polach_creep_forces(*args)
 
     @staticmethod
-    def generate_alignment(rng, length_m, interference, scale, amplitude_factor):
+    def generate_alignment(rng, length_m, interference, scale, amplitude_factor, **band):
         from railsim.track import generate_alignment
 
         return generate_alignment(rng, length_m, interference=interference, scale=scale,
-                                  amplitude_factor=amplitude_factor)
+                                  amplitude_factor=amplitude_factor, **band)
 
     @staticmethod
     def degrade_alignment(track, rng, fraction):
