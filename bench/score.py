@@ -91,7 +91,8 @@ def make_model(dataset: Path, features_config: Path, work: Path) -> Path:
     out = work / "model"
     if (out / "manifest.json").exists():
         return out
-    fcfg = featurize.load_featurize_config(features_config)
+    fcfg = featurize.with_noise_densities(featurize.load_featurize_config(features_config),
+                                          REPO / "configs" / "sensors.yaml")
     table = featurize.run(fcfg, dataset, load_vehicle(), workers=1).table
     cols = train.feature_columns(table, train.TrainConfig())
     model = factory("gradient_boosting", random_state=0, max_iter=50)

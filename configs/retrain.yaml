@@ -8,4 +8,5 @@ splits_config: configs/splits.yaml
 evaluate_config: configs/evaluate.yaml
 features_config: configs/features.yaml
 vehicle_config: configs/vehicles/mk3.yaml
+sensors_config: configs/sensors.yaml
 ingest_config: configs/ingest.yaml

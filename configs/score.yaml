@@ -7,3 +7,4 @@ n_workers: 2                 # local processes, or LocalCluster workers for --en
 scheduler_timeout_s: 10.0    # give up on an unreachable --scheduler after this long
 features_config: configs/features.yaml      # relative to the repository root
 vehicle_config: configs/vehicles/mk3.yaml   # relative to the repository root
+sensors_config: configs/sensors.yaml        # sensor noise densities for the KBF's R (as `adhesion features --sensors`)

@@ -75,6 +75,7 @@ class RetrainConfig:
     evaluate_config: str = "configs/evaluate.yaml"
     features_config: str = "configs/features.yaml"
     vehicle_config: str = "configs/vehicles/mk3.yaml"
+    sensors_config: str = "configs/sensors.yaml"
     ingest_config: str = "configs/ingest.yaml"
 
     def __post_init__(self) -> None:
@@ -235,7 +236,8 @@ class Steps:
         from pipeline import featurize
         from pipeline.config import load_vehicle
 
-        fcfg = featurize.load_featurize_config(_repo_path(self.cfg.features_config))
+        fcfg = featurize.with_noise_densities(featurize.load_featurize_config(_repo_path(self.cfg.features_config)),
+                                              _repo_path(self.cfg.sensors_config))
         vehicle = load_vehicle(_repo_path(self.cfg.vehicle_config))
         res = featurize.run(fcfg, dataset, vehicle, workers=2, run_ids=run_ids)
         return res.table, res.raw

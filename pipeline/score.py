@@ -69,6 +69,7 @@ class ScoreConfig:
     scheduler_timeout_s: float = 10.0
     features_config: str = "configs/features.yaml"
     vehicle_config: str = "configs/vehicles/mk3.yaml"
+    sensors_config: str = "configs/sensors.yaml"
 
     def __post_init__(self) -> None:
         if not self.bin_length_m > 0:
@@ -162,7 +163,7 @@ def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
         "source": str(run_meta.get("source", "")),
         "vehicle": str(run_meta.get("vehicle", "")),
         "section": str(run_meta.get("section", "") or ""),
-        "pass_index": int(run_meta.get("pass_index", -1) if run_meta.get("pass_index") is not None else -1),
+        "pass_index": _int_or(run_meta.get("pass_index"), -1),
         "run_time": run_time_of(run_meta),
     })
     for c in ("window_start_s", "window_end_s", "window_start_m", "window_end_m"):
@@ -186,9 +187,17 @@ def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
     out["confidence"] = proba.max(axis=1) if n else np.zeros(0)
     for j, col in enumerate(PROBA_COLUMNS):
         out[col] = proba[:, j]
-    out["label"] = (features["label"].to_numpy("int64").astype("int8") if "label" in features
-                    else np.full(n, -1, dtype="int8"))
+    label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
+    out["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
     return out[WINDOW_COLUMNS]
+
+
+def _int_or(value: Any, default: int) -> int:
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        return default
+    return int(f) if np.isfinite(f) else default
 
 
 # --------------------------------------------------------------------------- data access in a worker
@@ -310,23 +319,27 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
     return summary
 
 
-def default_featurize_fn(features_config: str | Path, vehicle_config: str | Path) -> Callable:
-    """``pipeline.featurize.featurize_run`` with its config and vehicle bound (picklable)."""
-    return functools.partial(_featurize_with_configs, str(features_config), str(vehicle_config))
+def default_featurize_fn(features_config: str | Path, vehicle_config: str | Path,
+                         sensors_config: str | Path) -> Callable:
+    """``pipeline.featurize.featurize_run`` with its configs and vehicle bound (picklable)."""
+    return functools.partial(_featurize_with_configs, str(features_config), str(vehicle_config), str(sensors_config))
 
 
 @functools.lru_cache(maxsize=4)
-def _configs(features_config: str, vehicle_config: str):
+def load_featurizer_configs(features_config: str, vehicle_config: str, sensors_config: str):
+    """(FeaturizeConfig with the sensor noise densities filled in, VehicleParams), as the features stage."""
     from pipeline.config import load_vehicle
-    from pipeline.featurize import load_featurize_config
+    from pipeline.featurize import load_featurize_config, with_noise_densities
 
-    return load_featurize_config(features_config), load_vehicle(vehicle_config)
+    fcfg = with_noise_densities(load_featurize_config(features_config), sensors_config)
+    return fcfg, load_vehicle(vehicle_config)
 
 
-def _featurize_with_configs(features_config: str, vehicle_config: str, run_df, run_meta, ref_df, ref_meta):
+def _featurize_with_configs(features_config: str, vehicle_config: str, sensors_config: str,
+                            run_df, run_meta, ref_df, ref_meta):
     from pipeline.featurize import featurize_run
 
-    fcfg, vehicle = _configs(features_config, vehicle_config)
+    fcfg, vehicle = load_featurizer_configs(features_config, vehicle_config, sensors_config)
     return featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle)
 
 
@@ -537,16 +550,18 @@ def run_cli(args: argparse.Namespace) -> int:
     if not (args.dataset / "catalogue.parquet").exists():
         raise FileNotFoundError(f"dataset {args.dataset}: no catalogue.parquet (run `adhesion ingest` first)")
     model_dir = resolve_model(args.model, dst=args.out / "model" if ":/" in str(args.model) else None)
-    from pipeline.featurize import load_featurize_config
-
     fcfg_path = _repo_path(cfg.features_config)
-    fcfg = load_featurize_config(fcfg_path)
+    fcfg, _ = load_featurizer_configs(str(fcfg_path), str(_repo_path(cfg.vehicle_config)),
+                                      str(_repo_path(cfg.sensors_config)))  # fail early on a bad config
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference)
-    featurize_fn = default_featurize_fn(fcfg_path, _repo_path(cfg.vehicle_config))
+    featurize_fn = default_featurize_fn(fcfg_path, _repo_path(cfg.vehicle_config), _repo_path(cfg.sensors_config))
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
                      timeout_s=cfg.scheduler_timeout_s) as engine:
         result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,
-                     model_id=_model_identity(str(model_dir)) + f":{file_digest(fcfg_path)}",
+                     model_id=":".join([_model_identity(str(model_dir)), file_digest(fcfg_path),
+                                        file_digest(_repo_path(cfg.vehicle_config)),
+                                        file_digest(_repo_path(cfg.sensors_config)),
+                                        file_digest(Path(args.references or args.dataset) / "catalogue.parquet")]),
                      restart=args.restart, report=not args.no_report)
     print(format_summary(result.summary))
     print(f"-> {result.windows_path}, {result.sections_path}" + ("" if args.no_report else f", {result.report_path}"))

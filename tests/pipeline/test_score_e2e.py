@@ -55,7 +55,10 @@ def _fit_model(fleet):
     from pipeline.config import load_vehicle
     from pipeline.model_io import save_model
 
-    table = featurize.run(featurize.load_featurize_config(), fleet / "ds", load_vehicle()).table
+    from pipeline.config import CONFIG_DIR
+
+    fcfg = featurize.with_noise_densities(featurize.load_featurize_config(), CONFIG_DIR / "sensors.yaml")
+    table = featurize.run(fcfg, fleet / "ds", load_vehicle()).table
     cols = [c for c in train.feature_columns(table, train.TrainConfig()) if table[c].notna().all()]
     model = make_model("gradient_boosting", random_state=0, max_iter=20)
     model.fit(table[cols], table["label"].astype(int))
