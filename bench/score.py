@@ -108,6 +108,8 @@ def child(args) -> None:
     argv = ["score", "--dataset", str(args.dataset), "--model", str(args.model), "--out", str(args.out),
             "--config", str(args.config), "--engine", args.engine, "--workers", str(args.workers), "--no-report"]
     rc = main(argv)
+    if rc != 0:
+        raise SystemExit(rc)
     elapsed = time.perf_counter() - t0
     summary = json.loads((Path(args.out) / "summary.json").read_text())
     print(json.dumps({
