@@ -174,7 +174,6 @@ def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_pr
 
     Each file is written atomically; an unstable run raises before its batch is written.
     """
-    from pipeline.progress import progress
     from pipeline.storage import code_version, write_parquet_atomic
 
     out_dir = Path(out_dir)
@@ -182,18 +181,24 @@ def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_pr
     paths: list[Path] = []
     bs = simulator.settings.batch_size
     batches = [specs[i:i + bs] for i in range(0, len(specs), bs)]
-    bar = progress(range(len(specs)), desc="simulate", total=len(specs), unit="run")
-    it = iter(bar)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(specs), desc="simulate", unit="run", disable=None if show_progress else True, leave=False)
     for batch in batches:
-        results = simulator.simulate_batch(batch)
+        done = [0.0]
+
+        def tick(steps, total, n=len(batch), done=done):
+            frac = n * steps / total
+            bar.update(frac - done[0])
+            done[0] = frac
+
+        results = simulator.simulate_batch(batch, on_chunk=tick)
         for res in results:
             meta = dict(res.metadata, code_version=version)
             path = out_dir / f"{res.spec.run_id}.parquet"
             write_parquet_atomic(res.to_frame(), path, meta)
             paths.append(path)
-            next(it, None)
-    if hasattr(bar, "close"):
-        bar.close()
+    bar.close()
     return paths
 
 

@@ -279,7 +279,7 @@ class Simulator:
         return out
 
     def simulate_batch(self, specs: Sequence[RunSpec], record: bool = True, x0: np.ndarray | None = None,
-                       keep_raw: bool = False):
+                       keep_raw: bool = False, on_chunk=None):
         """Integrate ``specs`` in one pass.
 
         Parameters
@@ -292,6 +292,8 @@ class Simulator:
             Initial states (N_STATES, n_runs) at the start of the settling time; default zero.
         keep_raw : bool
             Keep the noise-free 1 kHz record in ``self.last_raw_record`` (checks only: large).
+        on_chunk : callable, optional
+            Called as ``on_chunk(steps_done, steps_total)`` after each chunk (progress bars).
         """
         s = self.settings
         n = len(specs)
@@ -356,6 +358,8 @@ class Simulator:
                 else:
                     X = rk4_step(f, X, h, u0, uh, u1)
             self._check(X, yt[-1], specs, (c0 + kc - n_settle) * h)
+            if on_chunk is not None:
+                on_chunk(c0 + kc, n_total)
             if record and c0 + kc > n_settle:
                 seg = buf[:c0 + kc - max(c0, n_settle)]
                 if raw is not None:
