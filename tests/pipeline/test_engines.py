@@ -59,3 +59,14 @@ def test_bad_engine_arguments():
         make_engine("spark")
     with pytest.raises(ValueError, match="--scheduler only applies to --engine dask"):
         make_engine("local", scheduler="tcp://127.0.0.1:8786")
+
+
+def test_dask_engine_connects_to_a_running_scheduler_address():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, host="127.0.0.1", protocol="tcp",
+                      dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        with make_engine("dask", scheduler=cluster.scheduler_address, timeout_s=5.0) as engine:
+            assert engine.n_workers == 1
+            assert dict(engine.map_unordered(_square, [2, 3])) == {0: 4, 1: 9}
