@@ -29,6 +29,7 @@ stages:
       - pipeline/normalise.py
       - pipeline/adapters
       - pipeline/storage.py
+      - configs/channels
     params:
       - configs/ingest.yaml:
     outs:
@@ -44,6 +45,7 @@ stages:
       - pipeline/featurize.py
       - pipeline/dataset.py
       - configs/vehicles/mk3.yaml
+      - configs/sensors.yaml
     params:
       - configs/features.yaml:
     outs:

@@ -449,6 +449,8 @@ def run(cfg: FeaturizeConfig, dataset: str | Path, vehicle: VehicleParams, worke
     from pipeline.progress import progress
 
     catalogue = read_catalogue(dataset)
+    if "is_latest" in catalogue:
+        catalogue = catalogue[catalogue["is_latest"].astype(bool)]  # older versions of a changed file stay, unused
     if catalogue.empty:
         raise ValueError(f"dataset {dataset}: the catalogue is empty; run `adhesion ingest` first")
     jobs = plan(catalogue, cfg)
