@@ -69,13 +69,12 @@ class CreepInputs:
     A: np.ndarray
     B_s_m: np.ndarray
 
-    def packed(self) -> tuple:
-        """(1/V, mu0 (1 - A), mu0 A, B V, kA, kS): the form :meth:`PlanViewModel.rhs_fast` takes."""
+    def pack(self, model: "PlanViewModel") -> tuple:
+        """Inputs in the form :meth:`PlanViewModel.rhs_fast` takes (constants folded in)."""
         V = np.asarray(self.speed_m_s, dtype=float)
         shape = np.broadcast(self.mu0, V).shape
         b = lambda x: np.broadcast_to(np.asarray(x, dtype=float), shape)  # noqa: E731
-        return (b(1.0 / V), b(self.mu0 * (1.0 - self.A)), b(self.mu0 * self.A), b(self.B_s_m * V),
-                b(self.kA), b(self.kS))
+        return model.pack_inputs(V, b(self.mu0), b(self.A), b(self.B_s_m), b(self.kA), b(self.kS))
 
 
 class PlanViewModel:
@@ -144,6 +143,15 @@ class PlanViewModel:
         self._inv_mw = 1.0 / v.wheelset_mass_kg
         self._inv_Iw = 1.0 / v.wheelset_yaw_inertia_kg_m2
         self._inv_Fb = 1.0 / self.F_b
+        self._C11sq, self._C22sq = patch.C11**2, patch.C22**2
+        self._cF = -G_ab * patch.C22               # F_c = 2 (F/eta) C22 xi_y
+        self._cM = -G_ab * patch.C11 * self.l      # M_c = 2 l (F/eta) C11 xi_x
+
+    def pack_inputs(self, V, mu0, A, B_s_m, kA, kS) -> tuple:
+        """Per-step inputs of :meth:`rhs_fast` from speed [m/s] (n_runs,) and Polach parameters (4, n_runs)."""
+        V = np.asarray(V, dtype=float)
+        inv_k = 1.0 / self._eps_k
+        return ((1.0 / V, self.l / V), mu0 * (1.0 - A) * inv_k, mu0 * A * inv_k, -B_s_m * V, kA, kS)
 
     # --- linear part --------------------------------------------------------------
     def _state_matrix(self) -> np.ndarray:
@@ -177,7 +185,7 @@ class PlanViewModel:
         y_track_m : ndarray, shape (4, n_runs)
             Track alignment under each wheelset [m].
         packed : tuple
-            ``CreepInputs.packed()``.
+            ``CreepInputs.pack(model)`` / :meth:`pack_inputs`.
 
         Returns
         -------
@@ -193,50 +201,45 @@ class PlanViewModel:
         ``M_c = 2 l (F/eta) C11 xi_x`` (F/eta < 0). A test checks this against
         the per-wheel library function.
         """
-        invV, m1, m2, bV, kA, kS = packed
-        xi_y = X[_YWV] * invV
+        invV_l, m1, m2, nbV, kA, kS = packed
+        xi_y = X[_YWV] * invV_l[0]
         xi_y -= X[_PW]
-        xi_x = X[_PWV] * invV
-        xi_x *= self._l_over_lam_r0
-        xi_x += X[_YW]
-        xi_x -= y_track_m
+        xi_x = X[_YW] - y_track_m
         xi_x *= self._lam_r0
-        ex = self._C11 * xi_x
-        ey = self._C22 * xi_y
-        eta = ex * ex
-        eta += ey * ey
-        np.sqrt(eta, out=eta)
-        s2 = xi_x * xi_x
-        s2 += xi_y * xi_y
-        np.sqrt(s2, out=s2)
-        s2 *= bV
-        np.negative(s2, out=s2)
-        np.exp(s2, out=s2)
-        s2 *= m1
-        s2 += m2                      # mu = mu0 [(1 - A) exp(-B w) + A]
-        eps = eta / s2
-        eps *= self._eps_k            # eps = (pi/4) G a b eta / (Q mu)
+        xi_x += X[_PWV] * invV_l[1]   # lambda (y - y_t)/r0 + l psi'/V
+        xx = xi_x * xi_x
+        yy = xi_y * xi_y
+        s = xx + yy
+        np.sqrt(s, out=s)             # resultant creepage
+        xx *= self._C11sq
+        yy *= self._C22sq
+        xx += yy
+        eta = np.sqrt(xx, out=xx)     # Kalker-weighted creepage hypot(C11 xi_x, C22 xi_y)
+        s *= nbV
+        np.exp(s, out=s)
+        s *= m1
+        s += m2                       # mu / eps_k, mu = mu0 [(1 - A) exp(-B w) + A]
+        eps = eta / s                 # eps = (pi/4) G a b eta / (Q mu)
+        eps += 1e-300
         t1 = kA * eps
         t1 *= t1
         t1 += 1.0
         np.divide(kA, t1, out=t1)     # kA / (1 + (kA eps)^2)
         t2 = kS * eps
-        t2 += 1e-300
-        at = np.arctan(t2)
-        at /= t2
-        at *= kS                      # kS arctan(kS eps) / (kS eps)
-        t1 += at
-        t1 *= self._half_Gab2         # 2 F/eta  (negative: opposes the creepage)
-        ey *= t1
-        ex *= t1
-        ex *= self.l
-        return ey, ex
+        np.arctan(t2, out=t2)
+        t2 /= eps                     # kS arctan(kS eps) / (kS eps)
+        t1 += t2                      # 2 F/eta / (-G a b)
+        Fc = t1 * xi_y
+        Fc *= self._cF
+        t1 *= xi_x
+        t1 *= self._cM
+        return Fc, t1
 
     def rhs_fast(self, X: np.ndarray, y_track_m: np.ndarray, gy_term: np.ndarray, packed: tuple,
                  return_forces: bool = False):
         """Time derivative of a batch; the simulator's hot path.
 
-        ``gy_term`` = K_gy y_t / m_w per wheelset [m/s^2], ``packed`` = ``CreepInputs.packed()``.
+        ``gy_term`` = K_gy y_t / m_w per wheelset [m/s^2], ``packed`` = :meth:`pack_inputs`.
         """
         dX = np.empty_like(X)
         dX[:N_DOF] = X[VEL:2 * N_DOF]
@@ -279,7 +282,7 @@ class PlanViewModel:
             Also return ``(Fc_N, Mc_Nm)`` of shape (4, n_runs).
         """
         y_track_m = np.asarray(y_track_m, dtype=float)
-        return self.rhs_fast(X, y_track_m, self.K_gy * y_track_m / self.mass[6], inp.packed(),
+        return self.rhs_fast(X, y_track_m, self.K_gy * y_track_m / self.mass[6], inp.pack(self),
                              return_forces=return_forces)
 
     def gravitational_force_N(self, X: np.ndarray, y_track_m: np.ndarray) -> np.ndarray:

@@ -323,7 +323,6 @@ class Simulator:
         def f(Xs, u):
             return model.rhs_fast(Xs, u[0], u[1], u[2])
 
-        inv_V = 1.0 / V
         gy_k = model.K_gy / self.vehicle.wheelset_mass_kg
         K = s.chunk_steps
         for c0 in range(0, n_total, K):
@@ -341,12 +340,10 @@ class Simulator:
                 for key in par:
                     par[key][:, :, r] = np.asarray(arr[key], dtype=float).reshape(4, -1).T
             gy = gy_k * yt
-            m1 = par["mu0"] * (1.0 - par["A"])
-            m2 = par["mu0"] * par["A"]
-            bV = par["B_s_m"] * V
-            kA, kS = par["kA"], par["kS"]
+            inv_V, m1, m2, nbV, kA, kS = model.pack_inputs(V, par["mu0"], par["A"], par["B_s_m"],
+                                                           par["kA"], par["kS"])
             for m in range(kc):
-                pk = (inv_V, m1[m], m2[m], bV[m], kA[m], kS[m])
+                pk = (inv_V, m1[m], m2[m], nbV[m], kA[m], kS[m])
                 u0 = (yt[2 * m], gy[2 * m], pk)
                 uh = (yt[2 * m + 1], gy[2 * m + 1], pk)
                 u1 = (yt[2 * m + 2], gy[2 * m + 2], pk)

@@ -50,7 +50,7 @@ def test_symmetric_polach_kernel_matches_per_wheel_library(model, levels, rng, n
     X[[VEL + i for i in PSI_WS]] = rng.normal(0, 0.05, (4, n))
     yt = rng.normal(0, 2e-3, (4, n))
     V = 55.0
-    Fc, Mc = model.creep(X, yt, _inputs(lev, n, V).packed())
+    Fc, Mc = model.creep(X, yt, _inputs(lev, n, V).pack(model))
     yw, pw = X[list(Y_WS)], X[list(PSI_WS)]
     xi_y = X[[VEL + i for i in Y_WS]] / V - pw
     xi_x = model.lam * (yw - yt) / model.r0 + model.l * X[[VEL + i for i in PSI_WS]] / V
