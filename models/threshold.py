@@ -95,7 +95,7 @@ class ThresholdClassifier(ClassifierMixin, BaseEstimator):
     >>> X = np.array([[0.0], [0.1], [-0.3], [-0.35], [-0.6], [-0.5]])
     >>> clf = ThresholdClassifier(feature=0).fit(X, [0, 0, 1, 1, 2, 2])
     >>> clf.thresholds_.round(4).tolist()
-    [-0.4375, -0.1625]
+    [-0.4375, -0.1375]
     >>> clf.predict([[0.05], [-0.7]]).tolist()
     [0, 2]
     """
