@@ -172,7 +172,8 @@ def single_spec(speed_kmh: float, level: str, duration_s: float, seed: int, scal
 def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_progress: bool = True) -> list[Path]:
     """Simulate ``specs`` batch by batch and write one Parquet file per run into ``out_dir``.
 
-    Each file is written atomically; an unstable run raises before its batch is written.
+    Each file is written atomically as soon as its run is finished; an unstable run raises before
+    any file of its batch is written (the default grid is one batch).
     """
     from pipeline.storage import code_version, write_parquet_atomic
 
@@ -192,12 +193,13 @@ def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_pr
             bar.update(frac - done[0])
             done[0] = frac
 
-        results = simulator.simulate_batch(batch, on_chunk=tick)
-        for res in results:
+        def write(res):
             meta = dict(res.metadata, code_version=version)
             path = out_dir / f"{res.spec.run_id}.parquet"
             write_parquet_atomic(res.to_frame(), path, meta)
             paths.append(path)
+
+        simulator.simulate_batch(batch, on_chunk=tick, on_result=write)
     bar.close()
     return paths
 

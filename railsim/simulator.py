@@ -279,7 +279,7 @@ class Simulator:
         return out
 
     def simulate_batch(self, specs: Sequence[RunSpec], record: bool = True, x0: np.ndarray | None = None,
-                       keep_raw: bool = False, on_chunk=None):
+                       keep_raw: bool = False, on_chunk=None, on_result=None):
         """Integrate ``specs`` in one pass.
 
         Parameters
@@ -294,6 +294,9 @@ class Simulator:
             Keep the noise-free 1 kHz record in ``self.last_raw_record`` (checks only: large).
         on_chunk : callable, optional
             Called as ``on_chunk(steps_done, steps_total)`` after each chunk (progress bars).
+        on_result : callable, optional
+            Called with each :class:`RunResult` as soon as it is made, which is then not kept
+            (the return value is an empty list): writes runs out without holding the batch.
         """
         s = self.settings
         n = len(specs)
@@ -373,7 +376,11 @@ class Simulator:
             return X
         if raw is not None:
             self.last_raw_record = np.concatenate(raw)
-        return [self._finish(sp, dec[:, :, r], n_rec) for r, sp in enumerate(specs)]
+        if on_result is None:
+            return [self._finish(sp, dec[:, :, r], n_rec) for r, sp in enumerate(specs)]
+        for r, sp in enumerate(specs):
+            on_result(self._finish(sp, dec[:, :, r], n_rec))
+        return []
 
     def _record(self, row, X, k1, Fc, Mc, yt):
         off = self.settings.accelerometer_offset_m
