@@ -3,7 +3,7 @@
 Classification: accuracy, macro-F1, per-class recall, a 4 x 4 confusion
 matrix. Detection (low + very low against dry + wet): detection rate at a
 false-alarm rate of at most 2 % per window, with the score threshold that
-achieves it. Step runs: delay from the step to the first sustained detection,
+achieves it (and the rates of a threshold fixed beforehand). Step runs: delay from the step to the first sustained detection,
 in seconds and metres.
 """
 
@@ -157,6 +157,26 @@ def detection_at_far(y_true, score, max_false_alarm_rate: float = 0.02) -> Detec
     far = float(flagged[~positive].mean()) if n_neg else float("nan")
     det = float(flagged[positive].mean()) if n_pos else float("nan")
     return DetectionResult(det, far, threshold, float(max_false_alarm_rate), n_pos, n_neg)
+
+
+def detection_at_threshold(y_true, score, threshold: float,
+                           max_false_alarm_rate: float = float("nan")) -> DetectionResult:
+    """Detection and false-alarm rates of a threshold chosen elsewhere (e.g. on training windows).
+
+    :func:`detection_at_far` picks the threshold on the windows it scores (the
+    best achievable); applying a threshold fixed beforehand shows whether the
+    2 % bound still holds on unseen data. A window is flagged when ``score >= threshold``.
+    """
+    yt = _labels(y_true, "y_true")
+    s = np.asarray(score, dtype=float)
+    if s.shape != yt.shape:
+        raise ValueError(f"score has shape {s.shape} but y_true has {yt.shape}")
+    positive = is_low_adhesion(yt)
+    flagged = np.isfinite(s) & (s >= threshold)
+    n_neg, n_pos = int((~positive).sum()), int(positive.sum())
+    far = float(flagged[~positive].mean()) if n_neg else float("nan")
+    det = float(flagged[positive].mean()) if n_pos else float("nan")
+    return DetectionResult(det, far, float(threshold), float(max_false_alarm_rate), n_pos, n_neg)
 
 
 @dataclass(frozen=True)

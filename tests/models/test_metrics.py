@@ -6,8 +6,8 @@ import sklearn.metrics as skm
 from numpy.testing import assert_allclose, assert_array_equal
 
 from models.labels import low_adhesion_score
-from models.metrics import (accuracy, classification_report, confusion_matrix, detection_at_far, macro_f1,
-                            per_class_recall, step_detection_delay)
+from models.metrics import (accuracy, classification_report, confusion_matrix, detection_at_far,
+                            detection_at_threshold, macro_f1, per_class_recall, step_detection_delay)
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -72,6 +72,12 @@ def test_detection_hand_computed():
     assert_allclose(r.threshold, 0.9725, atol=1e-12)
     assert_allclose(r.false_alarm_rate, 0.02, atol=1e-12)
     assert_allclose(r.detection_rate, 0.75, atol=1e-12)
+    # the same threshold applied again gives the same rates (two routes)
+    again = detection_at_threshold(y, s, r.threshold, 0.02)
+    assert (again.detection_rate, again.false_alarm_rate) == (r.detection_rate, r.false_alarm_rate)
+    # a threshold of 0.5: negatives 0.50..0.99 flagged (50 of 100), all 4 positives
+    half = detection_at_threshold(y, s, 0.5)
+    assert_allclose([half.false_alarm_rate, half.detection_rate], [0.5, 1.0], atol=1e-12)
 
 
 def test_low_adhesion_score_sums_low_and_very_low_columns():
