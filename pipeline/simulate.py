@@ -147,8 +147,15 @@ def grid_specs(cfg: GridConfig) -> list[RunSpec]:
 
 
 def single_spec(speed_kmh: float, level: str, duration_s: float, seed: int, scale: float,
-                step_to: str | None = None, step_at_s: float | None = None) -> RunSpec:
-    """The RunSpec of a run given on the command line."""
+                step_to: str | None = None, step_at_s: float | None = None,
+                track_seed_base: int = 1000) -> RunSpec:
+    """The RunSpec of a run given on the command line.
+
+    ``seed`` k names section ``S<k>`` and uses the grid's track seed for it
+    (``track_seed_base + k``), so a single run covers the same track as the grid's section.
+    """
+    if seed < 0:
+        raise ValueError(f"--seed must be a non-negative section number, got {seed!r}")
     if not speed_kmh > 0:
         raise ValueError(f"--speed-kmh must be positive, got {speed_kmh!r}")
     lev = AdhesionLevel.parse(level).label
@@ -165,7 +172,8 @@ def single_spec(speed_kmh: float, level: str, duration_s: float, seed: int, scal
     return RunSpec(run_id=run_id_for(section, 1, scenario, speed_kmh, scale), speed_m_s=speed_kmh / 3.6,
                    duration_s=duration_s,
                    profile=make_profile(details, step_at_s or 0.0, _profile_length_m(speed_kmh, duration_s), seed),
-                   irregularity_scale=scale, track_seed=seed, noise_seed=seed + 7919, section=section,
+                   irregularity_scale=scale, track_seed=track_seed_base + seed, noise_seed=seed + 7919,
+                   section=section,
                    pass_index=1, scenario=scenario, extra={"scenario_details": details})
 
 

@@ -6,6 +6,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_config
+from pipeline.simulate import DEFAULT_GRID as DEFAULT_GRID_PATH
 from pipeline.simulate import GridConfig, grid_specs
 from pipeline.storage import read_parquet_metadata
 
@@ -135,3 +136,12 @@ def test_default_grid_has_reference_condition_and_repeat_passes():
     assert {("S01", 0), ("S01", 1), ("S01", 2), ("S04", 0), ("S04", 1)} <= passes
     assert ("S04", 2) not in passes
     assert len({s.run_id for s in specs}) == len(specs)
+
+
+def test_single_run_seed_is_the_grid_section_track():
+    from pipeline.simulate import single_spec
+
+    grid = grid_specs(load_config(GridConfig, DEFAULT_GRID_PATH))
+    s03 = next(s for s in grid if s.section == "S03")
+    one = single_spec(200.0, "dry", 1.0, 3, 1.0)
+    assert one.section == "S03" and one.track_seed == s03.track_seed
