@@ -12,9 +12,11 @@ gradient_boosting:
   max_leaf_nodes: 31
   l2_regularization: 1.0
   calibration: isotonic
+  n_threads: 1         # OpenMP spin-waiting made fits ~15x slower on the shared 2-core machine (docs/models.md)
 cnn:
   max_epochs: 25
   batch_size: 128
   lr: 0.002
   patience: 4
   validation_fraction: 0.15
+  n_threads: 1         # 2 torch threads ran at 0.29x the speed of 1 under load (docs/models.md)

@@ -41,6 +41,7 @@ class GradientBoostingSettings:
     max_leaf_nodes: int = 31
     l2_regularization: float = 1.0
     calibration: str = "isotonic"
+    n_threads: int = 1
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,7 @@ class CNNSettings:
     lr: float = 0.002
     patience: int = 4
     validation_fraction: float = 0.15
+    n_threads: int = 1
 
 
 @dataclass(frozen=True)
@@ -146,7 +148,10 @@ def run(name: str, cfg: TrainConfig, splits: SplitConfig, table: pd.DataFrame,
     n_channels = raw.shape[1] if (name == "cnn" and raw is not None) else None
     model = build_model(name, cfg, n_channels=n_channels, columns=columns)
     t0 = time.perf_counter()
-    model.fit(X, y)
+    # Windows of one run are correlated: calibration folds and the CNN's early-stopping
+    # split must keep whole runs on one side.
+    groups = table["run_id"].to_numpy()[idx]
+    model.fit(X, y, groups=groups)
     fit_s = time.perf_counter() - t0
     acc = float(np.mean(model.predict(X) == y))
     return TrainResult(model=model, name=name, columns=columns if name != "cnn" else [], n_train=len(idx),
