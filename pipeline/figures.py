@@ -75,9 +75,23 @@ def fig3(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     return out_path
 
 
+def _lazy(module: str, name: str) -> Callable[[Path, Path, argparse.Namespace], Path]:
+    """A figure function imported only when it is made (keeps ``adhesion --help`` fast)."""
+    def make(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(runs_dir, out_path, args)
+
+    make.__doc__ = f"{module}.{name}"
+    return make
+
+
 #: figure name -> function(runs_dir, out_path, args) -> Path
 FIGURES: dict[str, Callable[[Path, Path, argparse.Namespace], Path]] = {
     "fig3": fig3,
+    "fig4": _lazy("pipeline.figures_features", "fig4"),
+    "fig5": _lazy("pipeline.figures_features", "fig5"),
+    "fig7": _lazy("pipeline.figures_features", "fig7"),
 }
 
 
