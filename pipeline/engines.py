@@ -66,11 +66,32 @@ class SerialEngine(Engine):
             yield i, fn(task)
 
 
+#: one thread per worker for the native thread pools (as dask's nanny does for its workers):
+#: n_workers processes x n_cores BLAS/OpenMP threads each oversubscribes the machine.
+THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+def _limit_worker_threads() -> None:
+    """Pool initializer: one native thread per worker process."""
+    import sys
+
+    os.environ.update(THREAD_ENV)
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:  # pragma: no cover - installed with scikit-learn
+        pass
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
 class LocalEngine(Engine):
     """A :class:`concurrent.futures.ProcessPoolExecutor` on this machine.
 
     At most ``2 * n_workers`` tasks are in flight, so a long task list never
-    piles up pickled tasks (or results) in memory.
+    piles up pickled tasks (or results) in memory. Each worker runs native code
+    (BLAS, OpenMP, torch) on one thread.
     """
 
     name = "local"
@@ -80,7 +101,8 @@ class LocalEngine(Engine):
 
         self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
         ctx = multiprocessing.get_context(mp_context) if mp_context else None
-        self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx)
+        self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx,
+                                         initializer=_limit_worker_threads)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
