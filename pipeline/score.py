@@ -553,6 +553,9 @@ def run_cli(args: argparse.Namespace) -> int:
     fcfg_path = _repo_path(cfg.features_config)
     fcfg, _ = load_featurizer_configs(str(fcfg_path), str(_repo_path(cfg.vehicle_config)),
                                       str(_repo_path(cfg.sensors_config)))  # fail early on a bad config
+    # Load the model here: a bad model folder fails before any worker starts, and forked local
+    # workers inherit the loaded model (and its imports) instead of each paying for them.
+    _load_model_cached(str(model_dir))
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference)
     featurize_fn = default_featurize_fn(fcfg_path, _repo_path(cfg.vehicle_config), _repo_path(cfg.sensors_config))
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
