@@ -1,7 +1,8 @@
 # The scenario grid of `adhesion simulate --config configs/simulate.yaml` (issue 2, DESIGN 3).
-# Every section gets a dry reference pass (pass_index 0) at each speed and scale.
-# Training sections: condition runs as pass 1 and repeat passes (pass 2: new noise seed,
-# speed within +-speed_jitter, track degraded by degrade_fraction). Unseen sections:
+# Every section gets a dry reference pass (pass_index 0) at each speed and scale, at the nominal
+# speed over the section's track. Every later pass runs with a new noise seed, at a speed within
+# +-speed_jitter of nominal, over the track degraded by degrade_fraction (a new degradation per pass).
+# Training sections: condition runs as pass 1 and repeat passes (pass 2). Unseen sections:
 # a reference pass and the condition passes (pass 1).
 duration_s: 60.0
 speeds_kmh: [100.0, 200.0]
@@ -11,7 +12,7 @@ step_at_s: 30.0                 # time of the dry -> very low step [s]
 train_sections: [S01, S02, S03]
 unseen_sections: [S04, S05]
 repeat_passes: 1                # passes after pass 1 over the training sections
-speed_jitter: 0.05              # repeat passes: speed within +-5 %
-degrade_fraction: 0.05          # repeat passes: track degradation (railsim.track.degrade_alignment)
+speed_jitter: 0.05              # passes >= 1: speed within +-5 %
+degrade_fraction: 0.05          # passes >= 1: track degradation (railsim.track.degrade_alignment)
 track_seed_base: 1000           # track seed of section S<k> = base + k
 noise_seed_base: 50000          # noise seeds are base + a run counter

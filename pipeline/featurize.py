@@ -295,6 +295,8 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     table["reference_run_id"] = (ref_meta or {}).get("run_id", "") if has_ref else ""
     table["has_reference"] = has_ref
     table["has_kbf"] = has_kbf
+    ref_speed = float((ref_meta or {}).get("speed_m_s") or np.nan) if has_ref else np.nan
+    table["speed_ratio_to_reference"] = speed / ref_speed if has_ref else np.nan
     table["misalignment_s"] = float(ref_delay_s) if has_ref else 0.0
     if "adhesion_level" in run_df.columns and nw:
         levels = run_df["adhesion_level"].to_numpy()

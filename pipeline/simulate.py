@@ -126,13 +126,18 @@ def grid_specs(cfg: GridConfig) -> list[RunSpec]:
             degrade_seed=kseed * 100 + pass_index, extra={"scenario_details": details}))
 
     for section in list(cfg.train_sections) + list(cfg.unseen_sections):
+        # Every pass after the reference runs at a slightly different speed over a slightly changed
+        # track, as a fleet's later runs do: a model trained only on passes identical to their
+        # reference learns "any difference = low adhesion" (seen: repeat_track macro-F1 0.18 for the CNN).
+        jit = np.random.default_rng(cfg.track_seed_base + _section_number(section))
         for kmh in cfg.speeds_kmh:
             for scale in cfg.irregularity_scales:
                 add(section, 0, "constant_dry", kmh, scale)
                 for sc in cfg.scenarios:
-                    add(section, 1, sc, kmh, scale)
+                    add(section, 1, sc, kmh, scale,
+                        speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter),
+                        degrade=cfg.degrade_fraction)
         if section in cfg.train_sections:
-            jit = np.random.default_rng(cfg.track_seed_base + _section_number(section))
             for p in range(2, 2 + cfg.repeat_passes):
                 for kmh in cfg.speeds_kmh:
                     for scale in cfg.irregularity_scales:

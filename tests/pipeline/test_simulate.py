@@ -53,7 +53,11 @@ def test_grid_end_to_end(tmp_path, configs, capsys):
     meta = read_parquet_metadata(out / "S01_p1_step_dry_to_very_low_200kmh_sc100.parquet")
     assert len(df) == 50
     np.testing.assert_allclose(np.diff(df["time_s"]), 0.01, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(np.diff(df["distance_m"]), 0.01 * 200 / 3.6, rtol=1e-9)
+    # Passes after the reference run within +-5 % of the nominal speed, constant within the run.
+    assert abs(meta["speed_m_s"] / (200 / 3.6) - 1) <= 0.05 + 1e-12
+    np.testing.assert_allclose(np.diff(df["distance_m"]), 0.01 * meta["speed_m_s"], rtol=1e-9)
+    ref = read_parquet_metadata(out / "S01_p0_constant_dry_200kmh_sc100.parquet")
+    assert ref["speed_m_s"] == pytest.approx(200 / 3.6, rel=1e-12) and not ref.get("degrade_fraction")
     assert df["adhesion_level"].dtype == np.int8
     assert df["adhesion_level"].iloc[0] == 0 and df["adhesion_level"].iloc[-1] == 3
     np.testing.assert_allclose(df["mu"].iloc[[0, -1]], [0.55, 0.038], rtol=1e-12)
