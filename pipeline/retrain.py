@@ -383,6 +383,13 @@ def _retrain(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
     files = steps.pending_files(paths.drop, paths.dataset)
     ingested = steps.ingest(files, paths.dataset) if files else []
     table, raw = _read_features(paths)
+    if table is not None:  # runs superseded by a later version (ingest's -v2 ...) leave the table
+        latest = set(steps.latest_runs(paths.dataset)["run_id"].astype(str))
+        keep = table["run_id"].astype(str).isin(latest).to_numpy()
+        if not keep.all():
+            log.info("dropping %d window(s) of superseded run versions", int((~keep).sum()))
+            table = table[keep].reset_index(drop=True)
+            raw = raw[keep] if raw is not None else None
     missing = _missing_runs(steps, paths.dataset, table)
     if not missing:
         return Outcome(EXIT_NOTHING_NEW, f"nothing new: {len(files)} drop file(s), {len(ingested)} new run(s), "

@@ -134,6 +134,11 @@ def test_features_are_rebuilt_incrementally(tmp_path):
     assert steps.featurized == [["r001", "r002"], ["r003"]]
     table = pd.read_parquet(paths.features)
     assert sorted(table["run_id"].unique()) == ["r001", "r002", "r003"] and len(table) == 9
+    # r002 superseded by a new version: its old windows leave the table, the new version is featurised.
+    steps.runs[steps.runs.index("r002")] = "r002-v2"
+    run(CFG, paths, steps)
+    assert steps.featurized[-1] == ["r002-v2"]
+    assert sorted(pd.read_parquet(paths.features)["run_id"].unique()) == ["r001", "r002-v2", "r003"]
 
 
 def test_dry_run_changes_nothing(tmp_path):
