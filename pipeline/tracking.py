@@ -129,6 +129,16 @@ def log_model_dir(model_dir: str | Path, input_example, name: str = "model",
     model = load_model(model_dir)
     output = model.predict_proba(input_example)
     signature = infer_signature(input_example, output)
+    import warnings
+
+    with warnings.catch_warnings():
+        # The signature is given explicitly; mlflow still nags about type hints and an input example.
+        warnings.filterwarnings("ignore", message=".*type hints to the `predict` method.*")
+        warnings.filterwarnings("ignore", message=".*input example was not provided.*")
+        return _log_pyfunc(mlflow, name, model_dir, signature, registered_model_name)
+
+
+def _log_pyfunc(mlflow, name, model_dir, signature, registered_model_name):
     return mlflow.pyfunc.log_model(
         name=name,
         python_model=str(PYFUNC_CODE),
