@@ -129,20 +129,26 @@ def with_noise_densities(cfg: FeaturizeConfig, sensors_path: str | Path) -> Feat
 
 
 # --------------------------------------------------------------------------- references
-def is_reference_candidate(row: Mapping[str, Any]) -> bool:
-    """A run that may serve as a dry reference: a constant-dry simulated run or a run flagged dry."""
-    scenario = row.get("scenario")
-    if isinstance(scenario, str) and scenario:
-        return scenario == REFERENCE_SCENARIO
-    flag = row.get("dry_reference")
-    return bool(flag) if flag is not None and not pd.isna(flag) else False
+def reference_mask(catalogue: pd.DataFrame) -> np.ndarray:
+    """Runs that may serve as a dry reference: constant-dry simulated runs, or runs flagged ``dry_reference``."""
+    mask = np.zeros(len(catalogue), dtype=bool)
+    if "scenario" in catalogue:
+        scen = catalogue["scenario"].astype(object)
+        has = scen.notna().to_numpy() & (scen.astype(str) != "").to_numpy()
+        mask |= has & (scen.astype(str) == REFERENCE_SCENARIO).to_numpy()
+    else:
+        has = np.zeros(len(catalogue), dtype=bool)
+    if "dry_reference" in catalogue:
+        flag = catalogue["dry_reference"].astype("boolean").fillna(False).to_numpy(dtype=bool)
+        mask |= ~has & flag
+    return mask
 
 
 def select_reference(catalogue: pd.DataFrame, run_row: Mapping[str, Any],
                      exclude_run_id: str | None = None, policy: ReferencePolicy = ReferencePolicy()) -> str | None:
     """The run_id of the dry reference for ``run_row``, or None.
 
-    Candidates: reference-eligible runs (:func:`is_reference_candidate`) of the same
+    Candidates: reference-eligible runs (:func:`reference_mask`) of the same
     section, optionally the same irregularity scale, never the run itself, with a
     speed within ``policy.max_speed_difference`` (relative). Among them the nearest
     speed wins, then the lowest ``pass_index`` (the dedicated reference pass), then
@@ -151,28 +157,26 @@ def select_reference(catalogue: pd.DataFrame, run_row: Mapping[str, Any],
     run_id = run_row.get("run_id")
     exclude = {run_id, exclude_run_id} - {None}
     section = run_row.get("section")
-    if section is None or (isinstance(section, float) and np.isnan(section)) or catalogue.empty:
-        return None
-    cand = catalogue[(catalogue["section"] == section) & ~catalogue["run_id"].isin(exclude)]
-    if cand.empty:
-        return None
-    cand = cand[[is_reference_candidate(r) for r in cand.to_dict("records")]]
-    if policy.same_irregularity_scale and "irregularity_scale" in cand and run_row.get("irregularity_scale") is not None:
-        scale = run_row.get("irregularity_scale")
-        if not pd.isna(scale):
-            cand = cand[np.isclose(cand["irregularity_scale"].astype(float), float(scale))]
     speed = float(run_row.get("speed_m_s", np.nan))
-    if cand.empty or not np.isfinite(speed):
+    if section is None or (isinstance(section, float) and np.isnan(section)) or catalogue.empty \
+            or not np.isfinite(speed):
         return None
-    rel = (cand["speed_m_s"].astype(float) - speed).abs() / speed
-    cand = cand.assign(_rel=rel.values)
-    cand = cand[cand["_rel"] <= policy.max_speed_difference + 1e-12]
-    if cand.empty:
+    mask = reference_mask(catalogue)
+    ids = catalogue["run_id"].to_numpy(dtype=object)
+    mask &= (catalogue["section"].to_numpy(dtype=object) == section) & ~np.isin(ids, list(exclude))
+    scale = run_row.get("irregularity_scale")
+    if policy.same_irregularity_scale and "irregularity_scale" in catalogue and scale is not None \
+            and not pd.isna(scale):
+        mask &= np.isclose(catalogue["irregularity_scale"].to_numpy(dtype=float), float(scale))
+    rel = np.abs(catalogue["speed_m_s"].to_numpy(dtype=float) - speed) / speed
+    mask &= rel <= policy.max_speed_difference + 1e-12
+    if not mask.any():
         return None
-    pass_index = cand["pass_index"] if "pass_index" in cand else pd.Series(0, index=cand.index)
-    cand = cand.assign(_pass=pass_index.fillna(0).astype(int).values)
-    best = cand.sort_values(["_rel", "_pass", "run_id"]).iloc[0]
-    return str(best["run_id"])
+    passes = (catalogue["pass_index"].fillna(0).to_numpy(dtype=float) if "pass_index" in catalogue
+              else np.zeros(len(catalogue)))
+    idx = np.flatnonzero(mask)
+    best = min(idx, key=lambda i: (rel[i], passes[i], str(ids[i])))
+    return str(ids[best])
 
 
 # --------------------------------------------------------------------------- one run
@@ -441,7 +445,8 @@ def _featurize_task(args) -> list[RunFeatures]:
 def plan(catalogue: pd.DataFrame, cfg: FeaturizeConfig) -> list[tuple[str, str | None]]:
     """(run_id, reference run_id or None) for every run of the catalogue, in a stable order."""
     rows = catalogue.sort_values("run_id").to_dict("records")
-    return [(str(r["run_id"]), select_reference(catalogue, r, policy=cfg.reference)) for r in rows]
+    references = catalogue[reference_mask(catalogue)]  # once, not per run
+    return [(str(r["run_id"]), select_reference(references, r, policy=cfg.reference)) for r in rows]
 
 
 def run(cfg: FeaturizeConfig, dataset: str | Path, vehicle: VehicleParams, workers: int = 1,
