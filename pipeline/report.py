@@ -2,7 +2,7 @@
 
 ``sections.parquet`` has one row per (section, distance bin of ``bin_length_m``):
 
-- ``most_likely_level``: argmax of the bin's mean class probabilities;
+- ``most_likely_level``: argmax of the bin's mean class probabilities (a tie goes to the worse level);
 - ``confidence``: that mean probability [-];
 - ``worst_level``: the worst (highest) level predicted for any window in the bin;
 - ``passes``: distinct runs with a window in the bin; ``n_windows``;
@@ -119,7 +119,7 @@ class SectionAccumulator:
         red = self._reduce(pd.concat(self._partials, ignore_index=True))
         n = red["n_windows"].to_numpy(float)
         mean_p = np.column_stack([red[c].to_numpy(float) / n for c in PROBA_COLUMNS])
-        ml = mean_p.argmax(axis=1)
+        ml = mean_p.shape[1] - 1 - mean_p[:, ::-1].argmax(axis=1)  # ties go to the worse level
         out = pd.DataFrame({
             "section": red["section"].astype(str),
             "bin_index": red["bin_index"].astype(np.int64),

@@ -104,6 +104,13 @@ def test_sections_hand_computed():
     assert s.loc[("A", 1), "bin_start_m"] == 200.0 and s.loc[("A", 1), "bin_end_m"] == 400.0
 
 
+def test_sections_tie_goes_to_the_worse_level():
+    w = _hand_windows().iloc[[0]].copy()
+    w[PROBA_COLUMNS] = [[0.5, 0.0, 0.0, 0.5]]
+    s = aggregate_sections(w, 200.0)
+    assert s["most_likely_label"].iloc[0] == "very_low" and s["confidence"].iloc[0] == 0.5
+
+
 def test_sections_incremental_equals_one_shot():
     # Two routes: all windows at once against run-by-run partials reduced at the end.
     source = FakeSource(n_runs=6)
