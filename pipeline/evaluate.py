@@ -160,11 +160,9 @@ def _json_safe(obj):
 
 # --------------------------------------------------------------------------- plots
 def plot_confusion(ev: ModelEvaluation, split_metrics_: dict[str, Any], path: Path, title: str) -> Path:
-    import matplotlib
+    from pipeline.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     cm = np.asarray(split_metrics_["confusion_matrix"], dtype=float)
     norm = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
     fig, ax = plt.subplots(figsize=(4.8, 4.2), dpi=110)
@@ -179,20 +177,17 @@ def plot_confusion(ev: ModelEvaluation, split_metrics_: dict[str, Any], path: Pa
     ax.set_ylabel("true level")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from pipeline.plotting import save_png
+
+    return save_png(fig, path, dpi=110)
 
 
 def plot_sg_thresholds(table: pd.DataFrame, threshold_model, path: Path, section: str | None = None,
                        speed_kmh: float = 200.0) -> Path:
     """The paper's Fig. 7 from our data: S&G magnitude over time per constant level and the step run."""
-    import matplotlib
+    from pipeline.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     feature = getattr(threshold_model, "feature", "sg_magnitude__bogie1_lateral_acc_m_s2")
     t = table[(table["misalignment_s"] == 0) & table["has_reference"]]
     t = t[((t["speed_m_s"] * 3.6) - speed_kmh).abs() < 8]
@@ -219,18 +214,15 @@ def plot_sg_thresholds(table: pd.DataFrame, threshold_model, path: Path, section
     ax.legend(fontsize=8, ncol=3)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from pipeline.plotting import save_png
+
+    return save_png(fig, path, dpi=110)
 
 
 def plot_delays(evals: list[ModelEvaluation], path: Path) -> Path:
-    import matplotlib
+    from pipeline.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
     data, labels = [], []
     for ev in evals:
@@ -247,10 +239,9 @@ def plot_delays(evals: list[ModelEvaluation], path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from pipeline.plotting import save_png
+
+    return save_png(fig, path, dpi=110)
 
 
 # --------------------------------------------------------------------------- CLI

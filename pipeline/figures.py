@@ -29,7 +29,8 @@ def find_run(runs_dir: Path, scenario: str, speed_kmh: float, scale: float = 1.0
     hits = []
     for path in sorted(runs_dir.glob("*.parquet")):
         meta = read_parquet_metadata(path)
-        if (meta.get("scenario") == scenario and abs(meta.get("speed_kmh", -1) - speed_kmh) < 0.5
+        # passes after the reference run within +-5 % of the nominal speed (configs/simulate.yaml)
+        if (meta.get("scenario") == scenario and abs(meta.get("speed_kmh", -1) / speed_kmh - 1) <= 0.06
                 and abs(meta.get("irregularity_scale", -1) - scale) < 1e-9
                 and (section is None or meta.get("section") == section)
                 and (pass_index is None or meta.get("pass_index") == pass_index)):
@@ -42,11 +43,11 @@ def find_run(runs_dir: Path, scenario: str, speed_kmh: float, scale: float = 1.0
 
 def fig3(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     """Paper Fig. 3 analogue: bogie lateral acceleration and wheelset 1 creep moment, dry vs very low."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import pandas as pd
+
+    from pipeline.plotting import pyplot, save_png
+
+    plt = pyplot()
 
     kw = dict(speed_kmh=args.speed_kmh, scale=args.irregularity_scale, section=args.section, pass_index=1)
     dry = pd.read_parquet(find_run(runs_dir, "constant_dry", **kw))
@@ -66,13 +67,7 @@ def fig3(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     fig.suptitle(f"Dry against very low adhesion, {args.speed_kmh:g} km/h, irregularity scale "
                  f"{args.irregularity_scale:g} (cf. paper Fig. 3)")
     fig.tight_layout()
-    from pipeline.storage import atomic_path
-
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
-    return out_path
+    return save_png(fig, out_path)
 
 
 def _lazy(module: str, name: str) -> Callable[[Path, Path, argparse.Namespace], Path]:

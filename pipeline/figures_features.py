@@ -27,22 +27,15 @@ STEP_SCENARIO = "step_dry_to_very_low"
 
 
 def _plt():
-    import matplotlib
+    from pipeline.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def _save(fig, out_path: Path) -> Path:
-    from pipeline.storage import atomic_path
+    from pipeline.plotting import save_png
 
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    _plt().close(fig)
-    return out_path
+    return save_png(fig, out_path)
 
 
 def _run(runs_dir: Path, scenario: str, args: argparse.Namespace, pass_index: int = 1):
