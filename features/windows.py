@@ -16,6 +16,8 @@ NaN (except :func:`lowpass`, which refuses non-finite input).
 
 from __future__ import annotations
 
+import functools
+
 from math import gcd
 
 import numpy as np
@@ -190,8 +192,16 @@ def lowpass(x, sample_rate_Hz: float, cutoff_Hz: float, order: int = 4) -> np.nd
         raise ValueError(f"cutoff_Hz must be in (0, {sample_rate_Hz / 2}) Hz, got {cutoff_Hz!r}")
     if not np.all(np.isfinite(x)):
         raise ValueError(f"lowpass: x has {int(np.sum(~np.isfinite(x)))} non-finite samples; fill or split the record first")
+    # a copy: the cached design stays read-only, and sosfiltfilt wants a writable buffer
+    return ssig.sosfiltfilt(_butter_sos(int(order), float(cutoff_Hz), float(sample_rate_Hz)).copy(), x, axis=0)
+
+
+@functools.lru_cache(maxsize=32)
+def _butter_sos(order: int, cutoff_Hz: float, sample_rate_Hz: float) -> np.ndarray:
+    """Butterworth low-pass sections, designed once per (order, cutoff, rate); read-only."""
     sos = ssig.butter(order, cutoff_Hz, btype="low", fs=sample_rate_Hz, output="sos")
-    return ssig.sosfiltfilt(sos, x, axis=0)
+    sos.setflags(write=False)
+    return sos
 
 
 def window_labels(labels, window: int, step: int) -> tuple[np.ndarray, np.ndarray]:

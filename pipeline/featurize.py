@@ -232,8 +232,9 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     if missing:
         raise ValueError(f"run {run_meta.get('run_id')}: missing channel(s) {', '.join(sorted(set(missing)))}")
     if cfg.remove_run_mean:
-        run_df = remove_sensor_bias(run_df)
-        ref_df = remove_sensor_bias(ref_df) if ref_df is not None else None
+        used = used_channels(cfg, vehicle)
+        run_df = remove_sensor_bias(run_df, used)
+        ref_df = remove_sensor_bias(ref_df, used) if ref_df is not None else None
     starts = windows.window_starts(n, win, step)
     nw = len(starts)
     time_s = run_df["time_s"].to_numpy(float)
@@ -291,46 +292,57 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     out.update(kbf_cols)
     has_kbf = bool(kbf_cols) and np.isfinite(next(iter(kbf_cols.values()))).any()
 
-    table = pd.DataFrame(out)
-    for key in ("run_id", "section", "source", "vehicle", "scenario", "speed_m_s", "irregularity_scale",
-                "pass_index"):
-        table[key] = run_meta.get(key)
-    table["speed_m_s"] = speed
-    table["reference_run_id"] = (ref_meta or {}).get("run_id", "") if has_ref else ""
-    table["has_reference"] = has_ref
-    table["has_kbf"] = has_kbf
+    meta: dict[str, Any] = {key: run_meta.get(key) for key in
+                            ("run_id", "section", "source", "vehicle", "scenario", "irregularity_scale", "pass_index")}
     ref_speed = float((ref_meta or {}).get("speed_m_s") or np.nan) if has_ref else np.nan
-    table["speed_ratio_to_reference"] = speed / ref_speed if has_ref else np.nan
-    table["misalignment_s"] = float(ref_delay_s) if has_ref else 0.0
+    meta.update(speed_m_s=speed, reference_run_id=(ref_meta or {}).get("run_id", "") if has_ref else "",
+                has_reference=has_ref, has_kbf=has_kbf,
+                speed_ratio_to_reference=speed / ref_speed if has_ref else np.nan,
+                misalignment_s=float(ref_delay_s) if has_ref else 0.0)
     if "adhesion_level" in run_df.columns and nw:
         levels = run_df["adhesion_level"].to_numpy()
         label, frac = windows.window_labels(levels, win, step)
-        table["label"] = np.asarray(label[:nw]).astype("int64")
-        table["label_fraction"] = np.asarray(frac[:nw], dtype=float)
+        out["label"] = np.asarray(label[:nw]).astype("int64")
+        out["label_fraction"] = np.asarray(frac[:nw], dtype=float)
         # First change of the true level under wheelset 1 (step runs: the step), for detection delays.
         change = np.flatnonzero(levels[1:] != levels[:-1])
-        table["level_change_s"] = time_s[change[0] + 1] if len(change) else np.nan
-        table["level_change_m"] = dist_m[change[0] + 1] if len(change) else np.nan
-    cols = [c for c in META_COLUMNS if c in table] + [c for c in table if c not in META_COLUMNS]
-    table = table[cols]
+        meta["level_change_s"] = time_s[change[0] + 1] if len(change) else np.nan
+        meta["level_change_m"] = dist_m[change[0] + 1] if len(change) else np.nan
+    # One DataFrame constructor (column-by-column assignment cost ~20 % of a run's features).
+    columns = {**{k: np.full(nw, v, dtype=object if isinstance(v, str) or v is None else None)
+                  for k, v in meta.items()}, **out}
+    order = [c for c in META_COLUMNS if c in columns] + [c for c in columns if c not in META_COLUMNS]
+    table = pd.DataFrame({c: columns[c] for c in order})
 
     raw = _raw_windows(run_df, ref_aligned, len(starts), cfg)
     return RunFeatures(table=table, raw=raw)
 
 
-def remove_sensor_bias(df: pd.DataFrame) -> pd.DataFrame:
+def remove_sensor_bias(df: pd.DataFrame, columns: Iterable[str] | None = None) -> pd.DataFrame:
     """Subtract each sensor channel's run mean (gyro bias ~1 deg/s dwarfs a wheelset's few mrad/s).
 
     Sensor channels are the measured ones of docs/contracts.md: ``ws*``, ``bogie*`` and ``body_*``
     columns that are not truth-only (creep, gravitational) and not ``true_*``. On straight track
-    their true mean is about zero, so the run mean estimates the bias.
+    their true mean is about zero, so the run mean estimates the bias. With ``columns``, only
+    those columns (plus time, distance, speed and the level) are kept, which is much cheaper.
     """
     truth_only = ("_creep_force_N", "_creep_moment_Nm", "_gravitational_force_N")
-    cols = [c for c in df.columns if c.startswith(("ws", "bogie", "body_")) and not c.endswith(truth_only)]
-    out = df.copy()
-    means = out[cols].mean()
-    out[cols] = out[cols] - means
-    return out
+    keep = list(df.columns) if columns is None else [
+        c for c in dict.fromkeys(["time_s", "distance_m", "speed_m_s", "adhesion_level", *columns]) if c in df]
+    data = {}
+    for c in keep:
+        x = df[c].to_numpy()
+        if c.startswith(("ws", "bogie", "body_")) and not c.endswith(truth_only):
+            x = x.astype(float) - np.nanmean(x.astype(float))
+        data[c] = x
+    return pd.DataFrame(data, copy=False)
+
+
+def used_channels(cfg: FeaturizeConfig, vehicle: VehicleParams) -> list[str]:
+    """Every run-file channel that :func:`featurize_run` reads with this config."""
+    kbf = list(_estimator_model(vehicle, cfg).measurement_names)
+    ws = [f"ws{k}_{q}" for k in cfg.kbf_wheelsets for q in ("lateral_disp_m", "yaw_rate_rad_s")]
+    return list(dict.fromkeys(cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + kbf + ws))
 
 
 def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], n_windows: int,
