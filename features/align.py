@@ -175,7 +175,7 @@ def windowed_lags(m, c, window: int, step: int, max_lag: int, *, batch_windows: 
     return out
 
 
-def windowed_aligned(m, c, window: int, step: int, max_lag: int, *, batch_windows: int = 2048):
+def windowed_aligned(m, c, window: int, step: int, max_lag: int, *, batch_windows: int = 2048, lags=None):
     """Sprague & Geers per window with the reference shifted to each window's best lag.
 
     Parameters
@@ -188,6 +188,10 @@ def windowed_aligned(m, c, window: int, step: int, max_lag: int, *, batch_window
         Largest lag searched either way [samples] (e.g. 1.5 s at 100 Hz = 150).
     batch_windows : int
         Windows processed at once.
+    lags : array_like, shape (n_windows,), optional
+        Lags to use instead of estimating them from ``m`` and ``c`` (e.g. one lag per
+        window found on a broadband channel and shared by every channel of the run:
+        the residual misalignment is a property of the run, not of the channel) [samples].
 
     Returns
     -------
@@ -203,7 +207,14 @@ def windowed_aligned(m, c, window: int, step: int, max_lag: int, *, batch_window
     reference window reaching past the record's ends is NaN.
     """
     m, c = _as_pair(m, c)
-    lags = windowed_lags(m, c, window, step, max_lag, batch_windows=batch_windows)
+    if lags is None:
+        lags = windowed_lags(m, c, window, step, max_lag, batch_windows=batch_windows)
+    else:
+        lags = np.asarray(lags, dtype=float)
+        if lags.shape != (n_windows(m.size, window, step),):
+            raise ValueError(f"lags must hold one value per window ({n_windows(m.size, window, step)}), "
+                             f"got shape {lags.shape}")
+        lags = np.round(lags)
     nw = lags.size
     v = np.full((3, nw), np.nan)
     starts_all = np.arange(nw, dtype=np.int64) * step

@@ -73,6 +73,7 @@ class FeaturizeConfig:
     kbf_r_source: str = "paper"
     noise_density: dict[str, float] = field(default_factory=dict)
     remove_run_mean: bool = True
+    shared_lag: bool = True
     misalignments_s: list[float] = field(default_factory=list)
     misalign_passes: list[int] = field(default_factory=lambda: [2])
     reference: ReferencePolicy = field(default_factory=ReferencePolicy)
@@ -261,6 +262,13 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
         ref_aligned = {c: aligned[:, i] for i, c in enumerate(chans)}
 
     # Sprague & Geers against the reference, plain and low-passed, at the best lag per window.
+    # The residual lag is the run's misalignment, common to every channel: it is found once per
+    # window on the first (broadband) S&G channel, unless shared_lag is off.
+    shared_lags = None
+    if has_ref and cfg.shared_lag:
+        first = cfg.sg_channels[0]
+        shared_lags = align.windowed_lags(ref_aligned[first], run_df[first].to_numpy(float), win, step,
+                                          cfg.max_lag_samples)
     for ch in cfg.sg_channels:
         variants = [("", None)] + [(f"__lp{f:g}Hz", f) for f in cfg.lowpass_Hz]
         for suffix, cutoff in variants:
@@ -270,7 +278,7 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
                 m = ref_aligned[ch]
                 if cutoff is not None:
                     c, m = _lowpass(c, cutoff, fs), _lowpass(m, cutoff, fs)
-                res, _lags = align.windowed_aligned(m, c, win, step, cfg.max_lag_samples)
+                res, _lags = align.windowed_aligned(m, c, win, step, cfg.max_lag_samples, lags=shared_lags)
                 res = sprague_geers.SGResult(*(np.asarray(r)[:nw] for r in res))
             else:
                 nan = np.full(nw, np.nan)

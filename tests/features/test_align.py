@@ -99,3 +99,23 @@ def test_windowed_aligned_marks_windows_whose_shift_leaves_the_record(rng):
     res, lags = windowed_aligned(m, c, 200, 200, 80)
     assert np.isnan(res.magnitude[0])
     np.testing.assert_allclose(res.phase[1:], 0.0, atol=1e-6)
+
+
+def test_windowed_aligned_with_given_lags_equals_estimated(rng):
+    # Two routes to one answer: passing the lags windowed_lags finds gives the same S&G.
+    from features.align import windowed_aligned, windowed_lags
+
+    n, shift = 4000, 7
+    base = np.convolve(rng.standard_normal(n + 200), np.ones(5) / 5, mode="same")
+    m, c = base[100:100 + n], 0.8 * base[100 - shift:100 - shift + n]
+    lags = windowed_lags(m, c, 500, 100, 20)
+    res_est, lags_est = windowed_aligned(m, c, 500, 100, 20)
+    res_given, lags_given = windowed_aligned(m, c, 500, 100, 20, lags=lags)
+    np.testing.assert_array_equal(lags_est, lags_given)
+    for a, b in zip(res_est, res_given):
+        np.testing.assert_allclose(a, b, rtol=0, atol=0, equal_nan=True)
+    # c is m delayed by `shift` samples and scaled by 0.8: M = -0.2, P = 0 where the shift fits.
+    inner = np.isfinite(res_given.magnitude)
+    np.testing.assert_allclose(res_given.magnitude[inner], -0.2, atol=1e-9)
+    with pytest.raises(ValueError, match="one value per window"):
+        windowed_aligned(m, c, 500, 100, 20, lags=lags[:-1])
