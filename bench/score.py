@@ -138,6 +138,9 @@ def main() -> None:
     p.add_argument("--work", type=Path, default=Path("/tmp/bench_score"))
     p.add_argument("--features-config", type=Path, default=REPO / "configs" / "features.yaml")
     p.add_argument("--skip-dask", action="store_true")
+    p.add_argument("--model-dir", type=Path, default=None,
+                   help="score with this trained model folder (e.g. artifacts/models/cnn) instead of a quick "
+                        "gradient-boosting fit on the fleet")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     for name in ("--dataset", "--model", "--out", "--config", "--engine"):
         p.add_argument(name, help=argparse.SUPPRESS)
@@ -154,7 +157,7 @@ def main() -> None:
 
     ds1 = make_dataset(seed_files, args.runs, args.tile, args.work)
     ds4 = make_dataset(seed_files, 4 * args.runs, args.tile, args.work)
-    model = make_model(ds1, args.features_config, args.work)
+    model = args.model_dir.resolve() if args.model_dir else make_model(ds1, args.features_config, args.work)
 
     serial = measure(ds1, model, config, "local", 1, args.work / "out_serial")
     local1 = measure(ds1, model, config, "local", 2, args.work / "out_local1")
