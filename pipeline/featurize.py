@@ -207,7 +207,7 @@ def _lowpass(x: np.ndarray, cutoff_Hz: float, fs_Hz: float) -> np.ndarray:
 
 def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.DataFrame | None,
                   ref_meta: Mapping[str, Any] | None, cfg: FeaturizeConfig, vehicle: VehicleParams,
-                  ref_delay_s: float = 0.0) -> RunFeatures:
+                  ref_delay_s: float = 0.0, tabular: bool = True) -> RunFeatures:
     """Window features of one run against its aligned dry reference (None: reference-free only).
 
     Parameters
@@ -222,6 +222,10 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     ref_delay_s : float
         Deliberate misalignment: the reference is delayed by this time (the
         paper's Fig. 7 robustness check) [s].
+    tabular : bool
+        False skips the S&G, statistics and KBF columns (the table then has only the
+        window geometry, ids, reference and label columns) for models that read the
+        raw windows alone (scoring with the CNN).
     """
     from features import align, sprague_geers, windows
 
@@ -265,11 +269,11 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     # The residual lag is the run's misalignment, common to every channel: it is found once per
     # window on the first (broadband) S&G channel, unless shared_lag is off.
     shared_lags = None
-    if has_ref and cfg.shared_lag:
+    if has_ref and cfg.shared_lag and tabular:
         first = cfg.sg_channels[0]
         shared_lags = align.windowed_lags(ref_aligned[first], run_df[first].to_numpy(float), win, step,
                                           cfg.max_lag_samples)
-    for ch in cfg.sg_channels:
+    for ch in (cfg.sg_channels if tabular else []):
         variants = [("", None)] + [(f"__lp{f:g}Hz", f) for f in cfg.lowpass_Hz]
         for suffix, cutoff in variants:
             key = f"{ch}{suffix}"
@@ -289,14 +293,14 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
 
     # Reference-free signal statistics.
     f_kin = speed / vehicle.kinematic_wavelength_m
-    for ch in cfg.stat_channels:
+    for ch in (cfg.stat_channels if tabular else []):
         x = run_df[ch].to_numpy(float)
         out[f"rms__{ch}"] = windows.window_rms(x, win, step)[:nw]
         out[f"band_power__{ch}"] = windows.band_power(x, win, step, fs, f_kin - cfg.band_halfwidth_Hz,
                                                       f_kin + cfg.band_halfwidth_Hz)[:nw]
 
     # Kalman-Bucy creep force / moment estimates (reference-free).
-    kbf_cols = _kbf_features(run_df, speed, cfg, vehicle, win, step, nw)
+    kbf_cols = _kbf_features(run_df, speed, cfg, vehicle, win, step, nw) if tabular else {}
     out.update(kbf_cols)
     has_kbf = bool(kbf_cols) and np.isfinite(next(iter(kbf_cols.values()))).any()
 

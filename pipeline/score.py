@@ -320,9 +320,14 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
 
 
 def default_featurize_fn(features_config: str | Path, vehicle_config: str | Path,
-                         sensors_config: str | Path) -> Callable:
-    """``pipeline.featurize.featurize_run`` with its configs and vehicle bound (picklable)."""
-    return functools.partial(_featurize_with_configs, str(features_config), str(vehicle_config), str(sensors_config))
+                         sensors_config: str | Path, tabular: bool = True) -> Callable:
+    """``pipeline.featurize.featurize_run`` with its configs and vehicle bound (picklable).
+
+    ``tabular=False`` builds only the raw windows (and window geometry): enough for a
+    raw-window model such as the CNN, at a fraction of the cost.
+    """
+    return functools.partial(_featurize_with_configs, str(features_config), str(vehicle_config), str(sensors_config),
+                             tabular=tabular)
 
 
 @functools.lru_cache(maxsize=4)
@@ -336,11 +341,11 @@ def load_featurizer_configs(features_config: str, vehicle_config: str, sensors_c
 
 
 def _featurize_with_configs(features_config: str, vehicle_config: str, sensors_config: str,
-                            run_df, run_meta, ref_df, ref_meta):
+                            run_df, run_meta, ref_df, ref_meta, tabular: bool = True):
     from pipeline.featurize import featurize_run
 
     fcfg, vehicle = load_featurizer_configs(features_config, vehicle_config, sensors_config)
-    return featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle)
+    return featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle, tabular=tabular)
 
 
 # --------------------------------------------------------------------------- orchestration
@@ -555,9 +560,10 @@ def run_cli(args: argparse.Namespace) -> int:
                                       str(_repo_path(cfg.sensors_config)))  # fail early on a bad config
     # Load the model here: a bad model folder fails before any worker starts, and forked local
     # workers inherit the loaded model (and its imports) instead of each paying for them.
-    _load_model_cached(str(model_dir))
+    loaded = _load_model_cached(str(model_dir))
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference)
-    featurize_fn = default_featurize_fn(fcfg_path, _repo_path(cfg.vehicle_config), _repo_path(cfg.sensors_config))
+    featurize_fn = default_featurize_fn(fcfg_path, _repo_path(cfg.vehicle_config), _repo_path(cfg.sensors_config),
+                                        tabular=loaded.input_kind != "raw")
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
                      timeout_s=cfg.scheduler_timeout_s) as engine:
         result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,

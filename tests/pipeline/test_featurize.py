@@ -1,0 +1,70 @@
+"""The features stage on real simulator output: reference handling, the raw-only path, S&G sign."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pipeline.config import CONFIG_DIR, load_vehicle
+from pipeline.featurize import featurize_run, load_featurize_config, with_noise_densities
+from pipeline.simulate import build_simulator, single_spec
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """A dry and a very-low 200 km/h run over the same section (12 s each, seeded)."""
+    sim = build_simulator()
+    specs = [dataclasses.replace(single_spec(200.0, level, 12.0, seed=3, scale=1.0), run_id=f"r_{level}")
+             for level in ("dry", "very_low")]
+    results = sim.simulate(specs)
+    return {r.metadata["run_id"]: (r.to_frame(), r.metadata) for r in results}
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    c = with_noise_densities(load_featurize_config(), CONFIG_DIR / "sensors.yaml")
+    return dataclasses.replace(c, misalignments_s=[])
+
+
+def test_very_low_is_weaker_than_its_dry_reference(runs, cfg):
+    (dry, dmeta), (vlow, vmeta) = runs["r_dry"], runs["r_very_low"]
+    f = featurize_run(vlow, vmeta, dry, dmeta, cfg, load_vehicle())
+    t = f.table
+    assert t["has_reference"].all() and (t["reference_run_id"] == "r_dry").all()
+    assert (t["label"] == 3).all() and np.allclose(t["label_fraction"], 1.0)
+    # DESIGN 4 / paper Fig. 7: M < 0 when the current run is weaker than the reference; on our simulator
+    # the bogie accelerometer reads about -0.5 at very low against dry (docs/features.md).
+    m = t["sg_magnitude__bogie1_lateral_acc_m_s2"]
+    assert m.median() < -0.3
+    # the same run against itself is M = P = 0 in every window (invariant of eqs. 5-10)
+    same = featurize_run(dry, dmeta, dry, dmeta, cfg, load_vehicle()).table
+    np.testing.assert_allclose(same["sg_magnitude__bogie1_lateral_acc_m_s2"], 0.0, atol=1e-12)
+    np.testing.assert_allclose(same["sg_phase__bogie1_lateral_acc_m_s2"], 0.0, atol=1e-6)
+
+
+def test_raw_only_path_gives_the_same_windows(runs, cfg):
+    (dry, dmeta), (vlow, vmeta) = runs["r_dry"], runs["r_very_low"]
+    full = featurize_run(vlow, vmeta, dry, dmeta, cfg, load_vehicle())
+    raw_only = featurize_run(vlow, vmeta, dry, dmeta, cfg, load_vehicle(), tabular=False)
+    np.testing.assert_array_equal(full.raw, raw_only.raw)
+    assert full.table["has_kbf"].all() and not raw_only.table["has_kbf"].any()  # says what it skipped
+    for col in raw_only.table.columns.drop("has_kbf"):
+        assert col in full.table
+        np.testing.assert_array_equal(full.table[col].to_numpy(), raw_only.table[col].to_numpy())
+    assert not any(c.startswith(("sg_", "kbf_", "rms__")) for c in raw_only.table.columns)
+    # raw windows: each channel, then its aligned reference; 5 s at 50 Hz
+    assert full.raw.shape == (len(full.table), 2 * len(cfg.raw_channels), 250)
+
+
+def test_without_reference_only_reference_free_features(runs, cfg):
+    vlow, vmeta = runs["r_very_low"]
+    t = featurize_run(vlow, vmeta, None, None, cfg, load_vehicle()).table
+    assert not t["has_reference"].any() and (t["reference_run_id"] == "").all()
+    assert t.filter(like="sg_magnitude__").isna().all().all()
+    assert np.isfinite(t["kbf_M_rms__ws1_Nm"]).all() and np.isfinite(t["rms__bogie1_lateral_acc_m_s2"]).all()
+
+
+def test_missing_channel_is_a_clear_error(runs, cfg):
+    vlow, vmeta = runs["r_very_low"]
+    with pytest.raises(ValueError, match="missing channel.*bogie1_lateral_acc_m_s2"):
+        featurize_run(vlow.drop(columns=["bogie1_lateral_acc_m_s2"]), vmeta, None, None, cfg, load_vehicle())
