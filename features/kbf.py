@@ -48,6 +48,24 @@ def scale_model(A, C, Q, R, D, E):
     return As, Cs, Qs, Rs
 
 
+def _solve_scaled(solve, A, C, Q, R, refine: int):
+    """Riccati solution ``solve(A', C', Q, R)`` (CARE or DARE) in diagonally scaled coordinates.
+
+    The scales come from the problem (and, after the first pass, from the previous
+    solution), so the solver sees O(1) numbers across the paper's 1e-10..1e20 spread.
+    Returns ``(P, Ps, Cs, Rs, D, E)``: the solution, its scaled form, the scaled C and R,
+    and the state and measurement scales.
+    """
+    P = None
+    for _ in range(1 + max(0, int(refine))):
+        D, E = _scales(C, Q, R, P)
+        As, Cs, Qs, Rs = scale_model(A, C, Q, R, D, E)
+        Ps = solve(As.T, Cs.T, Qs, Rs)
+        Ps = 0.5 * (Ps + Ps.T)
+        P = D[:, None] * Ps * D[None, :]
+    return P, Ps, Cs, Rs, D, E
+
+
 def care_residual(A, C, Q, R, P, D=None) -> float:
     """Relative residual of ``A P + P A' - P C' R^-1 C P + Q = 0``, in the scaled coordinates.
 
@@ -126,13 +144,7 @@ def steady_state_gain(A, C, Q, R, *, return_covariance: bool = False, refine: in
     1.0
     """
     A, C, Q, R = (np.atleast_2d(np.asarray(X, dtype=float)) for X in (A, C, Q, R))
-    P = None
-    for _ in range(1 + max(0, int(refine))):
-        D, E = _scales(C, Q, R, P)
-        As, Cs, Qs, Rs = scale_model(A, C, Q, R, D, E)
-        Ps = sla.solve_continuous_are(As.T, Cs.T, Qs, Rs)
-        Ps = 0.5 * (Ps + Ps.T)
-        P = D[:, None] * Ps * D[None, :]
+    P = _solve_scaled(sla.solve_continuous_are, A, C, Q, R, refine)[0]
     K = P @ C.T @ np.linalg.inv(R)
     return (K, P) if return_covariance else K
 
@@ -235,13 +247,7 @@ def discrete_steady_state_gain(Ad, C, Qd, Rd, *, return_covariance: bool = False
     (``scipy.linalg.solve_discrete_are`` on the dual problem, in scaled coordinates).
     """
     Ad, C, Qd, Rd = (np.atleast_2d(np.asarray(X, dtype=float)) for X in (Ad, C, Qd, Rd))
-    P = None
-    for _ in range(1 + max(0, int(refine))):
-        D, E = _scales(C, Qd, Rd, P)
-        As, Cs, Qs, Rs = scale_model(Ad, C, Qd, Rd, D, E)
-        Ps = sla.solve_discrete_are(As.T, Cs.T, Qs, Rs)
-        Ps = 0.5 * (Ps + Ps.T)
-        P = D[:, None] * Ps * D[None, :]
+    P, Ps, Cs, Rs, D, E = _solve_scaled(sla.solve_discrete_are, Ad, C, Qd, Rd, refine)
     Ks = Ps @ Cs.T @ np.linalg.inv(Cs @ Ps @ Cs.T + Rs)
     Kd = D[:, None] * Ks / E[None, :]
     return (Kd, P) if return_covariance else Kd
