@@ -105,14 +105,13 @@ def model_inputs(model: Any, features: pd.DataFrame, raw: np.ndarray | None) -> 
             raise ValueError(f"model expects {n_expected} raw inputs per window but the features config gives "
                              f"{flat.shape[1]} (raw_channels / window_s / raw_decimate differ from training)")
         return flat
+    from pipeline.model_io import check_feature_schema
+
     columns = getattr(model, "feature_columns_", None) or getattr(model, "feature_columns", None)
     if columns is None:
         raise ValueError(f"model {type(model).__name__} names no feature columns (feature_columns_)")
-    missing = [c for c in columns if c not in features.columns]
-    if missing:
-        shown = ", ".join(missing[:6]) + (f" (+{len(missing) - 6} more)" if len(missing) > 6 else "")
-        raise ValueError(f"model/feature schema mismatch: the model needs column(s) {shown} that the "
-                         f"featurizer does not produce (check configs/features.yaml against the model's manifest)")
+    check_feature_schema({"feature_columns": list(columns)}, features.columns,
+                         source="model/featurizer (check configs/features.yaml against the model's manifest)")
     return features[list(columns)]
 
 
