@@ -1,5 +1,5 @@
 # Scheduled retraining (pipeline/retrain.py, `adhesion retrain`). docs/scoring.md.
-model: gradient_boosting        # challenger family: threshold | gradient_boosting | cnn
+model: cnn                      # challenger family: threshold | gradient_boosting | cnn (cnn: best on the default grid, README)
 benchmark_split: repeat_track   # the fixed benchmark split of configs/splits.yaml both models are scored on
 metric: macro_f1                # higher is better
 margin: 0.01                    # promote unless challenger < champion - margin (operator policy, not physics)
