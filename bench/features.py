@@ -26,15 +26,20 @@ from features import kbf_model as km  # noqa: E402
 from features.kbf import SteadyStateFilter, discrete_steady_state_gain, discretize, estimate_creep_forces  # noqa: E402
 from features.sprague_geers import sprague_geers, windowed  # noqa: E402
 
-#: Recommended estimator noise for measured (noisy) runs, found on the 200 km/h runs (docs/features.md).
-#: Q: wheelset position/velocity 1e-14/1e-8, bogie and body 1e-10/1e2 (the half-vehicle model
-#: leaves out body yaw and the friction yaw damper), F and M random walks 1e8 [unit^2/s].
-TUNED_Q_DIAG = (1e-14, 1e-8) * 4 + (1e-10, 1e2) * 3 + (1e8,) * 4
+from pipeline.config import CONFIG_DIR  # noqa: E402
+from pipeline.featurize import load_featurize_config, with_noise_densities  # noqa: E402
+
+_FEATURES_CFG = with_noise_densities(load_featurize_config(), CONFIG_DIR / "sensors.yaml")
+#: The estimator noise the features stage uses for measured runs (configs/features.yaml: kbf_q_diag,
+#: tuned on the 200 km/h runs, docs/features.md): wheelset position/velocity 1e-14/1e-8, bogie and
+#: body 1e-10/1e2 (the half-vehicle model leaves out body yaw and the friction yaw damper), F and M
+#: random walks 1e8 [unit^2/s].
+TUNED_Q_DIAG = tuple(_FEATURES_CFG.kbf_q_diag)
 #: Reduced sets: bogie and body 1e-10/1e-2 (trust the model more: fewer channels), forces leak 0.3 s / 1 s.
 TUNED_REDUCED_Q_DIAG = (1e-14, 1e-8) * 4 + (1e-10, 1e-2) * 3 + (1e8,) * 4
 #: The reduced set plus wheelset and bogie yaw angles (e.g. axlebox longitudinal displacement transducers).
 REDUCED_PLUS_YAW = km.REDUCED_MEASUREMENTS + ("ws1_yaw_rad", "ws2_yaw_rad", "bogie1_yaw_rad")
-NOISE_DENSITY = {"disp": 1.0e-5, "vel": 1.0e-4, "yaw": 1.0e-5, "gyro": 1.2217e-4, "acc": 1.0e-3}  # configs/sensors.yaml
+NOISE_DENSITY = dict(_FEATURES_CFG.noise_density)  # from configs/sensors.yaml
 
 
 def _best(f, repeat=3):
