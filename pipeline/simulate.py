@@ -220,18 +220,20 @@ def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_pr
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="grid config (configs/simulate.yaml); overrides the single-run flags")
     p.add_argument("--out", type=Path, required=True, help="output folder for the run files")
-    p.add_argument("--speed-kmh", type=float, default=200.0)
-    p.add_argument("--level", default="dry", help="dry|wet|low|very_low")
+    p.add_argument("--speed-kmh", type=float, default=200.0, help="vehicle speed [km/h] (default: %(default)s)")
+    p.add_argument("--level", default="dry", help="adhesion level: dry|wet|low|very_low (default: %(default)s)")
     p.add_argument("--step-to", default=None, help="level after a step (with --step-at-s)")
-    p.add_argument("--step-at-s", type=float, default=None)
-    p.add_argument("--duration-s", type=float, default=60.0)
-    p.add_argument("--seed", type=int, default=1, help="track section seed")
-    p.add_argument("--irregularity-scale", type=float, default=1.0)
-    p.add_argument("--simulator-config", type=Path, default=DEFAULT_SIMULATOR)
-    p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE)
-    p.add_argument("--levels", type=Path, default=DEFAULT_LEVELS)
-    p.add_argument("--sensors", type=Path, default=DEFAULT_SENSORS)
-    p.add_argument("--track", type=Path, default=DEFAULT_TRACK)
+    p.add_argument("--step-at-s", type=float, default=None, help="time of the step [s] (required with --step-to)")
+    p.add_argument("--duration-s", type=float, default=60.0, help="simulated time [s] (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=1,
+                   help="track section k (S<k>, the grid's irregularity seed for it) (default: %(default)s)")
+    p.add_argument("--irregularity-scale", type=float, default=1.0,
+                   help="track irregularity scale: 1.0 full, 0.5 half (default: %(default)s)")
+    p.add_argument("--simulator-config", type=Path, default=DEFAULT_SIMULATOR, help="numerics (configs/simulator.yaml)")
+    p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE, help="vehicle parameters (configs/vehicles/mk3.yaml)")
+    p.add_argument("--levels", type=Path, default=DEFAULT_LEVELS, help="Polach parameters (configs/adhesion_levels.yaml)")
+    p.add_argument("--sensors", type=Path, default=DEFAULT_SENSORS, help="sensor noise (configs/sensors.yaml)")
+    p.add_argument("--track", type=Path, default=DEFAULT_TRACK, help="irregularity band (configs/track.yaml)")
 
 
 def build_simulator(vehicle_path=DEFAULT_VEHICLE, levels_path=DEFAULT_LEVELS,
