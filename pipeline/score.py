@@ -560,6 +560,9 @@ def run_cli(args: argparse.Namespace) -> int:
     # Load the model here: a bad model folder fails before any worker starts, and forked local
     # workers inherit the loaded model (and its imports) instead of each paying for them.
     loaded = _load_model_cached(str(model_dir))
+    # Import the featurizer's numerics here too: forked local workers then inherit them instead of
+    # each importing scipy.signal & co. (~1.5 s per worker, the bulk of the fixed start-up).
+    import features.align, features.kbf, features.windows, pipeline.featurize  # noqa: E401, F401
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference)
     featurize_fn = default_featurize_fn(fcfg_path, _repo_path(cfg.vehicle_config), _repo_path(cfg.sensors_config),
                                         tabular=loaded.input_kind != "raw")
