@@ -74,6 +74,18 @@ def b176_alignment_psd(omega_rad_m, A_a):
     return A_a * OMEGA_C**2 / ((w2 + OMEGA_R**2) * (w2 + OMEGA_C**2))
 
 
+def _checked_series(distance_m, alignment_m, who: str) -> tuple[np.ndarray, np.ndarray]:
+    """(distance, alignment) as float arrays: 1-D, equal length >= 2, finite; ValueError naming ``who``."""
+    x = np.asarray(distance_m, dtype=float)
+    y = np.asarray(alignment_m, dtype=float)
+    if x.ndim != 1 or y.shape != x.shape or x.size < 2:
+        raise ValueError(f"{who}: distance_m and alignment_m must be 1-D of equal length >= 2, "
+                         f"got shapes {x.shape} and {y.shape}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise ValueError(f"{who}: distance_m and alignment_m must be finite (no NaN/inf)")
+    return x, y
+
+
 @dataclass(frozen=True)
 class TrackAlignment:
     """Lateral alignment y_t(x) of one track section on a uniform grid.
@@ -90,13 +102,7 @@ class TrackAlignment:
     alignment_m: np.ndarray
 
     def __post_init__(self) -> None:
-        x = np.asarray(self.distance_m, dtype=float)
-        y = np.asarray(self.alignment_m, dtype=float)
-        if x.ndim != 1 or y.shape != x.shape or x.size < 2:
-            raise ValueError(f"TrackAlignment: distance_m and alignment_m must be 1-D of equal length >= 2, "
-                             f"got shapes {x.shape} and {y.shape}")
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-            raise ValueError("TrackAlignment: distance_m and alignment_m must be finite")
+        x, y = _checked_series(self.distance_m, self.alignment_m, "TrackAlignment")
         dx = np.diff(x)
         if np.any(dx <= 0) or not np.allclose(dx, dx[0], rtol=1e-6, atol=0):
             raise ValueError("TrackAlignment: distance_m must be a uniform increasing grid "
@@ -381,13 +387,7 @@ def from_measured(distance_m, alignment_m, dx_m: float | None = None) -> TrackAl
         Naming the problem: shapes, non-finite values, or distance not
         strictly increasing (with the first offending index).
     """
-    x = np.asarray(distance_m, dtype=float)
-    y = np.asarray(alignment_m, dtype=float)
-    if x.ndim != 1 or y.shape != x.shape or x.size < 2:
-        raise ValueError(f"from_measured: distance_m and alignment_m must be 1-D of equal length >= 2, "
-                         f"got shapes {x.shape} and {y.shape}")
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-        raise ValueError("from_measured: distance_m and alignment_m must be finite (no NaN/inf)")
+    x, y = _checked_series(distance_m, alignment_m, "from_measured")
     dx = np.diff(x)
     if np.any(dx <= 0):
         i = int(np.argmax(dx <= 0)) + 1
