@@ -59,6 +59,14 @@ def run_time_of(run_meta: Mapping[str, Any]) -> pd.Timestamp:
     return pd.NaT
 
 
+
+def _last_seen(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (section, bin_index): the latest ``run_time`` and its ``run_id`` (ties and NaT: by run_id)."""
+    return (df.assign(_t=df["run_time"].fillna(pd.Timestamp.min))
+            .sort_values(["section", "bin_index", "_t", "run_id"])
+            .groupby(["section", "bin_index"], sort=True).tail(1)
+            .set_index(["section", "bin_index"])[["run_time", "run_id"]])
+
 def _partial(windows: pd.DataFrame, bin_length_m: float) -> pd.DataFrame:
     centre = 0.5 * (windows["window_start_m"].to_numpy(float) + windows["window_end_m"].to_numpy(float))
     df = pd.DataFrame({
@@ -74,11 +82,7 @@ def _partial(windows: pd.DataFrame, bin_length_m: float) -> pd.DataFrame:
     g = df.groupby(["section", "bin_index"], sort=True)
     part = g.agg(n_windows=("run_id", "size"), passes=("run_id", "nunique"), worst_level=("worst_level", "max"),
                  n_noref=("n_noref", "sum"), **{c: (c, "sum") for c in PROBA_COLUMNS})
-    last = (df.assign(_t=df["run_time"].fillna(pd.Timestamp.min))
-            .sort_values(["section", "bin_index", "_t", "run_id"])
-            .groupby(["section", "bin_index"], sort=True).tail(1)
-            .set_index(["section", "bin_index"])[["run_time", "run_id"]])
-    return part.join(last).reset_index()
+    return part.join(_last_seen(df)).reset_index()
 
 
 class SectionAccumulator:
@@ -106,11 +110,7 @@ class SectionAccumulator:
         g = df.groupby(["section", "bin_index"], sort=True)
         red = g.agg(n_windows=("n_windows", "sum"), passes=("passes", "sum"), worst_level=("worst_level", "max"),
                     n_noref=("n_noref", "sum"), **{c: (c, "sum") for c in PROBA_COLUMNS})
-        last = (df.assign(_t=df["run_time"].fillna(pd.Timestamp.min))
-                .sort_values(["section", "bin_index", "_t", "run_id"])
-                .groupby(["section", "bin_index"], sort=True).tail(1)
-                .set_index(["section", "bin_index"])[["run_time", "run_id"]])
-        return red.join(last).reset_index()
+        return red.join(_last_seen(df)).reset_index()
 
     def result(self) -> pd.DataFrame:
         """The sections table (columns :data:`SECTION_COLUMNS`), sorted by section and bin."""
