@@ -8,7 +8,7 @@ stages:
     cmd: adhesion simulate --config configs/simulate.yaml --out data/sim
     deps:
       - railsim
-      - pipeline/simulate.py
+      - pipeline/stages/simulate.py
       - pipeline/storage.py
       - pipeline/config.py
       - configs/vehicles/mk3.yaml
@@ -24,9 +24,9 @@ stages:
     cmd: adhesion ingest data/sim --dataset data/dataset --source sim
     deps:
       - data/sim
-      - pipeline/ingest.py
+      - pipeline/stages/ingest.py
+      - pipeline/ingestion.py
       - pipeline/dataset.py
-      - pipeline/normalise.py
       - pipeline/adapters
       - pipeline/storage.py
       - configs/channels
@@ -42,7 +42,10 @@ stages:
       - data/dataset
       - features
       - railsim/params.py
-      - pipeline/featurize.py
+      - pipeline/stages/featurize.py
+      - pipeline/feature_config.py
+      - pipeline/feature_table.py
+      - pipeline/references.py
       - pipeline/dataset.py
       - configs/vehicles/mk3.yaml
       - configs/sensors.yaml
@@ -62,7 +65,8 @@ stages:
       deps:
         - data/features
         - models
-        - pipeline/train.py
+        - pipeline/stages/train.py
+        - pipeline/training.py
         - pipeline/splits.py
         - pipeline/model_io.py
         - pipeline/tracking.py
@@ -87,7 +91,10 @@ stages:
       - artifacts/models/gradient_boosting
       - artifacts/models/cnn
       - models
-      - pipeline/evaluate.py
+      - pipeline/stages/evaluate.py
+      - pipeline/evaluation.py
+      - pipeline/report
+      - pipeline/model_io.py
       - pipeline/splits.py
       - pipeline/tracking.py
     params:

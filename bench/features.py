@@ -27,7 +27,7 @@ from features.kbf import SteadyStateFilter, discrete_steady_state_gain, discreti
 from features.sprague_geers import sprague_geers, windowed  # noqa: E402
 
 from pipeline.config import CONFIG_DIR  # noqa: E402
-from pipeline.featurize import load_featurize_config, with_noise_densities  # noqa: E402
+from pipeline.feature_config import load_featurize_config, with_noise_densities  # noqa: E402
 
 _FEATURES_CFG = with_noise_densities(load_featurize_config(), CONFIG_DIR / "sensors.yaml")
 #: The estimator noise the features stage uses for measured runs (configs/features.yaml: kbf_q_diag,

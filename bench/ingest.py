@@ -6,7 +6,7 @@ For each input format it writes a synthetic logger file (the example channel
 map's columns: t [ms], v_kmh, acc_bogie1_y [g], gyro_bogie1_z [deg/s], adhesion
 label) at 1x and 4x ``--rows`` and runs, each in a fresh subprocess:
 
-- ``ingest``: ``pipeline.ingest.run`` (validate, anti-alias, resample to 100 Hz,
+- ``ingest``: ``pipeline.ingestion.run`` (validate, anti-alias, resample to 100 Hz,
   flags, distance, partitioned write), streamed in ``chunk_rows`` chunks;
 - ``pandas``: the obvious alternative, ``pd.read_csv(f).to_parquet(out)``
   (``pd.read_parquet(f).to_parquet(out)`` for Parquet input), which does none of that.
@@ -81,7 +81,7 @@ def child(mode: str, path: str, out: str) -> None:
 
     import pandas as pd
 
-    from pipeline import ingest
+    from pipeline import ingestion as ingest
     from pipeline.adapters import load_channel_map
 
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

@@ -67,7 +67,7 @@ def build_fleet(seed_files: list[Path], n_runs: int, tile: int, raw_dir: Path) -
 
 
 def make_dataset(seed_files, n_runs, tile, work: Path) -> Path:
-    from pipeline import ingest
+    from pipeline import ingestion as ingest
 
     ds = work / f"dataset_{n_runs}"
     if (ds / "catalogue.parquet").exists():
@@ -84,17 +84,17 @@ def make_dataset(seed_files, n_runs, tile, work: Path) -> Path:
 def make_model(dataset: Path, features_config: Path, work: Path) -> Path:
     """A gradient-boosting model fitted on the fleet's own features (speed matters, accuracy does not)."""
     from models.factory import make_model as factory
-    from pipeline import featurize, train
+    from pipeline import feature_config, feature_table, training
     from pipeline.config import load_vehicle
     from pipeline.model_io import save_model
 
     out = work / "model"
     if (out / "manifest.json").exists():
         return out
-    fcfg = featurize.with_noise_densities(featurize.load_featurize_config(features_config),
+    fcfg = feature_config.with_noise_densities(feature_config.load_featurize_config(features_config),
                                           REPO / "configs" / "sensors.yaml")
-    table = featurize.run(fcfg, dataset, load_vehicle(), workers=1).table
-    cols = train.feature_columns(table, train.TrainConfig())
+    table = feature_table.featurize_dataset(fcfg, dataset, load_vehicle()).table
+    cols = training.feature_columns(table, training.TrainConfig())
     model = factory("gradient_boosting", random_state=0, max_iter=50)
     model.fit(table[cols], table["label"].astype(int))
     save_model(model, out)

@@ -21,7 +21,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from pipeline.config import load_config  # noqa: E402
-from pipeline.simulate import DEFAULT_GRID, GridConfig, build_simulator, grid_specs  # noqa: E402
+from pipeline.stages.simulate import DEFAULT_GRID, GridConfig, build_simulator, grid_specs  # noqa: E402
 from railsim.dynamics import N_STATES, CreepInputs  # noqa: E402
 from railsim.scenarios import AdhesionProfile  # noqa: E402
 from railsim.simulator import RunSpec  # noqa: E402

@@ -68,6 +68,9 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         As in scikit-learn (the selected columns).
     """
 
+    #: what the model consumes (pipeline.model_io builds it): feature-table columns (a DataFrame)
+    input_kind = "features"
+
     def __init__(self, feature_columns=None, learning_rate=0.1, max_iter=200, max_leaf_nodes=31,
                  min_samples_leaf=20, l2_regularization=0.0, calibration="isotonic", cv=3,
                  n_threads=None, random_state=None):

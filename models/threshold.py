@@ -100,6 +100,9 @@ class ThresholdClassifier(ClassifierMixin, BaseEstimator):
     [0, 2]
     """
 
+    #: what the model consumes (pipeline.model_io builds it): feature-table columns (a DataFrame)
+    input_kind = "features"
+
     def __init__(self, feature=DEFAULT_FEATURE, proba="soft", softness=1.0, random_state=None):
         self.feature = feature
         self.proba = proba

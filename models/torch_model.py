@@ -112,6 +112,9 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         Per epoch: ``train_loss`` and ``val_loss`` (NaN without validation) [-].
     """
 
+    #: what the model consumes (pipeline.model_io builds it): raw windows flattened channel-major
+    input_kind = "raw"
+
     def __init__(self, n_channels=1, width=16, kernel_size=7, first_stride=4, max_epochs=30, batch_size=64, lr=3e-3,
                  weight_decay=0.0, validation_fraction=0.15, patience=5, n_threads=None, random_state=None):
         self.n_channels = n_channels

@@ -1,8 +1,9 @@
 """The ``adhesion`` command line: one subcommand per pipeline stage.
 
-Each stage module registered in :data:`COMMANDS` provides
-``add_arguments(parser)`` and ``run_cli(args) -> int``; modules import their
-heavy dependencies (torch, mlflow, dask) lazily so ``adhesion --help`` is fast.
+Each stage module registered in :data:`COMMANDS` (``pipeline/stages/``) provides
+``add_arguments(parser)`` and ``run_cli(args) -> int``. Only the chosen
+subcommand's module is imported (a stage pulls in pandas, scipy and friends),
+and stages import torch, mlflow and dask lazily, so ``adhesion --help`` is fast.
 """
 
 from __future__ import annotations
@@ -13,21 +14,21 @@ import logging
 import os
 import sys
 
-# Offline by default (DEVELOPERS.md): no MLflow telemetry, no DVC analytics.
+# Offline by default: no MLflow telemetry, no DVC analytics.
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("pipeline.simulate", "simulate Mk.3 runs (one from flags, or a grid from --config)"),
-    "ingest": ("pipeline.ingest", "ingest simulator and logger runs into the partitioned dataset"),
-    "features": ("pipeline.featurize", "build the window feature table (S&G, KBF, statistics)"),
-    "train": ("pipeline.train", "train a classifier on the feature table (tracked in MLflow)"),
-    "evaluate": ("pipeline.evaluate", "evaluate trained models on leak-free splits"),
-    "promote": ("pipeline.promote", "move the MLflow 'champion' alias to a model version"),
-    "score": ("pipeline.score", "score track sections in batch (local processes or Dask)"),
-    "retrain": ("pipeline.retrain", "scheduled retraining with guarded champion/challenger promotion"),
-    "figures": ("pipeline.figures", "make the paper-style figures (Figs. 3, 4, 5, 7) as PNG"),
+    "simulate": ("pipeline.stages.simulate", "simulate Mk.3 runs (one from flags, or a grid from --config)"),
+    "ingest": ("pipeline.stages.ingest", "ingest simulator and logger runs into the partitioned dataset"),
+    "features": ("pipeline.stages.featurize", "build the window feature table (S&G, KBF, statistics)"),
+    "train": ("pipeline.stages.train", "train a classifier on the feature table (tracked in MLflow)"),
+    "evaluate": ("pipeline.stages.evaluate", "evaluate trained models on leak-free splits"),
+    "promote": ("pipeline.stages.promote", "move the MLflow 'champion' alias to a model version"),
+    "score": ("pipeline.stages.score", "score track sections in batch (local processes or Dask)"),
+    "retrain": ("pipeline.stages.retrain", "scheduled retraining with guarded champion/challenger promotion"),
+    "figures": ("pipeline.stages.figures", "make the paper-style figures (Figs. 3, 4, 5, 7) as PNG"),
 }
 
 

@@ -138,6 +138,12 @@ def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T
     return build_dataclass(cls, data, source=str(path), path=section or "")
 
 
+def repo_path(path: str | Path) -> Path:
+    """``path`` as given when absolute, else relative to the repository root (config-file paths)."""
+    path = Path(path)
+    return path if path.is_absolute() else REPO_ROOT / path
+
+
 def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
     """The vehicle parameter set (default: ``configs/vehicles/mk3.yaml``)."""
     return load_config(VehicleParams, path)
@@ -149,6 +155,6 @@ def load_adhesion_levels(path: str | Path = DEFAULT_LEVELS) -> AdhesionLevels:
 
 
 __all__ = [
-    "ConfigError", "read_yaml", "build_dataclass", "load_config", "load_vehicle",
-    "load_adhesion_levels", "PolachParams", "CONFIG_DIR", "REPO_ROOT",
+    "CONFIG_DIR", "REPO_ROOT", "ConfigError", "PolachParams", "build_dataclass", "load_adhesion_levels",
+    "load_config", "load_vehicle", "read_yaml", "repo_path",
 ]

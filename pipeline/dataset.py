@@ -7,9 +7,14 @@ Layout (docs/contracts.md section 2)::
     DIR/catalogue.parquet     one row per run version
     DIR/rejects.jsonl         one JSON object per rejected input
 
-Partition keys are always strings (explicit pyarrow partitioning schema; see
-ECOSYSTEM.md "Parquet partitions"). Readers: :func:`read_catalogue`,
-:func:`read_run`, :func:`iter_runs`, :func:`open_runs`.
+Partition keys are always strings (an explicit pyarrow partitioning schema:
+pyarrow would read ``run_id=001`` as the integer 1). Readers:
+:func:`read_catalogue`, :func:`latest_runs`, :func:`read_run`, :func:`iter_runs`,
+:func:`open_runs`.
+
+The feature table and its raw windows (docs/contracts.md section 3) are read and
+written here too (:func:`read_feature_table`, :func:`write_feature_table`), so that
+the features stage, training, evaluation and retraining share one format.
 """
 
 from __future__ import annotations
@@ -23,7 +28,9 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from pipeline.storage import METADATA_KEY, atomic_path, write_parquet_atomic
+import numpy as np
+
+from pipeline.storage import METADATA_KEY, atomic_path, code_version, read_parquet_metadata, write_parquet_atomic
 
 CATALOGUE = "catalogue.parquet"
 REJECTS = "rejects.jsonl"
@@ -63,6 +70,16 @@ def read_catalogue(dataset_dir: str | Path) -> pd.DataFrame:
     if not path.exists():
         return empty_catalogue()
     return pd.read_parquet(path)
+
+
+def latest_runs(catalogue: pd.DataFrame) -> pd.DataFrame:
+    """The latest version of every run (``is_latest``; a missing flag counts as latest), index reset.
+
+    Older versions of a changed input stay in the dataset, unused by features, scoring and retraining.
+    """
+    if "is_latest" in catalogue and len(catalogue):
+        catalogue = catalogue[catalogue["is_latest"].fillna(True).astype(bool)]
+    return catalogue.reset_index(drop=True)
 
 
 def write_catalogue(dataset_dir: str | Path, cat: pd.DataFrame) -> Path:
@@ -137,8 +154,7 @@ def iter_runs(dataset_dir: str | Path, run_ids: Iterable[str] | None = None, lat
     """Yield ``(run_id, samples, metadata)`` for the given runs (default: every latest version)."""
     cat = read_catalogue(dataset_dir)
     if run_ids is None:
-        ids = cat[cat["is_latest"].astype(bool)]["run_id"] if latest_only else cat["run_id"]
-        run_ids = list(ids)
+        run_ids = list((latest_runs(cat) if latest_only else cat)["run_id"])
     for run_id in run_ids:
         df, meta = read_run(dataset_dir, run_id)
         yield run_id, df, meta
@@ -150,3 +166,43 @@ def open_runs(dataset_dir: str | Path, source: str) -> ds.Dataset:
     part = ds.partitioning(PARTITIONING[source], flavor="hive")
     return ds.dataset(root, format="parquet", partitioning=part, exclude_invalid_files=False,
                       ignore_prefixes=[".", "_"])
+
+
+# --------------------------------------------------------------------------- the feature table
+def write_feature_table(table: pd.DataFrame, path: str | Path, raw: np.ndarray | None = None,
+                        raw_path: str | Path | None = None, raw_channels: list[str] | None = None,
+                        metadata: dict[str, Any] | None = None) -> None:
+    """Write the feature table (Parquet) and, with ``raw_path``, its row-aligned raw windows (``.npz``).
+
+    The npz holds ``raw`` (windows x channels x samples, float32), ``run_id`` per row and, when
+    given, ``channels`` (each raw channel, then ``ref:`` its aligned reference). No pickles.
+    """
+    write_parquet_atomic(table, path, metadata={"stage": "features", "code_version": code_version(),
+                                                **(metadata or {})})
+    if raw_path is not None and raw is not None:
+        arrays = {"raw": raw, "run_id": table["run_id"].to_numpy(str).astype("U")}
+        if raw_channels is not None:
+            arrays["channels"] = np.array([f"{p}{c}" for c in raw_channels for p in ("", "ref:")])
+        with atomic_path(raw_path, suffix=".npz") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+
+def load_raw_windows(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(raw windows, run_id per window) from a raw-window ``.npz``; never unpickles."""
+    with np.load(path, allow_pickle=False) as data:
+        return data["raw"], data["run_id"]
+
+
+def read_feature_table(features: str | Path, raw: str | Path | None = None
+                       ) -> tuple[pd.DataFrame, np.ndarray | None, dict[str, Any]]:
+    """(feature table, raw windows or None, the table's metadata: the features config that built it).
+
+    Raises ValueError naming both files when the raw windows do not match the table's rows.
+    """
+    table = pd.read_parquet(features)
+    raw_arr = None
+    if raw is not None:
+        raw_arr, run_ids = load_raw_windows(raw)
+        if len(run_ids) != len(table) or not np.array_equal(run_ids, table["run_id"].to_numpy(str)):
+            raise ValueError(f"{raw}: raw windows do not match the rows of {features} (rebuild features)")
+    return table, raw_arr, read_parquet_metadata(features)

@@ -1,8 +1,16 @@
-"""Safe persistence of trained classifiers: a folder with a JSON manifest, never a pickle.
+"""Trained classifiers: what they consume, and their safe persistence (a folder, never a pickle).
+
+The model-input contract: each model class declares ``input_kind`` (``features``:
+columns of the feature table; ``raw``: the raw windows). :class:`ModelInput`
+adds what the featurizer must reproduce (window, stride, sample rate, raw
+channels, sensor set); it is written into the manifest at training, and
+:func:`model_input` builds X from it for training, evaluation, scoring and
+retraining alike. :meth:`ModelInput.mismatches` is how scoring refuses features
+built differently from the model's training features.
 
 Layout of a model folder::
 
-    DIR/manifest.json   family, class, feature columns, classes, params, file hashes
+    DIR/manifest.json   family, class, input contract, feature columns, classes, params, file hashes
     DIR/model.skops     threshold / gradient_boosting: skops, loaded with an explicit trusted-types list
     DIR/weights.pt      cnn: tensors only (torch.save of a dict of tensors; torch.load(weights_only=True))
     DIR/cnn.json        cnn: hyper-parameters and learned non-tensor attributes
@@ -16,16 +24,26 @@ file's SHA-256 is in the manifest and checked on load.
 from __future__ import annotations
 
 import json
+import logging
 import pickle  # only for its UnpicklingError: nothing here unpickles
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
+import pandas as pd
+import skops.io as sio
 
+from models.factory import family_of, model_class
 from pipeline.storage import atomic_path, code_version, file_sha256, write_json_atomic
 
-FORMAT_VERSION = 1
+log = logging.getLogger(__name__)
+
+#: 2 added the ``input`` contract; version 1 folders still load (their contract is partly unknown)
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 MANIFEST = "manifest.json"
+INPUT_KINDS = ("features", "raw")
 
 #: types beyond skops' default safe set that our sklearn-based models contain (checked in tests)
 SKOPS_TRUSTED_TYPES: tuple[str, ...] = (
@@ -40,16 +58,119 @@ _CNN_ARRAYS = ("classes_", "channel_mean_", "channel_std_")
 _CNN_SCALARS = ("n_features_in_", "window_len_", "n_epochs_", "best_epoch_")
 
 
+# --------------------------------------------------------------------------- the input contract
+@dataclass(frozen=True)
+class ModelInput:
+    """What a model consumes, and the featurizer settings that produced it at training.
+
+    ``kind`` is the model class's ``input_kind``. The featurizer fields are None when
+    unknown (a version-1 manifest, or a feature table without its config); unknown
+    fields are not checked.
+    """
+
+    kind: str
+    feature_columns: tuple[str, ...] | None = None  #: features: the columns, in order
+    n_inputs: int | None = None                     #: raw: values per window (channels x samples)
+    window_s: float | None = None                   #: [s]
+    step_s: float | None = None                     #: window stride [s]
+    sample_rate_Hz: float | None = None             #: [Hz]
+    raw_channels: tuple[str, ...] | None = None     #: raw: run channels, each beside its reference
+    raw_decimate: int | None = None                 #: raw: decimation of the window samples [-]
+    sensor_set: str | None = None                   #: the KBF sensor set of the features config
+
+    def __post_init__(self) -> None:
+        if self.kind not in INPUT_KINDS:
+            raise ValueError(f"model input kind must be one of {', '.join(INPUT_KINDS)}, got {self.kind!r}")
+
+    @classmethod
+    def for_family(cls, family: str, feature_columns: Sequence[str] | None = None,
+                   feature_config: Mapping[str, Any] | None = None, n_inputs: int | None = None) -> "ModelInput":
+        """The contract of a model of ``family`` trained on features built with ``feature_config``."""
+        kind = model_class(family).input_kind
+        raw = kind == "raw"
+        return cls(kind=kind, n_inputs=int(n_inputs) if raw and n_inputs is not None else None,
+                   feature_columns=None if raw or feature_columns is None else tuple(map(str, feature_columns)),
+                   **_featurizer_fields(kind, feature_config or {}))
+
+    @classmethod
+    def from_manifest(cls, manifest: Mapping[str, Any]) -> "ModelInput":
+        """The contract recorded in a manifest (version 1: derived from family and feature columns)."""
+        rec = manifest.get("input")
+        if rec is None:
+            family = manifest["family"]
+            cols = manifest.get("feature_columns")
+            return cls.for_family(family, feature_columns=cols, n_inputs=manifest.get("n_features_in"))
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(rec) - known)
+        if unknown:
+            raise ValueError(f"model manifest: unknown input field(s) {', '.join(unknown)}")
+        rec = {k: tuple(v) if isinstance(v, list) else v for k, v in rec.items()}
+        return cls(**rec)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready (tuples as lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    def mismatches(self, feature_config: Mapping[str, Any]) -> list[str]:
+        """``name: model X, features Y`` for every recorded featurizer field that ``feature_config`` differs in."""
+        theirs = _featurizer_fields(self.kind, feature_config)
+        return [f"{name}: model {_show(getattr(self, name))}, features {_show(value)}"
+                for name, value in theirs.items()
+                if getattr(self, name) is not None and value is not None and getattr(self, name) != value]
+
+
+def _featurizer_fields(kind: str, fc: Mapping[str, Any]) -> dict[str, Any]:
+    """The :class:`ModelInput` fields that a features config (``asdict(FeaturizeConfig)``) determines."""
+    raw = kind == "raw"
+    return {"window_s": _opt(fc.get("window_s"), float), "step_s": _opt(fc.get("step_s"), float),
+            "sample_rate_Hz": _opt(fc.get("sample_rate_Hz"), float),
+            "raw_channels": tuple(fc["raw_channels"]) if raw and fc.get("raw_channels") is not None else None,
+            "raw_decimate": _opt(fc.get("raw_decimate"), int) if raw else None,
+            "sensor_set": fc.get("kbf_sensor_set")}
+
+
+def _opt(value, cast):
+    return None if value is None else cast(value)
+
+
+def _show(v) -> str:
+    return ",".join(v) if isinstance(v, tuple) else f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def model_input(spec: ModelInput, table: pd.DataFrame, raw: np.ndarray | None):
+    """X for a model with contract ``spec``: its feature columns, or the raw windows flattened.
+
+    Raises ValueError naming what is missing: the raw windows, the model's feature
+    columns (schema mismatch), or a raw window length other than the model's.
+    """
+    if spec.kind == "raw":
+        if raw is None:
+            raise ValueError("the model takes raw windows but none were given (--raw, or a featurizer without them)")
+        if len(raw) != len(table):
+            raise ValueError(f"raw windows ({len(raw)}) and feature rows ({len(table)}) do not match")
+        flat = np.asarray(raw).reshape(len(raw), -1)
+        if spec.n_inputs is not None and flat.shape[1] != spec.n_inputs:
+            raise ValueError(f"model expects {spec.n_inputs} raw inputs per window but the features config gives "
+                             f"{flat.shape[1]} (raw_channels / window_s / raw_decimate differ from training)")
+        return flat
+    if spec.feature_columns is None:
+        raise ValueError("the model's manifest names no feature columns")
+    check_feature_schema({"feature_columns": list(spec.feature_columns)}, table.columns)
+    return table[list(spec.feature_columns)]
+
+
 def feature_columns_of(model) -> list[str] | None:
     """Feature column names the model was fitted on (None when fitted on an unnamed array)."""
     names = getattr(model, "feature_names_in_", None)
     return None if names is None else [str(n) for n in names]
 
 
-def save_model(model, directory: str | Path) -> Path:
-    """Write a fitted model of a known family to ``directory`` (created); returns the manifest path."""
-    from models.factory import family_of
+def save_model(model, directory: str | Path, input_spec: ModelInput | None = None) -> Path:
+    """Write a fitted model of a known family to ``directory`` (created); returns the manifest path.
 
+    ``input_spec`` is the model's input contract (:class:`ModelInput`); without it, the one
+    derivable from the model alone (kind and feature columns) is recorded.
+    """
     family = family_of(model)
     if not hasattr(model, "classes_"):
         raise ValueError(f"save_model: the {family} model is not fitted")
@@ -58,14 +179,15 @@ def save_model(model, directory: str | Path) -> Path:
     if family == "cnn":
         files = _save_cnn(model, directory)
     else:
-        import skops.io as sio
-
         with atomic_path(directory / "model.skops") as tmp:
             sio.dump(model, tmp)
         files = ["model.skops"]
+    if input_spec is None:
+        input_spec = ModelInput.for_family(family, feature_columns_of(model), n_inputs=model.n_features_in_)
     manifest = {
         "format_version": FORMAT_VERSION,
         "family": family,
+        "input": input_spec.as_dict(),
         "class": f"{type(model).__module__}.{type(model).__name__}",
         "feature_columns": feature_columns_of(model),
         "n_features_in": int(model.n_features_in_),
@@ -89,17 +211,16 @@ def read_manifest(directory: str | Path) -> dict:
     for key in ("format_version", "family", "feature_columns", "classes", "files"):
         if key not in manifest:
             raise ValueError(f"{path}: manifest lacks key {key!r}")
-    if manifest["format_version"] != FORMAT_VERSION:
-        raise ValueError(f"{path}: format_version {manifest['format_version']!r}, this code reads {FORMAT_VERSION}")
+    if manifest["format_version"] not in READABLE_VERSIONS:
+        raise ValueError(f"{path}: format_version {manifest['format_version']!r}, this code reads "
+                         f"{', '.join(map(str, READABLE_VERSIONS))}")
     return manifest
 
 
-def load_model(directory: str | Path, feature_columns: Sequence[str] | None = None):
+def load_model(directory: str | Path):
     """Load a model folder written by :func:`save_model`.
 
-    ``feature_columns``, when given, are the columns the caller will predict
-    on (e.g. the feature table's); a model needing a column they lack raises
-    ValueError naming the columns. Hash mismatches and untrusted types raise too.
+    Hash mismatches, untrusted types and a manifest that disagrees with the file raise ValueError.
     """
     directory = Path(directory)
     manifest = read_manifest(directory)
@@ -116,12 +237,8 @@ def load_model(directory: str | Path, feature_columns: Sequence[str] | None = No
         model = _load_skops(directory / "model.skops")
     else:
         raise ValueError(f"{directory / MANIFEST}: unknown model family {family!r}")
-    from models.factory import family_of
-
     if family_of(model) != family:
         raise ValueError(f"{directory}: manifest says {family!r} but the file holds {type(model).__name__}")
-    if feature_columns is not None:
-        check_feature_schema(manifest, feature_columns, source=str(directory))
     return model
 
 
@@ -142,8 +259,6 @@ def check_feature_schema(manifest_or_model, columns: Sequence[str], source: str 
 
 
 def _load_skops(path: Path):
-    import skops.io as sio
-
     untrusted = sorted(set(sio.get_untrusted_types(file=path)) - set(SKOPS_TRUSTED_TYPES))
     if untrusted:
         raise ValueError(f"{path}: refusing to load untrusted type(s) {', '.join(untrusted)}")
@@ -151,7 +266,7 @@ def _load_skops(path: Path):
 
 
 def _save_cnn(model, directory: Path) -> list[str]:
-    import torch
+    import torch  # noqa: PLC0415 (lazy: ~1 s, only for the cnn)
 
     tensors = {k: v.detach().cpu().clone() for k, v in model.module_.state_dict().items()}
     with atomic_path(directory / "weights.pt") as tmp:
@@ -169,9 +284,9 @@ def _save_cnn(model, directory: Path) -> list[str]:
 
 
 def _load_cnn(directory: Path):
-    import torch
+    import torch  # noqa: PLC0415 (lazy: ~1 s, only for the cnn)
 
-    from models.torch_model import CNNClassifier
+    from models.torch_model import CNNClassifier  # noqa: PLC0415 (imports torch)
 
     meta = json.loads((directory / "cnn.json").read_text())
     params = meta["params"]
@@ -206,3 +321,29 @@ def _plain(value):
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     return value
+
+
+# --------------------------------------------------------------------------- a loaded model folder
+class LoadedModel:
+    """A model folder's estimator with its manifest and input contract (what scoring needs)."""
+
+    def __init__(self, model: Any, manifest: Mapping[str, Any], where: str = ""):
+        self.model, self.manifest, self.where = model, dict(manifest), where
+        self.classes_ = np.asarray(model.classes_)
+        self.input = ModelInput.from_manifest(self.manifest)
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "LoadedModel":
+        """Load and check a model folder (:func:`load_model`)."""
+        return cls(load_model(directory), read_manifest(directory), where=str(directory))
+
+    def check_features(self, feature_config: Mapping[str, Any], source: str = "the features config") -> None:
+        """Raise ValueError (one line) when ``feature_config`` builds other features than the model's."""
+        diff = self.input.mismatches(feature_config)
+        if diff:
+            raise ValueError(f"model {self.where or self.manifest.get('family')} was trained on other features than "
+                             f"{source} builds ({'; '.join(diff)}): score with the features config it was trained "
+                             f"with, or retrain")
+
+    def predict_proba(self, X):
+        return self.model.predict_proba(X)

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline import ingest
+from pipeline import ingestion as ingest
 from pipeline.adapters import load_channel_map
 from pipeline.adapters.eth_logger import IMU_FIELDS, decode_imu, decode_nav_pvt, open_eth
 from pipeline.dataset import read_catalogue, read_run

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline import ingest
+from pipeline import ingestion as ingest
 from pipeline.adapters import ADAPTERS, adapter_name, load_channel_map, register
 from pipeline.adapters.base import ChannelMapError, SourceRun, kind_of_name, si_factor, sniff
 from pipeline.adapters.tabular import map_chunk, vehicle_metadata

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline import ingest
+from pipeline import ingestion as ingest
 from pipeline.adapters import load_channel_map
 from pipeline.dataset import (
     PARTITIONING, iter_runs, open_runs, read_catalogue, read_rejects, read_run, run_relpath,

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from pipeline.config import CONFIG_DIR, load_vehicle
-from pipeline.featurize import featurize_run, load_featurize_config, with_noise_densities
-from pipeline.simulate import build_simulator, single_spec
+from pipeline.feature_config import load_featurize_config, with_noise_densities
+from pipeline.feature_table import featurize_run
+from pipeline.stages.simulate import build_simulator, single_spec
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 import scipy.io
 
-from pipeline import ingest
+from pipeline import ingestion as ingest
 from pipeline.adapters import load_channel_map
 from pipeline.dataset import open_runs, read_catalogue, read_rejects, read_run
 from test_ingest_support import logger_frame, small_config, write_logger_csv, write_map, write_sim_run

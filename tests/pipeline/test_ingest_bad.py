@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from pipeline import ingest
+from pipeline import ingestion as ingest
 from pipeline.adapters import ChannelMapError, load_channel_map
 from pipeline.dataset import read_catalogue, read_rejects
 from test_ingest_support import logger_frame, small_config, write_logger_csv, write_map, write_sim_run

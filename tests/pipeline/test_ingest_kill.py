@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from pipeline import ingest
+from pipeline import ingestion as ingest
 from pipeline.adapters import load_channel_map
 from pipeline.dataset import iter_runs, read_catalogue
 from test_ingest_support import REPO, small_config, write_logger_csv, write_map, write_sim_run

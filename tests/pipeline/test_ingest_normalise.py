@@ -1,4 +1,4 @@
-"""pipeline.normalise: filter design, resampling, streaming equivalence, time order, distance."""
+"""pipeline.adapters.normalise: filter design, resampling, streaming equivalence, time order, distance."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from scipy import integrate, signal
 
 from pipeline.adapters.base import TimeOrderError
-from pipeline.normalise import (
+from pipeline.adapters.normalise import (
     DistanceIntegrator, NormaliseConfig, StreamResampler, check_time_order, design_antialias, output_grid,
     resample_block, sort_dedupe,
 )

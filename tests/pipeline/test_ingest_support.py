@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from pipeline.ingest import IngestConfig, load_ingest_config
+from pipeline.ingestion import IngestConfig, load_ingest_config
 from pipeline.storage import write_parquet_atomic
 
 REPO = Path(__file__).resolve().parents[2]

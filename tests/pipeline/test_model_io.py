@@ -1,4 +1,4 @@
-"""pipeline.model_io: safe save/load round trips and clear errors on schema or file problems."""
+"""pipeline.model_io: safe save/load round trips, the model-input contract, clear errors on schema or file problems."""
 
 import json
 
@@ -10,7 +10,8 @@ from numpy.testing import assert_allclose
 from models.classifier import GradientBoostingAdhesionClassifier
 from models.threshold import ThresholdClassifier
 from models.torch_model import CNNClassifier
-from pipeline.model_io import SKOPS_TRUSTED_TYPES, check_feature_schema, load_model, read_manifest, save_model
+from pipeline.model_io import (SKOPS_TRUSTED_TYPES, LoadedModel, ModelInput, check_feature_schema, load_model,
+                               model_input, read_manifest, save_model)
 
 SG = "sg_magnitude__bogie1_lateral_acc_m_s2"
 M = "kbf_M_rms__ws1_Nm"
@@ -38,7 +39,7 @@ def test_sklearn_round_trip_identical_proba(model, rng, tmp_path):
     manifest = read_manifest(tmp_path / "m")
     assert manifest["feature_columns"] == list(model.feature_names_in_)
     assert manifest["classes"] == [0, 1, 2, 3]
-    again = load_model(tmp_path / "m", feature_columns=df.columns)
+    again = load_model(tmp_path / "m")
     assert type(again) is type(model)
     assert_allclose(again.predict_proba(df), model.predict_proba(df), rtol=0, atol=0)
 
@@ -59,8 +60,9 @@ def test_wrong_feature_schema_is_a_clear_error(rng, tmp_path):
     df, y = _table(rng)
     model = GradientBoostingAdhesionClassifier(max_iter=5, n_threads=1, random_state=0).fit(df, y)
     save_model(model, tmp_path / "m")
+    spec = ModelInput.from_manifest(read_manifest(tmp_path / "m"))
     with pytest.raises(ValueError, match=f"feature schema mismatch.*{M}"):
-        load_model(tmp_path / "m", feature_columns=["run_id", SG])
+        model_input(spec, df[["run_id", SG]], None)
     again = load_model(tmp_path / "m")
     with pytest.raises(ValueError, match=M):
         again.predict_proba(df.drop(columns=[M]))
@@ -121,3 +123,56 @@ def test_missing_manifest_and_unfitted_model(tmp_path):
         load_model(tmp_path)
     with pytest.raises(ValueError, match="not fitted"):
         save_model(ThresholdClassifier(), tmp_path / "x")
+
+
+FEATURES_CONFIG = {"window_s": 5.0, "step_s": 0.5, "sample_rate_Hz": 100.0, "kbf_sensor_set": "full",
+                   "raw_channels": ["bogie1_lateral_acc_m_s2"], "raw_decimate": 2}
+
+
+def test_manifest_records_the_input_contract_and_score_refuses_other_features(rng, tmp_path):
+    df, y = _table(rng)
+    model = GradientBoostingAdhesionClassifier(max_iter=5, n_threads=1, random_state=0).fit(df[[SG, M]], y)
+    spec = ModelInput.for_family("gradient_boosting", [SG, M], FEATURES_CONFIG)
+    save_model(model, tmp_path / "m", input_spec=spec)
+    rec = read_manifest(tmp_path / "m")["input"]
+    assert rec == {"kind": "features", "feature_columns": [SG, M], "n_inputs": None, "window_s": 5.0, "step_s": 0.5,
+                   "sample_rate_Hz": 100.0, "raw_channels": None, "raw_decimate": None, "sensor_set": "full"}
+    loaded = LoadedModel.load(tmp_path / "m")
+    assert loaded.input == spec
+    loaded.check_features(FEATURES_CONFIG)  # the same features: no error
+    other = {**FEATURES_CONFIG, "window_s": 4.0, "kbf_sensor_set": "reduced"}
+    with pytest.raises(ValueError, match=r"window_s: model 5, features 4; sensor_set: model full, features reduced"):
+        loaded.check_features(other, source="configs/features.yaml")
+    # raw-channel settings do not concern a feature-table model
+    loaded.check_features({**FEATURES_CONFIG, "raw_decimate": 5})
+
+
+def test_raw_model_contract_checks_window_length(rng, tmp_path):
+    X = rng.standard_normal((40, 2 * 125)).astype(np.float32)
+    y = rng.integers(0, 2, 40)
+    model = CNNClassifier(n_channels=2, max_epochs=1, n_threads=1, random_state=0).fit(X, y)
+    spec = ModelInput.for_family("cnn", feature_config=FEATURES_CONFIG, n_inputs=X.shape[1])
+    assert spec.kind == "raw" and spec.raw_channels == ("bogie1_lateral_acc_m_s2",) and spec.raw_decimate == 2
+    save_model(model, tmp_path / "cnn", input_spec=spec)
+    loaded = LoadedModel.load(tmp_path / "cnn")
+    with pytest.raises(ValueError, match="raw_decimate: model 2, features 4"):
+        loaded.check_features({**FEATURES_CONFIG, "raw_decimate": 4})
+    table = pd.DataFrame({"run_id": ["r"] * 40})
+    assert model_input(loaded.input, table, X.reshape(40, 2, 125)).shape == (40, 250)
+    with pytest.raises(ValueError, match="expects 250 raw inputs per window"):
+        model_input(loaded.input, table, X[:, :200].reshape(40, 2, 100))
+    with pytest.raises(ValueError, match="raw windows but none"):
+        model_input(loaded.input, table, None)
+
+
+def test_version_1_manifest_still_loads_with_a_derived_contract(rng, tmp_path):
+    df, y = _table(rng)
+    save_model(ThresholdClassifier().fit(df[[SG]], y), tmp_path / "m")
+    path = tmp_path / "m" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    del manifest["input"]
+    manifest["format_version"] = 1
+    path.write_text(json.dumps(manifest))
+    loaded = LoadedModel.load(tmp_path / "m")
+    assert loaded.input == ModelInput(kind="features", feature_columns=(SG,))
+    loaded.check_features({**FEATURES_CONFIG, "window_s": 3.0})  # nothing recorded, nothing to refuse

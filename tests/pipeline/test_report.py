@@ -3,7 +3,7 @@
 import base64
 import re
 
-from pipeline.report import build_report
+from pipeline.report.html import build_report
 from test_score_fakes import score_fake
 
 
@@ -27,7 +27,7 @@ def test_report_self_contained_with_one_plot_per_section(tmp_path):
 
 
 def test_report_escapes_section_names():
-    from pipeline.report import aggregate_sections
+    from pipeline.sections import aggregate_sections
     from test_score import _hand_windows
 
     w = _hand_windows()

@@ -12,8 +12,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.retrain import (EXIT_KEPT, EXIT_LOCKED, EXIT_NOTHING_NEW, EXIT_PROMOTED, LockedError, RetrainConfig,
-                              RetrainLock, RetrainPaths, Steps, decide, load_retrain_config, run)
+from pipeline.locks import FileLock, LockedError
+from pipeline.promotion import decide
+from pipeline.stages.retrain import (EXIT_KEPT, EXIT_LOCKED, EXIT_NOTHING_NEW, EXIT_PROMOTED, RetrainConfig,
+                                     RetrainPaths, Steps, load_retrain_config, run)
 
 CFG = RetrainConfig(metric="macro_f1", margin=0.02)
 
@@ -165,8 +167,8 @@ def test_events_label_fleet_runs_during_retrain(tmp_path):
 
 _HOLDER = """
 import sys, time
-from pipeline.retrain import RetrainLock
-lock = RetrainLock(sys.argv[1]).acquire()
+from pipeline.locks import FileLock
+lock = FileLock(sys.argv[1]).acquire()
 print("held", flush=True)
 time.sleep(float(sys.argv[2]))
 """
@@ -179,7 +181,7 @@ def test_lock_held_by_live_process_gives_exit_75(tmp_path):
     try:
         assert holder.stdout.readline().strip() == b"held"
         with pytest.raises(LockedError, match=rf"pid {holder.pid}"):
-            RetrainLock(lock_path).acquire()
+            FileLock(lock_path).acquire()
         paths = _paths(tmp_path)
         out = run(CFG, paths, FakeSteps(CFG))
         assert out.exit_code == EXIT_LOCKED and "another retrain holds the lock" in out.message
@@ -187,10 +189,10 @@ def test_lock_held_by_live_process_gives_exit_75(tmp_path):
         holder.kill()
         holder.wait()
     # The holder died without releasing: its file is stale and is taken over.
-    lock = RetrainLock(lock_path).acquire()
+    lock = FileLock(lock_path).acquire()
     assert lock.stale_holder["pid"] == holder.pid
     lock.release()
-    with RetrainLock(lock_path) as again:  # a clean release leaves nothing stale
+    with FileLock(lock_path) as again:  # a clean release leaves nothing stale
         assert again.stale_holder is None
 
 

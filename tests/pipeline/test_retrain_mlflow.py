@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.retrain import EXIT_KEPT, EXIT_PROMOTED, RetrainConfig, RetrainPaths, run
+from pipeline.stages.retrain import EXIT_KEPT, EXIT_PROMOTED, RetrainConfig, RetrainPaths, run
 from test_retrain import FakeSteps
 
 CFG = RetrainConfig(metric="macro_f1", margin=0.02)

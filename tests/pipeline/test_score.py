@@ -6,8 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.report import PROBA_COLUMNS, SectionAccumulator, aggregate_sections
-from pipeline.score import WINDOW_COLUMNS, ScoreConfig, load_score_config, plan_partitions, score_partition
+from pipeline.sections import PROBA_COLUMNS, SectionAccumulator, aggregate_sections
+from pipeline.partitions import plan_partitions
+from pipeline.scoring import WINDOW_COLUMNS, ScoreConfig, load_score_config, score_partition
 from test_score_fakes import FakeModel, FakeSource, featurizer, score_fake
 
 CFG = ScoreConfig(bin_length_m=400.0, runs_per_partition=2)

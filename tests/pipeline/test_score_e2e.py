@@ -2,7 +2,7 @@
 
 Small synthetic simulator-format runs (30 s, 100 Hz) over two sections; section S09
 has no dry reference. The model is a real gradient-boosting classifier saved with
-``pipeline.model_io``; the featurizer is ``pipeline.featurize.featurize_run``.
+``pipeline.model_io``; the featurizer is ``pipeline.feature_table.featurize_run``.
 """
 
 import json
@@ -36,7 +36,7 @@ def _write_run(path, run_id, section, scenario, level, pass_index, seed):
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory):
-    from pipeline import ingest
+    from pipeline import ingestion as ingest
 
     root = tmp_path_factory.mktemp("fleet")
     raw = root / "raw"
@@ -51,15 +51,15 @@ def fleet(tmp_path_factory):
 
 def _fit_model(fleet):
     from models.factory import make_model
-    from pipeline import featurize, train
+    from pipeline import feature_config, feature_table, training
     from pipeline.config import load_vehicle
     from pipeline.model_io import save_model
 
     from pipeline.config import CONFIG_DIR
 
-    fcfg = featurize.with_noise_densities(featurize.load_featurize_config(), CONFIG_DIR / "sensors.yaml")
-    table = featurize.run(fcfg, fleet / "ds", load_vehicle()).table
-    cols = [c for c in train.feature_columns(table, train.TrainConfig()) if table[c].notna().all()]
+    fcfg = feature_config.with_noise_densities(feature_config.load_featurize_config(), CONFIG_DIR / "sensors.yaml")
+    table = feature_table.featurize_dataset(fcfg, fleet / "ds", load_vehicle()).table
+    cols = [c for c in training.feature_columns(table, training.TrainConfig()) if table[c].notna().all()]
     model = make_model("gradient_boosting", random_state=0, max_iter=20)
     model.fit(table[cols], table["label"].astype(int))
     save_model(model, fleet / "model")

@@ -98,7 +98,10 @@ class FakeModel:
     classes_ = np.array([0, 1, 2, 3])
 
     def __init__(self, feature_columns=("rms__acc_m_s2",), width: float = 0.15):
+        from pipeline.model_io import ModelInput
+
         self.feature_columns_ = list(feature_columns)
+        self.input = ModelInput(kind="features", feature_columns=tuple(feature_columns))  # the input contract
         self.width = width
 
     def predict_proba(self, X):
@@ -116,7 +119,8 @@ def score_fake(out, engine_name: str = "serial", delay_s: float = 0.0, n_runs: i
                n_workers: int = 2, restart: bool = False, report: bool = True):
     """Score the fake fleet into ``out`` with the named engine (serial, local, dask)."""
     from pipeline.engines import SerialEngine, make_engine
-    from pipeline.score import ScoreConfig, run
+    from pipeline.scoring import ScoreConfig
+    from pipeline.stages.score import run
 
     cfg = ScoreConfig(bin_length_m=400.0, runs_per_partition=runs_per_partition, n_workers=n_workers)
     if engine_name == "serial":

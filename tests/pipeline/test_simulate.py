@@ -6,8 +6,8 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_config
-from pipeline.simulate import DEFAULT_GRID as DEFAULT_GRID_PATH
-from pipeline.simulate import GridConfig, grid_specs
+from pipeline.stages.simulate import DEFAULT_GRID as DEFAULT_GRID_PATH
+from pipeline.stages.simulate import GridConfig, grid_specs
 from pipeline.storage import read_parquet_metadata
 
 TINY_GRID = """
@@ -133,7 +133,7 @@ def test_unstable_run_raises_naming_the_run_and_writes_nothing(tmp_path, configs
 
 
 def test_default_grid_has_reference_condition_and_repeat_passes():
-    from pipeline.simulate import DEFAULT_GRID
+    from pipeline.stages.simulate import DEFAULT_GRID
 
     specs = grid_specs(load_config(GridConfig, DEFAULT_GRID))
     passes = {(s.section, s.pass_index) for s in specs}
@@ -143,7 +143,7 @@ def test_default_grid_has_reference_condition_and_repeat_passes():
 
 
 def test_single_run_seed_is_the_grid_section_track():
-    from pipeline.simulate import single_spec
+    from pipeline.stages.simulate import single_spec
 
     grid = grid_specs(load_config(GridConfig, DEFAULT_GRID_PATH))
     s03 = next(s for s in grid if s.section == "S03")

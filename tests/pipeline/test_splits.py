@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.featurize import ReferencePolicy, select_reference
+from pipeline.references import ReferencePolicy, select_reference
 from pipeline.splits import SplitConfig, assign_splits, split_views
 
 

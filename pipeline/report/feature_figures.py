@@ -1,6 +1,6 @@
 """Paper-style figures of the feature methods, from simulated run files.
 
-Registered in :data:`pipeline.figures.FIGURES` (``adhesion figures --figure fig5`` ...):
+Registered in :data:`pipeline.stages.figures.FIGURES` (``adhesion figures --figure fig5`` ...):
 
 * ``fig4``: the estimator's linear half-vehicle model run open loop (Kalker-linear
   creep closed around it, driven by the recorded track alignment) against the
@@ -21,27 +21,24 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.signal import StateSpace, lsim
+
+from features import align, sprague_geers
+from features import kbf_model as km
+from pipeline.config import CONFIG_DIR, load_adhesion_levels, load_vehicle
+from pipeline.feature_config import load_featurize_config, with_noise_densities
+from pipeline.feature_table import kbf_estimates, remove_sensor_bias
+from pipeline.report.paper_figures import find_run
+from pipeline.report.plotting import pyplot, save_png
+from pipeline.storage import read_parquet_metadata
+from railsim.contact import contact_patch
+from railsim.creep import initial_slope_N
 
 LEVEL_SCENARIOS = ("constant_dry", "constant_wet", "constant_low", "constant_very_low")
 STEP_SCENARIO = "step_dry_to_very_low"
 
 
-def _plt():
-    from pipeline.plotting import pyplot
-
-    return pyplot()
-
-
-def _save(fig, out_path: Path) -> Path:
-    from pipeline.plotting import save_png
-
-    return save_png(fig, out_path)
-
-
 def _run(runs_dir: Path, scenario: str, args: argparse.Namespace, pass_index: int = 1):
-    from pipeline.figures import find_run
-    from pipeline.storage import read_parquet_metadata
-
     path = find_run(runs_dir, scenario, speed_kmh=args.speed_kmh, scale=args.irregularity_scale,
                     section=args.section, pass_index=pass_index)
     return pd.read_parquet(path), read_parquet_metadata(path)
@@ -49,28 +46,17 @@ def _run(runs_dir: Path, scenario: str, args: argparse.Namespace, pass_index: in
 
 def fig5(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     """KBF creep moment of wheelset 1 against the simulator's truth, dry and very low (paper Fig. 5)."""
-    from features.sprague_geers import sprague_geers
-    from pipeline.config import CONFIG_DIR, load_vehicle
-    from pipeline.featurize import (_estimator_model, _steady_state_filter, load_featurize_config,
-                                    remove_sensor_bias, with_noise_densities)
-
     cfg = with_noise_densities(load_featurize_config(), CONFIG_DIR / "sensors.yaml")
     vehicle = load_vehicle()
-    model = _estimator_model(vehicle, cfg)
-    filt = _steady_state_filter(model, 1.0 / cfg.sample_rate_Hz)
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     t0, t1 = args.t_start_s, args.t_start_s + args.window_s
     for ax, scenario, title in ((axes[0], "constant_dry", "dry"), (axes[1], "constant_very_low", "very low")):
         df, _ = _run(runs_dir, scenario, args)
-        clean = remove_sensor_bias(df)
-        Y = np.column_stack([clean[n].to_numpy(float) for n in model.measurement_names])
-        from features.kbf_model import M_FF
-
-        est = filt.run(Y)[:, M_FF]
+        est = kbf_estimates(remove_sensor_bias(df), vehicle, cfg)["ws1_M_Nm"]
         truth = df["ws1_creep_moment_Nm"].to_numpy(float)
         keep = df["time_s"].to_numpy() >= 2.0  # filter start-up
-        sg = sprague_geers(truth[keep], est[keep])
+        sg = sprague_geers.sprague_geers(truth[keep], est[keep])
         sel = (df["time_s"] >= t0) & (df["time_s"] < t1)
         ax.plot(df["time_s"][sel], truth[sel], lw=1.0, label="simulator truth")
         ax.plot(df["time_s"][sel], est[sel], "--", lw=1.0, label="KBF estimate")
@@ -83,14 +69,11 @@ def fig5(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     fig.suptitle(f"KBF creep moment estimate, {cfg.kbf_sensor_set} sensor set, {args.speed_kmh:g} km/h "
                  "(cf. paper Fig. 5, Table IV)", fontsize=10)
     fig.tight_layout()
-    return _save(fig, out_path)
+    return save_png(fig, out_path)
 
 
 def fig7(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     """S&G magnitude in moving windows against the dry reference, 0 / 0.1 / 1 s delay (paper Fig. 7)."""
-    from features import align, sprague_geers
-    from pipeline.featurize import load_featurize_config, remove_sensor_bias
-
     cfg = load_featurize_config()
     ch = "bogie1_lateral_acc_m_s2"
     fs, win, step = cfg.sample_rate_Hz, cfg.window_samples, cfg.step_samples
@@ -103,7 +86,7 @@ def fig7(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
         except FileNotFoundError:
             continue
         runs[scenario] = remove_sensor_bias(df)
-    plt = _plt()
+    plt = pyplot()
     delays = (0.0, 0.1, 1.0)
     fig, axes = plt.subplots(len(delays), 2, figsize=(11, 8.5), sharex=True, sharey=True)
     colours = dict(zip(LEVEL_SCENARIOS, ("C0", "C1", "C2", "C3")))
@@ -136,7 +119,7 @@ def fig7(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     fig.suptitle(f"Bogie 1 lateral acceleration against the dry reference pass, {args.speed_kmh:g} km/h, "
                  f"scale {args.irregularity_scale:g}, {cfg.window_s:g} s windows (cf. paper Fig. 7)", fontsize=10)
     fig.tight_layout()
-    return _save(fig, out_path)
+    return save_png(fig, out_path)
 
 
 def open_loop_model(vehicle, speed_m_s: float, f11_N: float, f22_N: float):
@@ -147,8 +130,6 @@ def open_loop_model(vehicle, speed_m_s: float, f11_N: float, f22_N: float):
     stiffness, ``F = -2 f22 (y'/V - psi) - K_gy (y - y_t)``, ``M = -2 f11 l (lambda (y - y_t)/r0
     + l psi'/V)``, with the track alignment ``y_t`` under each wheelset as the input.
     """
-    from features import kbf_model as km
-
     A18 = km.state_matrix(vehicle)
     n = 14
     A = A18[:n, :n].copy()
@@ -169,18 +150,10 @@ def open_loop_model(vehicle, speed_m_s: float, f11_N: float, f22_N: float):
 
 def fig4(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     """Open-loop linear estimator model against the simulator, wheelset 1 yaw (paper Fig. 4, Table III)."""
-    from scipy.signal import StateSpace, lsim
-
-    from features import kbf_model as km
-    from features.sprague_geers import sprague_geers
-    from pipeline.config import load_adhesion_levels, load_vehicle
-    from railsim.contact import contact_patch
-    from railsim.creep import initial_slope_N
-
     vehicle = load_vehicle()
     levels = load_adhesion_levels()
     patch = contact_patch(vehicle)
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 2, figsize=(11, 7.5), sharex=True)
     t0, t1 = args.t_start_s, args.t_start_s + args.window_s
     for j, (scenario, level) in enumerate((("constant_dry", "dry"), ("constant_very_low", "very_low"))):
@@ -204,7 +177,7 @@ def fig4(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
         sel = (t >= t0) & (t < t1)
         for i, (sim, ol, name) in enumerate(((psi, psi_ol, "yaw [rad]"), (dpsi, dpsi_ol, "yaw rate [rad/s]"),
                                              (ddpsi, ddpsi_ol, "yaw acc. [rad/s$^2$]"))):
-            sg = sprague_geers(sim[keep], ol[keep])
+            sg = sprague_geers.sprague_geers(sim[keep], ol[keep])
             ax = axes[i, j]
             ax.plot(t[sel], sim[sel], lw=1.0, label="simulator")
             ax.plot(t[sel], ol[sel], "--", lw=1.0, label="open-loop linear model")
@@ -218,4 +191,4 @@ def fig4(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
     fig.suptitle(f"Open-loop half-vehicle estimator model (Kalker-linear creep) against the simulator, "
                  f"{args.speed_kmh:g} km/h (cf. paper Fig. 4, Table III)", fontsize=10)
     fig.tight_layout()
-    return _save(fig, out_path)
+    return save_png(fig, out_path)

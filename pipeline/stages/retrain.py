@@ -13,9 +13,9 @@ Made for cron. One call:
    channel map's label column (via ingest) or from ``--events``
    (:mod:`pipeline.events`); unlabelled windows are kept (for scoring) but never
    trained on;
-4. trains a challenger (:func:`pipeline.train.run`) and evaluates challenger and
+4. trains a challenger (:func:`pipeline.training.run`) and evaluates challenger and
    current champion (``models:/adhesion-classifier@champion``) on the same fixed
-   benchmark split of the same table (:func:`pipeline.evaluate.evaluate_model`);
+   benchmark split of the same table (:func:`pipeline.evaluation.evaluate_model`);
 5. logs both metric sets and the decision to MLflow, registers the challenger
    as a new version and moves ``champion`` only if the challenger is not worse
    than the champion by more than ``margin`` (``configs/retrain.yaml``).
@@ -39,12 +39,10 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import fcntl
 import json
 import logging
 import math
 import os
-import socket
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -53,7 +51,24 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-from pipeline.config import CONFIG_DIR, REPO_ROOT, load_config
+from pipeline import tracking
+from pipeline.adapters import load_channel_map
+from pipeline.config import CONFIG_DIR, load_config, load_vehicle, repo_path
+from pipeline.dataset import latest_runs, read_catalogue, read_feature_table, write_feature_table
+from pipeline.engines import make_engine
+from pipeline.evaluation import evaluate_model, load_evaluate_config
+from pipeline.events import apply_events, read_events
+from pipeline.feature_config import load_featurize_config, with_noise_densities
+from pipeline.feature_table import featurize_dataset
+from pipeline.ingestion import load_ingest_config
+from pipeline.ingestion import run as ingest_run
+from pipeline.locks import FileLock, LockedError
+from pipeline.model_io import ModelInput, load_model, model_input, read_manifest, save_model
+from pipeline.promotion import Decision, decide
+from pipeline.sections import run_time_of
+from pipeline.splits import load_splits
+from pipeline.storage import file_sha256, write_json_atomic
+from pipeline import training
 
 log = logging.getLogger(__name__)
 
@@ -90,108 +105,9 @@ def load_retrain_config(path: str | Path = DEFAULT_CONFIG) -> RetrainConfig:
     return load_config(RetrainConfig, path)
 
 
-def _repo_path(p: str | Path) -> Path:
-    p = Path(p)
-    return p if p.is_absolute() else REPO_ROOT / p
-
-
-# --------------------------------------------------------------------------- lock
-class LockedError(RuntimeError):
-    """Another process holds the retrain lock."""
-
-
-class RetrainLock:
-    """An exclusive, non-blocking ``flock`` on ``path``, holding ``{pid, host, started}``.
-
-    The kernel drops the lock when its holder dies, so a leftover file never
-    blocks a later retrain (it is reported as stale and taken over).
-    """
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self._fd: int | None = None
-        self.stale_holder: dict | None = None
-
-    def acquire(self) -> "RetrainLock":
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = _read_holder(fd)
-            os.close(fd)
-            raise LockedError(f"{self.path}: another retrain holds the lock "
-                              f"(pid {holder.get('pid', '?')} on {holder.get('host', '?')}, "
-                              f"since {holder.get('started', '?')})") from None
-        previous = _read_holder(fd)
-        if previous:
-            self.stale_holder = previous
-            log.warning("%s: stale lock of pid %s (started %s) taken over", self.path, previous.get("pid"),
-                        previous.get("started"))
-        info = {"pid": os.getpid(), "host": socket.gethostname(),
-                "started": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps(info).encode(), 0)
-        os.fsync(fd)
-        self._fd = fd
-        return self
-
-    def release(self) -> None:
-        if self._fd is not None:
-            os.ftruncate(self._fd, 0)  # an empty file = released cleanly
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
-            self._fd = None
-
-    def __enter__(self) -> "RetrainLock":
-        return self.acquire()
-
-    def __exit__(self, *exc) -> None:
-        self.release()
-
-
-def _read_holder(fd: int) -> dict:
-    try:
-        raw = os.pread(fd, 4096, 0)
-        return json.loads(raw) if raw.strip() else {}
-    except (OSError, ValueError):
-        return {"pid": "?"}
-
-
-# --------------------------------------------------------------------------- decision
-@dataclass(frozen=True)
-class Decision:
-    """Whether to move ``champion`` to the challenger, and why."""
-
-    promote: bool
-    reason: str
-    challenger: float
-    champion: float | None
-
-
-def decide(challenger: Mapping[str, Any], champion: Mapping[str, Any] | None, metric: str,
-           margin: float) -> Decision:
-    """Promote unless the challenger's ``metric`` is below the champion's minus ``margin``.
-
-    Both metric sets must come from the same benchmark split; a NaN or missing
-    challenger metric never promotes.
-    """
-    c = float(challenger.get(metric, math.nan))
-    if not math.isfinite(c):
-        return Decision(False, f"challenger {metric} is not finite ({c})", c, None)
-    if champion is None:
-        return Decision(True, "no champion yet", c, None)
-    k = float(champion.get(metric, math.nan))
-    if not math.isfinite(k):
-        return Decision(True, f"champion {metric} is not finite on the benchmark split", c, k)
-    if c >= k - margin:
-        return Decision(True, f"challenger {metric} {c:.4f} >= champion {k:.4f} - margin {margin:g}", c, k)
-    return Decision(False, f"challenger {metric} {c:.4f} < champion {k:.4f} - margin {margin:g}", c, k)
-
-
-# --------------------------------------------------------------------------- steps (real stages)
+# --------------------------------------------------------------------------- steps
 class Steps:
-    """The stages retrain calls; tests substitute a subclass with stand-ins."""
+    """The library calls retrain makes, one method a step; tests substitute a subclass with stand-ins."""
 
     def __init__(self, cfg: RetrainConfig, channel_map: str | Path | None = None):
         self.cfg = cfg
@@ -199,9 +115,6 @@ class Steps:
 
     def pending_files(self, drop: Path, dataset: Path) -> list[Path]:
         """Drop-folder files whose content is not yet in the dataset's catalogue."""
-        from pipeline.dataset import read_catalogue
-        from pipeline.storage import file_sha256
-
         if not drop.is_dir():
             raise FileNotFoundError(f"drop folder {drop}: not a folder")
         cat = read_catalogue(dataset)
@@ -211,58 +124,40 @@ class Steps:
         return [p for p in files if file_sha256(p) not in known]
 
     def ingest(self, files: list[Path], dataset: Path) -> list[str]:
-        from pipeline import ingest
-
-        cmap = None
-        if self.channel_map:
-            from pipeline.adapters import load_channel_map
-
-            cmap = load_channel_map(self.channel_map)
-        summary = ingest.run(ingest.load_ingest_config(_repo_path(self.cfg.ingest_config)), list(files), dataset,
+        cmap = load_channel_map(self.channel_map) if self.channel_map else None
+        summary = ingest_run(load_ingest_config(repo_path(self.cfg.ingest_config)), list(files), dataset,
                              channel_map=cmap)
         for rec in summary.rejected:
             log.warning("rejected %s: %s", rec.get("file"), rec.get("message"))
         return list(summary.ingested)
 
     def latest_runs(self, dataset: Path) -> pd.DataFrame:
-        from pipeline.dataset import read_catalogue
+        return latest_runs(read_catalogue(dataset))
 
-        cat = read_catalogue(dataset)
-        if "is_latest" in cat and len(cat):
-            cat = cat[cat["is_latest"].fillna(True).astype(bool)]
-        return cat
+    def feature_config(self):
+        """The features config of the retrain (with the sensor noise densities)."""
+        return with_noise_densities(load_featurize_config(repo_path(self.cfg.features_config)),
+                                    repo_path(self.cfg.sensors_config))
 
     def featurize(self, dataset: Path, run_ids: list[str]) -> tuple[pd.DataFrame, np.ndarray | None]:
-        from pipeline import featurize
-        from pipeline.config import load_vehicle
-
-        fcfg = featurize.with_noise_densities(featurize.load_featurize_config(_repo_path(self.cfg.features_config)),
-                                              _repo_path(self.cfg.sensors_config))
-        vehicle = load_vehicle(_repo_path(self.cfg.vehicle_config))
-        res = featurize.run(fcfg, dataset, vehicle, workers=2, run_ids=run_ids)
+        vehicle = load_vehicle(repo_path(self.cfg.vehicle_config))
+        with make_engine("local", n_workers=2) as engine:
+            res = featurize_dataset(self.feature_config(), dataset, vehicle, engine=engine, run_ids=run_ids)
         return res.table, res.raw
 
     def train(self, table: pd.DataFrame, raw: np.ndarray | None, out_dir: Path) -> Path:
-        from pipeline import train
-        from pipeline.model_io import save_model
-        from pipeline.splits import load_splits
-
-        tcfg = train.load_train_config(_repo_path(self.cfg.train_config))
-        splits = load_splits(_repo_path(self.cfg.splits_config))
-        result = train.run(self.cfg.model, tcfg, splits, table, raw)
-        save_model(result.model, out_dir)
+        tcfg = training.load_train_config(repo_path(self.cfg.train_config))
+        splits = load_splits(repo_path(self.cfg.splits_config))
+        result = training.run(self.cfg.model, tcfg, splits, table, raw, feature_config=asdict(self.feature_config()))
+        save_model(result.model, out_dir, input_spec=result.input)
         return out_dir
 
     def evaluate(self, model_dir: Path, table: pd.DataFrame, raw: np.ndarray | None) -> dict[str, Any]:
         """Metrics of a model folder on the benchmark split."""
-        from pipeline import evaluate
-        from pipeline.model_io import load_model
-        from pipeline.splits import load_splits
-
-        manifest = json.loads((Path(model_dir) / "manifest.json").read_text())
-        ecfg = evaluate.load_evaluate_config(_repo_path(self.cfg.evaluate_config))
-        splits = load_splits(_repo_path(self.cfg.splits_config))
-        ev = evaluate.evaluate_model(manifest.get("family", self.cfg.model), load_model(model_dir), manifest,
+        manifest = read_manifest(model_dir)
+        ecfg = load_evaluate_config(repo_path(self.cfg.evaluate_config))
+        splits = load_splits(repo_path(self.cfg.splits_config))
+        ev = evaluate_model(manifest.get("family", self.cfg.model), load_model(model_dir), manifest,
                                      table, raw, splits, ecfg)
         if self.cfg.benchmark_split not in ev.metrics:
             raise ValueError(f"benchmark split {self.cfg.benchmark_split!r} has no labelled windows in the feature "
@@ -270,8 +165,6 @@ class Steps:
         return dict(ev.metrics[self.cfg.benchmark_split])
 
     def champion(self, work: Path) -> tuple[Path, str] | None:
-        from pipeline import tracking
-
         version = tracking.champion_version()
         if version is None:
             return None
@@ -282,12 +175,9 @@ class Steps:
                 challenger: Mapping[str, Any], champion: Mapping[str, Any] | None, champion_version: str | None,
                 context: Mapping[str, Any]) -> str:
         """Log both metric sets and the decision; register the challenger; returns its version."""
-        from pipeline import tracking
-        from pipeline.evaluate import model_input
-
         mlflow = tracking.mlflow_module()
-        manifest = json.loads((challenger_dir / "manifest.json").read_text())
-        X = model_input(None, manifest, table.iloc[:5], None if raw is None else raw[:5])
+        spec = ModelInput.from_manifest(read_manifest(challenger_dir))
+        X = model_input(spec, table.iloc[:5], None if raw is None else raw[:5])
         tags = {"stage": "retrain", "decision": "promote" if decision.promote else "keep",
                 "decision_reason": decision.reason, "champion_version": str(champion_version or "")}
         with tracking.tracked_run("retrain", params={"retrain": asdict(self.cfg), **dict(context)}, tags=tags):
@@ -300,8 +190,6 @@ class Steps:
         return str(info.registered_model_version)
 
     def promote(self, version: str) -> None:
-        from pipeline import tracking
-
         tracking.set_champion(version)
 
 
@@ -334,7 +222,7 @@ def run(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps, dry_run: bool = F
     if dry_run:
         return _plan(cfg, paths, steps)
     try:
-        lock = RetrainLock(paths.lock or paths.work / "retrain.lock").acquire()
+        lock = FileLock(paths.lock or paths.work / "retrain.lock", job="retrain").acquire()
     except LockedError as exc:
         return Outcome(EXIT_LOCKED, str(exc))
     try:
@@ -346,14 +234,8 @@ def run(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps, dry_run: bool = F
 def _read_features(paths: RetrainPaths) -> tuple[pd.DataFrame | None, np.ndarray | None]:
     if not paths.features.exists():
         return None, None
-    table = pd.read_parquet(paths.features)
-    raw = None
-    if paths.raw is not None and paths.raw.exists():
-        from pipeline.featurize import load_raw_windows
-
-        raw, run_ids = load_raw_windows(paths.raw)
-        if len(run_ids) != len(table) or not np.array_equal(run_ids, table["run_id"].to_numpy(str)):
-            raise ValueError(f"{paths.raw}: raw windows do not match the rows of {paths.features} (rebuild features)")
+    raw_path = paths.raw if paths.raw is not None and paths.raw.exists() else None
+    table, raw, _ = read_feature_table(paths.features, raw_path)
     return table, raw
 
 
@@ -377,8 +259,6 @@ def _plan(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
 
 
 def _retrain(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
-    from pipeline.storage import atomic_path, write_json_atomic, write_parquet_atomic
-
     t0 = time.perf_counter()
     files = steps.pending_files(paths.drop, paths.dataset)
     ingested = steps.ingest(files, paths.dataset) if files else []
@@ -396,17 +276,14 @@ def _retrain(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
                        f"features up to date", details={"ingested": ingested})
     new_table, new_raw = steps.featurize(paths.dataset, missing)
     if paths.events is not None:
-        from pipeline.events import apply_events, read_events
-
         dates = new_table["run_id"].map(_run_dates(steps, paths.dataset))
         new_table = apply_events(new_table, read_events(paths.events), run_dates=dates)
     table = new_table if table is None else pd.concat([table, new_table], ignore_index=True)
     if new_raw is not None:
         raw = new_raw if raw is None else np.concatenate([raw, new_raw], axis=0)
-    write_parquet_atomic(table, paths.features, metadata={"stage": "features", "updated_by": "retrain"})
-    if paths.raw is not None and raw is not None:
-        with atomic_path(paths.raw, suffix=".npz") as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, raw=raw, run_id=table["run_id"].to_numpy(str))
+    fcfg = steps.feature_config()
+    write_feature_table(table, paths.features, raw, paths.raw, raw_channels=fcfg.raw_channels,
+                        metadata={"config": asdict(fcfg), "updated_by": "retrain"})
 
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ") + f"-{os.getpid()}"
     # Folder named model_dir: MLflow keeps the artifact under its basename, and
@@ -434,8 +311,6 @@ def _retrain(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
 
 
 def _run_dates(steps: Steps, dataset: Path) -> dict[str, Any]:
-    from pipeline.report import run_time_of
-
     cat = steps.latest_runs(dataset)
     return {str(r["run_id"]): run_time_of(r) for r in cat.to_dict("records")}
 

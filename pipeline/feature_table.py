@@ -1,38 +1,38 @@
-"""Stage ``features``: the window feature table.
+"""Window features of runs: one run against its aligned dry reference, or a whole dataset.
 
-Inputs: an ingested dataset (``--dataset DIR``, docs/contracts.md section 2) and
-``configs/features.yaml``. Outputs: ``--out FILE`` (Parquet, one row per run and
-window, docs/contracts.md section 3) and ``--raw-out FILE`` (``.npz`` of the raw
-window channels beside the aligned reference, for the CNN; no pickles).
+The pure core is :func:`featurize_run` (a run and its reference as DataFrames in,
+a :class:`RunFeatures` out): Sprague & Geers magnitude/phase/combined per
+channel, plain and low-passed, at the residual lag that a cross-correlation
+finds per window; reference-free features (KBF creep force and moment RMS,
+effective creep coefficient, signal RMS and band power around the kinematic
+frequency) for every run. A run with no reference gets NaN in the reference
+columns and ``has_reference`` False. :func:`featurize_dataset` runs it over an
+ingested dataset on an engine (:mod:`pipeline.engines`), pairing runs with
+their references by :mod:`pipeline.references`.
 
-Each run is compared with a dry reference run of the same section at the
-nearest speed (never itself, :func:`select_reference`): Sprague & Geers
-magnitude/phase/combined per channel, plain and low-passed, at the residual
-lag that a cross-correlation finds per window. Reference-free features (KBF
-creep force and moment RMS, effective creep coefficient, signal RMS and band
-power around the kinematic frequency) are computed for every run; a run with
-no reference gets NaN in the reference columns and ``has_reference`` False.
+Columns: docs/contracts.md section 3. Settings: :class:`pipeline.feature_config.FeaturizeConfig`.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 import pandas as pd
 
-from pipeline.config import CONFIG_DIR, load_config, load_vehicle
-from railsim.params import AdhesionLevel, VehicleParams
+from features import align, kbf, kbf_model, sprague_geers, windows
+from pipeline.dataset import latest_runs, read_catalogue, read_run
+from pipeline.engines import Engine, SerialEngine
+from pipeline.feature_config import FeaturizeConfig
+from pipeline.progress import progress
+from pipeline.references import plan_references
+from railsim.params import VehicleParams
 
 log = logging.getLogger(__name__)
 
-DEFAULT_CONFIG = CONFIG_DIR / "features.yaml"
-REFERENCE_SCENARIO = "constant_dry"
 META_COLUMNS = [
     "run_id", "section", "source", "vehicle", "scenario", "speed_m_s", "irregularity_scale", "pass_index",
     "window_start_s", "window_end_s", "window_start_m", "window_end_m", "reference_run_id", "has_reference",
@@ -40,147 +40,6 @@ META_COLUMNS = [
 ]
 
 
-@dataclass(frozen=True)
-class ReferencePolicy:
-    """How a dry reference run is chosen for a run (same section always)."""
-
-    max_speed_difference: float = 0.10
-    same_irregularity_scale: bool = True
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.max_speed_difference < 1.0:
-            raise ValueError(f"max_speed_difference must be in [0, 1), got {self.max_speed_difference!r}")
-
-
-@dataclass(frozen=True)
-class FeaturizeConfig:
-    """Settings of the features stage (``configs/features.yaml``)."""
-
-    window_s: float = 5.0
-    step_s: float = 1.0
-    sample_rate_Hz: float = 100.0
-    max_lag_s: float = 0.5
-    sg_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
-    lowpass_Hz: list[float] = field(default_factory=lambda: [2.0])
-    stat_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
-    band_halfwidth_Hz: float = 1.0
-    kbf_sensor_set: str = "full"
-    kbf_wheelsets: list[int] = field(default_factory=lambda: [1, 2])
-    raw_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
-    raw_decimate: int = 2
-    accelerometer_offset_m: float = 1.0
-    kbf_q_diag: list[float] = field(default_factory=list)
-    kbf_r_source: str = "paper"
-    noise_density: dict[str, float] = field(default_factory=dict)
-    remove_run_mean: bool = True
-    shared_lag: bool = True
-    misalignments_s: list[float] = field(default_factory=list)
-    misalign_passes: list[int] = field(default_factory=lambda: [2])
-    reference: ReferencePolicy = field(default_factory=ReferencePolicy)
-
-    def __post_init__(self) -> None:
-        if self.window_s <= 0 or self.step_s <= 0 or self.sample_rate_Hz <= 0:
-            raise ValueError("window_s, step_s and sample_rate_Hz must be positive")
-        if self.step_s > self.window_s:
-            raise ValueError(f"step_s ({self.step_s}) larger than window_s ({self.window_s}) leaves gaps")
-        if self.kbf_sensor_set not in ("full", "reduced"):
-            raise ValueError(f"kbf_sensor_set must be 'full' or 'reduced', got {self.kbf_sensor_set!r}")
-        if any(k not in (1, 2) for k in self.kbf_wheelsets):
-            raise ValueError("kbf_wheelsets: the half-vehicle estimator covers wheelsets 1 and 2 only")
-        if self.raw_decimate < 1:
-            raise ValueError("raw_decimate must be >= 1")
-        if self.kbf_q_diag and len(self.kbf_q_diag) != 18:
-            raise ValueError(f"kbf_q_diag must hold the 18 diagonal entries of Q, got {len(self.kbf_q_diag)}")
-        if self.kbf_r_source not in ("paper", "sensors"):
-            raise ValueError(f"kbf_r_source must be 'paper' (eq. 15) or 'sensors' (noise densities), "
-                             f"got {self.kbf_r_source!r}")
-
-    @property
-    def window_samples(self) -> int:
-        return int(round(self.window_s * self.sample_rate_Hz))
-
-    @property
-    def step_samples(self) -> int:
-        return int(round(self.step_s * self.sample_rate_Hz))
-
-    @property
-    def max_lag_samples(self) -> int:
-        return int(round(self.max_lag_s * self.sample_rate_Hz))
-
-
-def load_featurize_config(path: str | Path = DEFAULT_CONFIG) -> FeaturizeConfig:
-    """The features stage config from YAML (unknown keys are an error naming the key)."""
-    return load_config(FeaturizeConfig, path)
-
-
-def with_noise_densities(cfg: FeaturizeConfig, sensors_path: str | Path) -> FeaturizeConfig:
-    """``cfg`` with the noise density of each sensor kind from ``configs/sensors.yaml`` filled in."""
-    import dataclasses
-
-    from pipeline.config import read_yaml
-
-    if cfg.kbf_r_source != "sensors" or cfg.noise_density:
-        return cfg
-    data = read_yaml(sensors_path)
-    try:
-        dens = {kind: float(spec["noise_density"]) for kind, spec in data.items() if isinstance(spec, dict)}
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{sensors_path}: every sensor kind needs a numeric noise_density ({exc})") from None
-    return dataclasses.replace(cfg, noise_density=dens)
-
-
-# --------------------------------------------------------------------------- references
-def reference_mask(catalogue: pd.DataFrame) -> np.ndarray:
-    """Runs that may serve as a dry reference: constant-dry simulated runs, or runs flagged ``dry_reference``."""
-    mask = np.zeros(len(catalogue), dtype=bool)
-    if "scenario" in catalogue:
-        scen = catalogue["scenario"].astype(object)
-        has = scen.notna().to_numpy() & (scen.astype(str) != "").to_numpy()
-        mask |= has & (scen.astype(str) == REFERENCE_SCENARIO).to_numpy()
-    else:
-        has = np.zeros(len(catalogue), dtype=bool)
-    if "dry_reference" in catalogue:
-        flag = catalogue["dry_reference"].astype("boolean").fillna(False).to_numpy(dtype=bool)
-        mask |= ~has & flag
-    return mask
-
-
-def select_reference(catalogue: pd.DataFrame, run_row: Mapping[str, Any],
-                     exclude_run_id: str | None = None, policy: ReferencePolicy = ReferencePolicy()) -> str | None:
-    """The run_id of the dry reference for ``run_row``, or None.
-
-    Candidates: reference-eligible runs (:func:`reference_mask`) of the same
-    section, optionally the same irregularity scale, never the run itself, with a
-    speed within ``policy.max_speed_difference`` (relative). Among them the nearest
-    speed wins, then the lowest ``pass_index`` (the dedicated reference pass), then
-    the run_id.
-    """
-    run_id = run_row.get("run_id")
-    exclude = {run_id, exclude_run_id} - {None}
-    section = run_row.get("section")
-    speed = float(run_row.get("speed_m_s", np.nan))
-    if section is None or (isinstance(section, float) and np.isnan(section)) or catalogue.empty \
-            or not np.isfinite(speed):
-        return None
-    mask = reference_mask(catalogue)
-    ids = catalogue["run_id"].to_numpy(dtype=object)
-    mask &= (catalogue["section"].to_numpy(dtype=object) == section) & ~np.isin(ids, list(exclude))
-    scale = run_row.get("irregularity_scale")
-    if policy.same_irregularity_scale and "irregularity_scale" in catalogue and scale is not None \
-            and not pd.isna(scale):
-        mask &= np.isclose(catalogue["irregularity_scale"].to_numpy(dtype=float), float(scale))
-    rel = np.abs(catalogue["speed_m_s"].to_numpy(dtype=float) - speed) / speed
-    mask &= rel <= policy.max_speed_difference + 1e-12
-    if not mask.any():
-        return None
-    passes = (catalogue["pass_index"].fillna(0).to_numpy(dtype=float) if "pass_index" in catalogue
-              else np.zeros(len(catalogue)))
-    idx = np.flatnonzero(mask)
-    best = min(idx, key=lambda i: (rel[i], passes[i], str(ids[i])))
-    return str(ids[best])
-
-
-# --------------------------------------------------------------------------- one run
 @dataclass
 class RunFeatures:
     """Features of one run: the table rows and the raw windows for the CNN."""
@@ -195,12 +54,10 @@ def _lowpass(x: np.ndarray, cutoff_Hz: float, fs_Hz: float) -> np.ndarray:
     NaN samples are filled with zero for the filter and set back to NaN after it, so only the
     windows that hold them are NaN (the S&G metric propagates NaN to its window).
     """
-    from features.windows import lowpass
-
     bad = ~np.isfinite(x)
     if not bad.any():
-        return lowpass(x, fs_Hz, cutoff_Hz)
-    y = lowpass(np.where(bad, 0.0, x), fs_Hz, cutoff_Hz)
+        return windows.lowpass(x, fs_Hz, cutoff_Hz)
+    y = windows.lowpass(np.where(bad, 0.0, x), fs_Hz, cutoff_Hz)
     y[bad] = np.nan
     return y
 
@@ -227,8 +84,6 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
         window geometry, ids, reference and label columns) for models that read the
         raw windows alone (scoring with the CNN).
     """
-    from features import align, sprague_geers, windows
-
     fs = cfg.sample_rate_Hz
     win, step = cfg.window_samples, cfg.step_samples
     n = len(run_df)
@@ -352,43 +207,50 @@ def remove_sensor_bias(df: pd.DataFrame, columns: Iterable[str] | None = None) -
 
 def used_channels(cfg: FeaturizeConfig, vehicle: VehicleParams) -> list[str]:
     """Every run-file channel that :func:`featurize_run` reads with this config."""
-    kbf = list(_estimator_model(vehicle, cfg).measurement_names)
+    kbf_names = list(estimator_model(vehicle, cfg).measurement_names)
     ws = [f"ws{k}_{q}" for k in cfg.kbf_wheelsets for q in ("lateral_disp_m", "yaw_rate_rad_s")]
-    return list(dict.fromkeys(cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + kbf + ws))
+    return list(dict.fromkeys(cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + kbf_names + ws))
 
 
 def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], n_windows: int,
                  cfg: FeaturizeConfig) -> np.ndarray:
     """Channel-major raw windows: each raw channel, then its aligned reference (zeros without one)."""
-    from features.windows import frames
-
     win, step, dec = cfg.window_samples, cfg.step_samples, cfg.raw_decimate
     length = len(range(0, win, dec))
     raw = np.zeros((n_windows, 2 * len(cfg.raw_channels), length), dtype=np.float32)
     if not n_windows:
         return raw
     for i, ch in enumerate(cfg.raw_channels):
-        raw[:, 2 * i] = frames(run_df[ch].to_numpy(float), win, step)[:n_windows, ::dec]
+        raw[:, 2 * i] = windows.frames(run_df[ch].to_numpy(float), win, step)[:n_windows, ::dec]
         if ch in ref_aligned:
-            raw[:, 2 * i + 1] = np.nan_to_num(frames(ref_aligned[ch], win, step)[:n_windows, ::dec])
+            raw[:, 2 * i + 1] = np.nan_to_num(windows.frames(ref_aligned[ch], win, step)[:n_windows, ::dec])
     return raw
+
+
+def kbf_estimates(run_df: pd.DataFrame, vehicle: VehicleParams, cfg: FeaturizeConfig) -> dict[str, np.ndarray] | None:
+    """The steady-state KBF over a run's measured channels: F and M per wheelset, or None.
+
+    Returns ``{"ws1_F_N": ..., "ws1_M_Nm": ..., ...}`` (:func:`features.kbf.forces_from_states`)
+    for the configured sensor set, or None when the run lacks one of its measurement channels.
+    """
+    model = estimator_model(vehicle, cfg)
+    names = list(model.measurement_names)
+    if any(n not in run_df.columns for n in names):
+        return None
+    Y = np.column_stack([run_df[n].to_numpy(float) for n in names])
+    return kbf.forces_from_states(steady_state_filter(model, 1.0 / cfg.sample_rate_Hz).run(Y))
 
 
 def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, vehicle: VehicleParams,
                   win: int, step: int, nw: int) -> dict[str, np.ndarray]:
-    from features import kbf, windows
-
-    model = _estimator_model(vehicle, cfg)
-    names = list(model.measurement_names)
+    est = kbf_estimates(run_df, vehicle, cfg)
     cols: dict[str, np.ndarray] = {}
-    if any(n not in run_df.columns for n in names):
+    if est is None:
         for k in cfg.kbf_wheelsets:
             cols[f"kbf_F_rms__ws{k}_N"] = np.full(nw, np.nan)
             cols[f"kbf_M_rms__ws{k}_Nm"] = np.full(nw, np.nan)
             cols[f"creep_coeff_eff__ws{k}_N"] = np.full(nw, np.nan)
         return cols
-    Y = np.column_stack([run_df[n].to_numpy(float) for n in names])
-    est = kbf.forces_from_states(_steady_state_filter(model, 1.0 / cfg.sample_rate_Hz).run(Y))
     for k in cfg.kbf_wheelsets:
         F = est[f"ws{k}_F_N"]
         M = est[f"ws{k}_M_Nm"]
@@ -401,13 +263,11 @@ def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, 
     return cols
 
 
-def _estimator_model(vehicle: VehicleParams, cfg: FeaturizeConfig):
+def estimator_model(vehicle: VehicleParams, cfg: FeaturizeConfig) -> kbf_model.EstimatorModel:
     """The KBF half-vehicle model for the configured sensor set (cached per process)."""
     key = (vehicle, cfg.kbf_sensor_set, tuple(cfg.kbf_q_diag), cfg.kbf_r_source, tuple(sorted(cfg.noise_density.items())))
     model = _MODEL_CACHE.get(key)
     if model is None:
-        from features import kbf_model
-
         names = kbf_model.FULL_MEASUREMENTS if cfg.kbf_sensor_set == "full" else kbf_model.REDUCED_MEASUREMENTS
         q_diag = list(cfg.kbf_q_diag) or None
         if cfg.kbf_r_source == "sensors":
@@ -426,7 +286,7 @@ _MODEL_CACHE: dict = {}
 _FILTER_CACHE: dict = {}
 
 
-def _steady_state_filter(model, dt_s: float):
+def steady_state_filter(model: kbf_model.EstimatorModel, dt_s: float) -> kbf.SampledFilter:
     """The sampled steady-state KBF of ``model``, cached.
 
     The estimator model does not depend on speed (creep forces are states), so the
@@ -435,30 +295,38 @@ def _steady_state_filter(model, dt_s: float):
     key = (id(model), dt_s)
     filt = _FILTER_CACHE.get(key)
     if filt is None:
-        from features import kbf
-
         filt = _FILTER_CACHE[key] = kbf.sampled_filter(model, dt_s)
     return filt
 
 
-# --------------------------------------------------------------------------- the stage
+# --------------------------------------------------------------------------- a dataset
 @dataclass
 class FeatureTable:
+    """The feature table of many runs, its raw windows (row-aligned) and each row's run_id."""
+
     table: pd.DataFrame
     raw: np.ndarray
     window_run_ids: np.ndarray
 
 
-def _featurize_task(args) -> list[RunFeatures]:
-    dataset, run_id, ref_id, cfg, vehicle = args
-    from pipeline.dataset import read_run
+@dataclass(frozen=True)
+class _RunTask:
+    dataset: str
+    run_id: str
+    ref_id: str | None
+    cfg: FeaturizeConfig
+    vehicle: VehicleParams
 
-    run_df, run_meta = read_run(dataset, run_id)
-    run_meta = {**run_meta, "run_id": run_id}
+
+def _featurize_task(task: _RunTask) -> list[RunFeatures]:
+    """Features of one run of a dataset (plus its deliberately misaligned copies)."""
+    cfg, vehicle = task.cfg, task.vehicle
+    run_df, run_meta = read_run(task.dataset, task.run_id)
+    run_meta = {**run_meta, "run_id": task.run_id}
     ref_df = ref_meta = None
-    if ref_id is not None:
-        ref_df, ref_meta = read_run(dataset, ref_id)
-        ref_meta = {**ref_meta, "run_id": ref_id}
+    if task.ref_id is not None:
+        ref_df, ref_meta = read_run(task.dataset, task.ref_id)
+        ref_meta = {**ref_meta, "run_id": task.ref_id}
     results = [featurize_run(run_df, run_meta, ref_df, ref_meta, cfg, vehicle)]
     if ref_df is not None and run_meta.get("pass_index") in cfg.misalign_passes:
         for delay in cfg.misalignments_s:
@@ -466,37 +334,25 @@ def _featurize_task(args) -> list[RunFeatures]:
     return results
 
 
-def plan(catalogue: pd.DataFrame, cfg: FeaturizeConfig) -> list[tuple[str, str | None]]:
-    """(run_id, reference run_id or None) for every run of the catalogue, in a stable order."""
-    rows = catalogue.sort_values("run_id").to_dict("records")
-    references = catalogue[reference_mask(catalogue)]  # once, not per run
-    return [(str(r["run_id"]), select_reference(references, r, policy=cfg.reference)) for r in rows]
+def featurize_dataset(cfg: FeaturizeConfig, dataset: str | Path, vehicle: VehicleParams,
+                      engine: Engine | None = None, run_ids: Iterable[str] | None = None) -> FeatureTable:
+    """Feature table of every latest run (or of ``run_ids``) in an ingested dataset.
 
-
-def run(cfg: FeaturizeConfig, dataset: str | Path, vehicle: VehicleParams, workers: int = 1,
-        run_ids: Iterable[str] | None = None) -> FeatureTable:
-    """Feature table of every run (or ``run_ids``) in an ingested dataset."""
-    from pipeline.dataset import read_catalogue
-    from pipeline.progress import progress
-
-    catalogue = read_catalogue(dataset)
-    if "is_latest" in catalogue:
-        catalogue = catalogue[catalogue["is_latest"].astype(bool)]  # older versions of a changed file stay, unused
+    Rows are in run_id order whatever the engine (default: serial, in this process).
+    """
+    catalogue = latest_runs(read_catalogue(dataset))  # older versions of a changed file stay, unused
     if catalogue.empty:
         raise ValueError(f"dataset {dataset}: the catalogue is empty; run `adhesion ingest` first")
-    jobs = plan(catalogue, cfg)
+    jobs = plan_references(catalogue, cfg.reference)
     if run_ids is not None:
         wanted = set(run_ids)
         jobs = [j for j in jobs if j[0] in wanted]
-    tasks = [(str(dataset), rid, ref, cfg, vehicle) for rid, ref in jobs]
-    results: list[RunFeatures] = []
-    if workers > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for res in progress(pool.map(_featurize_task, tasks, chunksize=4), "features", total=len(tasks), unit="run"):
-                results.extend(res)
-    else:
-        for t in progress(tasks, "features", total=len(tasks), unit="run"):
-            results.extend(_featurize_task(t))
+    tasks = [_RunTask(str(dataset), rid, ref, cfg, vehicle) for rid, ref in jobs]
+    done: dict[int, list[RunFeatures]] = {}
+    engine = engine or SerialEngine()
+    for i, res in progress(engine.map_unordered(_featurize_task, tasks), "features", total=len(tasks), unit="run"):
+        done[i] = res
+    results = [r for i in range(len(tasks)) for r in done[i]]
     no_ref = [rid for rid, ref in jobs if ref is None]
     if no_ref:
         log.warning("%d run(s) have no dry reference and get reference-free features only: %s",
@@ -507,43 +363,3 @@ def run(cfg: FeaturizeConfig, dataset: str | Path, vehicle: VehicleParams, worke
     table = pd.concat(tables, ignore_index=True)
     raw = np.concatenate([r.raw for r in results if len(r.table)], axis=0)
     return FeatureTable(table=table, raw=raw, window_run_ids=table["run_id"].to_numpy(str))
-
-
-def write_outputs(result: FeatureTable, out: Path, raw_out: Path | None, cfg: FeaturizeConfig) -> None:
-    from pipeline.storage import atomic_path, code_version, write_parquet_atomic
-
-    write_parquet_atomic(result.table, out, metadata={"stage": "features", "config": asdict(cfg),
-                                                      "code_version": code_version()})
-    if raw_out is not None:
-        with atomic_path(raw_out, suffix=".npz") as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, raw=result.raw, run_id=result.window_run_ids.astype("U"),
-                         channels=np.array([f"{p}{c}" for c in cfg.raw_channels for p in ("", "ref:")]))
-
-
-def load_raw_windows(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(raw windows, run_id per window) from ``--raw-out``; never unpickles."""
-    with np.load(path, allow_pickle=False) as data:
-        return data["raw"], data["run_id"]
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--dataset", required=True, type=Path, help="ingested dataset folder")
-    p.add_argument("--out", required=True, type=Path, help="feature table to write (.parquet)")
-    p.add_argument("--raw-out", type=Path, default=None, help="raw windows for the CNN (.npz)")
-    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="features config (default: %(default)s)")
-    p.add_argument("--vehicle", type=Path, default=None, help="vehicle parameters YAML (default: configs/vehicles/mk3.yaml)")
-    p.add_argument("--sensors", type=Path, default=CONFIG_DIR / "sensors.yaml",
-                   help="sensor noise densities for the KBF's R when kbf_r_source is 'sensors' (default: %(default)s)")
-    p.add_argument("--workers", type=int, default=2, help="processes (default: %(default)s)")
-
-
-def run_cli(args: argparse.Namespace) -> int:
-    cfg = with_noise_densities(load_featurize_config(args.config), args.sensors)
-    vehicle = load_vehicle(args.vehicle) if args.vehicle else load_vehicle()
-    result = run(cfg, args.dataset, vehicle, workers=args.workers)
-    write_outputs(result, args.out, args.raw_out, cfg)
-    t = result.table
-    print(f"features: {len(t)} windows from {t['run_id'].nunique()} runs "
-          f"({int((~t['has_reference']).sum())} windows without reference) -> {args.out}")
-    return 0

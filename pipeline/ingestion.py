@@ -1,15 +1,13 @@
-"""Ingest stage: simulator runs and vehicle logger runs into one partitioned dataset.
+"""Ingesting simulator runs and vehicle logger runs into one partitioned dataset.
 
-``adhesion ingest INPUT... --dataset DIR [--source sim|vehicle] [--channel-map FILE]
-[--config configs/ingest.yaml]``
-
-Inputs are files or folders (recursed, sorted). Each input is either ingested
+:func:`run` is what ``adhesion ingest`` (:mod:`pipeline.stages.ingest`), scoring's
+``--ingest`` and scheduled retraining call. Inputs are files or folders (recursed, sorted). Each input is either ingested
 (one run version: a Parquet file under ``DIR/runs/...`` plus a catalogue row)
 or rejected (a line in ``DIR/rejects.jsonl``); an input whose content hash is
 already in the catalogue is skipped. Raw inputs are only read. Config:
 ``configs/ingest.yaml`` (:class:`IngestConfig`). Layout and readers:
 :mod:`pipeline.dataset`; adapters: :mod:`pipeline.adapters`; normalising:
-:mod:`pipeline.normalise`.
+:mod:`pipeline.adapters.normalise`.
 
 Test hook: ``ADHESION_INGEST_SLEEP_S`` (seconds, default 0) sleeps after each
 committed input, so a test can kill the process part way deterministically.
@@ -17,11 +15,9 @@ committed input, so a test can kill the process part way deterministically.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import os
-import sys
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -32,14 +28,14 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.adapters import ChannelMap, IngestError, SourceRun, load_channel_map, open_input
+from pipeline.adapters import ChannelMap, IngestError, SourceRun, open_input
 from pipeline.adapters.base import SampleRateError, safe_id
 from pipeline.adapters.sim import open_parquet, sim_metadata
 from pipeline.config import CONFIG_DIR, load_config
 from pipeline.dataset import (
     CATALOGUE_COLUMNS, read_catalogue, read_rejects, run_relpath, write_catalogue, write_rejects,
 )
-from pipeline.normalise import (
+from pipeline.adapters.normalise import (
     DistanceIntegrator, FiniteCounter, NormaliseConfig, SpeedDifferentiator, StreamResampler,
     check_ranges, check_rate, check_time_order, estimate_rate_Hz,
 )
@@ -281,7 +277,7 @@ def reject_record(path: Path, sha: str | None, exc: Exception) -> dict:
             "content_sha256": sha}
 
 
-# --------------------------------------------------------------------------- the stage
+# --------------------------------------------------------------------------- many inputs
 def run(cfg: IngestConfig, inputs: list[str | Path], dataset_dir: str | Path, source: str | None = None,
         channel_map: ChannelMap | None = None) -> IngestSummary:
     """Ingest ``inputs`` into ``dataset_dir``; idempotent, and safe to rerun after a kill."""
@@ -328,25 +324,3 @@ def run(cfg: IngestConfig, inputs: list[str | Path], dataset_dir: str | Path, so
         if sleep_s:
             time.sleep(sleep_s)
     return summary
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("inputs", nargs="+", metavar="INPUT", help="files or folders (recursed)")
-    parser.add_argument("--dataset", required=True, metavar="DIR", help="dataset folder (created if absent)")
-    parser.add_argument("--source", choices=("sim", "vehicle"), default=None,
-                        help="input kind (default: sim for Parquet files with simulator metadata, else vehicle)")
-    parser.add_argument("--channel-map", metavar="FILE", default=None,
-                        help="YAML channel map for vehicle inputs (configs/channels/*.yaml)")
-    parser.add_argument("--config", metavar="FILE", default=str(DEFAULT_CONFIG), help="ingest settings YAML")
-
-
-def run_cli(args: argparse.Namespace) -> int:
-    cfg = load_ingest_config(args.config)
-    cmap = load_channel_map(args.channel_map) if args.channel_map else None
-    summary = run(cfg, args.inputs, args.dataset, source=args.source, channel_map=cmap)
-    print(f"{len(summary.ingested)} ingested, {len(summary.duplicates)} skipped as duplicates, "
-          f"{len(summary.rejected)} rejected")
-    for rec in summary.rejected:
-        col = f" [column {rec['column']}]" if rec.get("column") else ""
-        print(f"  rejected {rec['file']}: {rec['error_class']}{col}: {rec['message']}", file=sys.stderr)
-    return 1 if summary.rejected else 0

@@ -1,0 +1,156 @@
+"""Scoring's bookkeeping: partitions, the resumable work folder, and the final merge.
+
+- :func:`plan_partitions`: runs grouped into partitions, sorted by (section, run_id);
+- :func:`fingerprint` and :func:`prepare_work`: ``OUT/work/`` holds one Parquet file
+  per finished partition and the fingerprint of what determines the outputs, so a
+  killed run restarted with the same arguments skips the finished partitions;
+- :func:`finalize`: the partition files streamed into ``windows.parquet``, the
+  sections aggregated (:mod:`pipeline.sections`) and the report written
+  (:mod:`pipeline.report.html`);
+- :func:`format_summary`: the summary printed at the end.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+
+from models.labels import LEVEL_NAMES
+from pipeline.report.html import write_report
+from pipeline.scoring import ScoreConfig
+from pipeline.sections import SectionAccumulator
+from pipeline.storage import (atomic_path, file_sha256, read_parquet_metadata, write_json_atomic,
+                              write_parquet_atomic)
+
+WORK_STATE = "state.json"
+
+
+def plan_partitions(catalogue: pd.DataFrame, runs_per_partition: int) -> list[tuple[str, ...]]:
+    """Runs grouped into partitions, sorted by (section, run_id) so a worker reuses its reference."""
+    if catalogue.empty:
+        return []
+    cat = catalogue.assign(_section=catalogue.get("section", pd.Series("", index=catalogue.index))
+                           .fillna("").astype(str))
+    ids = cat.sort_values(["_section", "run_id"])["run_id"].astype(str).tolist()
+    return [tuple(ids[i:i + runs_per_partition]) for i in range(0, len(ids), runs_per_partition)]
+
+
+def fingerprint(parts: Sequence[tuple[str, ...]], cfg: ScoreConfig, model_id: str, extra: Mapping | None = None) -> str:
+    """Hash of what determines the outputs: partitions, config, model identity."""
+    payload = json.dumps({"parts": [list(p) for p in parts], "cfg": asdict(cfg), "model": model_id,
+                          "extra": dict(extra or {})}, sort_keys=True, default=str)
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def prepare_work(out: Path, parts: Sequence[tuple[str, ...]], fp: str, restart: bool = False) -> list[Path]:
+    """The work folder of a scoring run and the file of each partition (finished ones exist).
+
+    A work folder left by a run with another fingerprint (other data, model or config) is an
+    error unless ``restart``, which discards it.
+    """
+    work = out / "work"
+    state_path = work / WORK_STATE
+    if state_path.exists():
+        state = json.loads(state_path.read_text())
+        if state.get("fingerprint") != fp:
+            if not restart:
+                raise ValueError(f"{work}: work folder of a different scoring run (other data, model or config); "
+                                 f"pass --restart to discard it or choose another --out")
+            shutil.rmtree(work)
+    elif restart and work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True, exist_ok=True)
+    write_json_atomic({"fingerprint": fp, "partitions": len(parts)}, state_path)
+    return [work / f"part-{i:05d}.parquet" for i in range(len(parts))]
+
+
+@dataclass
+class ScoreResult:
+    windows_path: Path
+    sections_path: Path
+    report_path: Path
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, report: bool = True) -> ScoreResult:
+    """Stream the partition files into windows.parquet, aggregate sections, write the report."""
+    acc = SectionAccumulator(cfg.bin_length_m)
+    totals = {"runs": 0, "windows": 0, "track_m": 0.0}
+    no_ref: list[str] = []
+    level_counts = np.zeros(len(LEVEL_NAMES), dtype=np.int64)
+    windows_path = out / "windows.parquet"
+    writer = None
+    with atomic_path(windows_path) as tmp:
+        try:
+            for p in part_paths:  # partition order = (section, run_id) order: deterministic
+                meta = read_parquet_metadata(p).get("partition", {})
+                totals["runs"] += int(meta.get("runs", 0))
+                totals["track_m"] += float(meta.get("track_m", 0.0))
+                no_ref.extend(meta.get("runs_without_reference", []))
+                table = pq.read_table(p)
+                table = table.replace_schema_metadata({k: v for k, v in (table.schema.metadata or {}).items()
+                                                       if k != b"adhesion"})
+                df = table.to_pandas()
+                totals["windows"] += len(df)
+                acc.add(df)
+                level_counts += np.bincount(df["predicted_level"].to_numpy(int), minlength=len(LEVEL_NAMES))
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, table.schema, compression="zstd")
+                writer.write_table(table.cast(writer.schema) if table.schema != writer.schema else table)
+        finally:
+            if writer is not None:
+                writer.close()
+    sections = acc.result()
+    sections_path = write_parquet_atomic(sections, out / "sections.parquet", metadata={"bin_length_m": cfg.bin_length_m})
+    summary = {
+        "runs": totals["runs"], "windows": totals["windows"], "track_km": totals["track_m"] / 1000.0,
+        "sections": int(sections["section"].nunique()) if len(sections) else 0, "bins": int(len(sections)),
+        "runs_without_reference": sorted(no_ref),
+        "windows_by_level": {LEVEL_NAMES[i]: int(c) for i, c in enumerate(level_counts)},
+        "bins_by_worst_level": {LEVEL_NAMES[i]: int((sections["worst_level"] == i).sum()) for i in range(len(LEVEL_NAMES))}
+        if len(sections) else {},
+    }
+    report_path = out / "report.html"
+    if report:
+        write_report(sections, summary, report_path)
+    return ScoreResult(windows_path, sections_path, report_path, summary)
+
+
+def model_identity(model: Any) -> str:
+    """What identifies a model in the fingerprint: its manifest's hash for a folder."""
+    if isinstance(model, (str, Path)):
+        manifest = Path(model) / "manifest.json"
+        if manifest.exists():
+            return f"manifest:{file_sha256(manifest)}"
+        return str(model)
+    return type(model).__name__ + ":" + repr(sorted(vars(model).items()) if hasattr(model, "__dict__") else "")
+
+
+def file_digest(path: str | Path) -> str:
+    """Short SHA-256 of a file (config identity in the work-folder fingerprint)."""
+    return file_sha256(path)[:16]
+
+
+def format_summary(s: Mapping[str, Any]) -> str:
+    """The printed end-of-run summary."""
+    lines = [
+        f"scored {s['runs']} runs, {s['windows']} windows, {s['track_km']:.1f} track-km "
+        f"in {s.get('elapsed_s', float('nan')):.1f} s ({s.get('track_km_per_min', float('nan')):.0f} track-km/min, "
+        f"engine {s.get('engine', '?')}, {s.get('partitions_resumed', 0)}/{s.get('partitions', 0)} partitions resumed)",
+        f"sections: {s['sections']} ({s['bins']} bins); worst level per bin: "
+        + ", ".join(f"{k} {v}" for k, v in s.get("bins_by_worst_level", {}).items()),
+        "windows by predicted level: " + ", ".join(f"{k} {v}" for k, v in s["windows_by_level"].items()),
+    ]
+    if s["runs_without_reference"]:
+        nr = s["runs_without_reference"]
+        lines.append(f"FLAG: {len(nr)} run(s) scored without a dry reference (reference-free features only): "
+                     + ", ".join(nr[:5]) + (" ..." if len(nr) > 5 else ""))
+    return "\n".join(lines)

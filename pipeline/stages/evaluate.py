@@ -1,0 +1,80 @@
+"""Stage ``evaluate``: every trained model on every leak-free split.
+
+Inputs: ``--features``, ``--raw``, ``--models DIR`` (one sub-folder per model
+family, as written by ``adhesion train``), ``configs/evaluate.yaml`` and
+``configs/splits.yaml``. Outputs: ``--metrics FILE`` (DVC metrics JSON: for each
+model a dict per split with ``accuracy``, ``macro_f1``, per-class recall, the
+confusion matrix, low-adhesion detection at <= 2 % false alarms, plus
+``step_detection_delay_s`` / ``_m`` medians) and PNG plots under ``--plots DIR``.
+The same numbers and plots go to MLflow. The metrics are :mod:`pipeline.evaluation`,
+the plots :mod:`pipeline.report.evaluation_plots`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from pipeline import tracking
+from pipeline.dataset import read_feature_table
+from pipeline.evaluation import (DEFAULT_CONFIG, EvaluateConfig, format_summary, load_evaluate_config, run,
+                                 to_metrics_json)
+from pipeline.model_io import load_model
+from pipeline.report.evaluation_plots import plot_confusion, plot_delays, plot_sg_thresholds
+from pipeline.splits import DEFAULT_SPLITS, SplitConfig, load_splits
+from pipeline.storage import write_json_atomic
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--features", required=True, type=Path, help="feature table (.parquet)")
+    p.add_argument("--raw", type=Path, default=None, help="raw windows (.npz; for the cnn)")
+    p.add_argument("--models", required=True, type=Path, help="folder with one trained model folder per family")
+    p.add_argument("--metrics", required=True, type=Path, help="metrics JSON to write")
+    p.add_argument("--plots", required=True, type=Path, help="folder for the PNG plots")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="evaluate config (default: %(default)s)")
+    p.add_argument("--splits", type=Path, default=DEFAULT_SPLITS, help="splits config (default: %(default)s)")
+    p.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    cfg = load_evaluate_config(args.config)
+    splits = load_splits(args.splits)
+    table, raw, _ = read_feature_table(args.features, args.raw)
+    evals = run(cfg, splits, table, raw, args.models)
+    metrics_json = to_metrics_json(evals)
+    write_json_atomic(metrics_json, args.metrics)
+    plots = []
+    for ev in evals:
+        split = "unseen_track" if "unseen_track" in ev.metrics else next(iter(ev.metrics))
+        plots.append(plot_confusion(ev, ev.metrics[split], args.plots / f"confusion_{ev.name}.png",
+                                    f"{ev.name}, {split}"))
+    if (args.models / "threshold").exists():
+        plots.append(plot_sg_thresholds(table, load_model(args.models / "threshold"),
+                                        args.plots / "sg_magnitude_thresholds.png"))
+    plots.append(plot_delays(evals, args.plots / "detection_delay.png"))
+    print(format_summary(metrics_json))
+    if not args.no_mlflow:
+        log_evaluation(args, cfg, splits, metrics_json, plots)
+    return 0
+
+
+def log_evaluation(args, cfg: EvaluateConfig, splits: SplitConfig, metrics_json: dict[str, Any],
+                   plots: list[Path]) -> None:
+    mlflow = tracking.mlflow_module()
+    tags = {"stage": "evaluate", "features_dvc_md5": tracking.dvc_md5(args.features)}
+    with tracking.tracked_run("evaluate", params={"evaluate": asdict(cfg), "splits": asdict(splits)}, tags=tags):
+        flat = {}
+        for model, m in metrics_json.items():
+            for split, s in m.items():
+                if isinstance(s, dict):
+                    for key in ("macro_f1", "accuracy", "low_adhesion_detection_rate"):
+                        if s.get(key) is not None:
+                            flat[f"{model}.{split.replace('@', '.')}.{key}"] = s[key]
+                elif isinstance(s, (int, float)) and s is not None:
+                    flat[f"{model}.{split}"] = s
+        mlflow.log_metrics(flat)
+        mlflow.log_artifact(str(args.metrics))
+        for p in plots:
+            mlflow.log_artifact(str(p), artifact_path="plots")

@@ -1,0 +1,145 @@
+"""Stage ``score``: batch scoring of track sections, partition by partition.
+
+Inputs: an ingested dataset (``--dataset DIR``; or input files ingested on the
+way with ``--ingest FILE...``), a model (``--model``: a local model folder or an
+MLflow URI such as ``models:/adhesion-classifier@champion``), the reference
+library (``--references DIR``: an ingested dataset holding the dry runs by
+section; default: the scored dataset itself) and ``configs/score.yaml``.
+
+Outputs under ``--out DIR``:
+
+- ``windows.parquet``: one row per run and window (run_id, section, window start
+  and end in time and distance, predicted level, per-class probabilities,
+  ``has_reference``);
+- ``sections.parquet``: one row per section and distance bin (most likely and
+  worst level, confidence, passes, last seen; definitions in :mod:`pipeline.sections`);
+- ``report.html``: self-contained (PNG plots embedded), :mod:`pipeline.report.html`;
+- ``summary.json`` and the same summary printed at the end;
+- ``work/``: one Parquet file per finished partition, written atomically. A
+  killed run restarted with the same arguments skips the finished partitions
+  and ends identical to an uninterrupted one (:mod:`pipeline.partitions`).
+
+A model trained on features other than ``configs/features.yaml`` builds (window,
+stride, sample rate, raw channels, sensor set) is refused with one line. The
+per-run work is :mod:`pipeline.scoring`, run on an engine (:mod:`pipeline.engines`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any, Callable
+
+# The featurizer's numerics, imported here so that forked workers inherit them.
+import features.align  # noqa: F401
+import features.kbf  # noqa: F401
+import features.windows  # noqa: F401
+from pipeline.adapters import load_channel_map
+from pipeline.config import repo_path
+from pipeline.engines import SerialEngine, make_engine
+from pipeline.ingestion import load_ingest_config
+from pipeline.ingestion import run as ingest_run
+from pipeline.partitions import (ScoreResult, file_digest, fingerprint, finalize, format_summary, model_identity,
+                                 plan_partitions, prepare_work)
+from pipeline.progress import progress
+from pipeline.scoring import (DEFAULT_CONFIG, DatasetSource, ScoreConfig, ScoreTask, default_featurize_fn,
+                              load_featurizer_configs, load_model_cached, load_score_config, score_task)
+from pipeline.storage import write_json_atomic
+from pipeline.tracking import resolve_model
+
+log = logging.getLogger(__name__)
+
+
+def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn: Callable,
+        engine: Any = None, model_id: str = "", restart: bool = False, report: bool = True) -> ScoreResult:
+    """Score every run of ``source`` into ``out`` (resumable; see the module docstring).
+
+    ``engine`` is an :class:`pipeline.engines.Engine` (default: serial).
+    """
+    t0 = time.perf_counter()
+    out = Path(out)
+    parts = plan_partitions(source.catalogue(), cfg.runs_per_partition)
+    if not parts:
+        raise ValueError("nothing to score: the dataset's catalogue is empty")
+    fp = fingerprint(parts, cfg, model_id or model_identity(model))
+    paths = prepare_work(out, parts, fp, restart=restart)
+    todo = [ScoreTask(i, p, str(paths[i]), source, model, cfg, featurize_fn)
+            for i, p in enumerate(parts) if not paths[i].exists()]
+    skipped = len(parts) - len(todo)
+    if skipped:
+        log.info("resuming: %d of %d partitions already done", skipped, len(parts))
+    engine = engine or SerialEngine()
+    for _ in progress(engine.map_unordered(score_task, todo), "score", total=len(todo), unit="partition"):
+        pass
+
+    result = finalize(out, paths, cfg, report=report)
+    s = result.summary
+    s.update({"partitions": len(parts), "partitions_resumed": skipped, "engine": getattr(engine, "name", "?"),
+              "elapsed_s": time.perf_counter() - t0})
+    s["track_km_per_min"] = (s["track_km"] / (s["elapsed_s"] / 60.0)) if s["elapsed_s"] > 0 else float("nan")
+    write_json_atomic(s, out / "summary.json")
+    return result
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dataset", required=True, type=Path, help="ingested dataset folder (docs/contracts.md 2)")
+    p.add_argument("--ingest", nargs="+", type=Path, default=None, metavar="FILE",
+                   help="input files to ingest into --dataset before scoring")
+    p.add_argument("--channel-map", type=Path, default=None, help="channel map for --ingest vehicle files")
+    p.add_argument("--model", required=True,
+                   help="model folder or MLflow URI (e.g. models:/adhesion-classifier@champion)")
+    p.add_argument("--references", type=Path, default=None,
+                   help="reference library: ingested dataset with the dry runs by section (default: --dataset)")
+    p.add_argument("--out", required=True, type=Path, help="output folder (windows.parquet, sections.parquet, ...)")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="score config (default: %(default)s)")
+    p.add_argument("--engine", choices=("local", "dask"), default=None, help="override the config's engine")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler address (default with --engine dask: a LocalCluster on 127.0.0.1)")
+    p.add_argument("--workers", type=int, default=None, help="override the config's n_workers")
+    p.add_argument("--restart", action="store_true", help="discard a work folder left by a different scoring run")
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    cfg = load_score_config(args.config)
+    if args.engine:
+        cfg = replace(cfg, engine=args.engine)
+    if args.workers:
+        cfg = replace(cfg, n_workers=args.workers)
+    if args.scheduler and cfg.engine != "dask":
+        raise ValueError("--scheduler needs --engine dask")
+    if args.ingest:
+        cmap = load_channel_map(args.channel_map) if args.channel_map else None
+        summary = ingest_run(load_ingest_config(), list(args.ingest), args.dataset, channel_map=cmap)
+        print(f"ingest: {len(summary.ingested)} ingested, {len(summary.duplicates)} already there, "
+              f"{len(summary.rejected)} rejected (see {args.dataset / 'rejects.jsonl'})")
+    if not (args.dataset / "catalogue.parquet").exists():
+        raise FileNotFoundError(f"dataset {args.dataset}: no catalogue.parquet (run `adhesion ingest` first)")
+    model_dir = resolve_model(args.model, dst=args.out / "model" if ":/" in str(args.model) else None)
+    fcfg_path = repo_path(cfg.features_config)
+    fcfg, _ = load_featurizer_configs(str(fcfg_path), str(repo_path(cfg.vehicle_config)),
+                                      str(repo_path(cfg.sensors_config)))  # fail early on a bad config
+    # Load the model here: a bad model folder fails before any worker starts, and forked local
+    # workers inherit the loaded model (and its imports) instead of each paying for them.
+    loaded = load_model_cached(str(model_dir))
+    loaded.check_features(asdict(fcfg), source=str(fcfg_path))
+    # The featurizer's numerics (features.align, .kbf, .windows, scipy.signal) are module-level
+    # imports of this stage, so forked local workers inherit them instead of each importing
+    # them again (~1.5 s per worker, the bulk of the fixed start-up).
+    source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference)
+    featurize_fn = default_featurize_fn(fcfg_path, repo_path(cfg.vehicle_config), repo_path(cfg.sensors_config),
+                                        tabular=loaded.input_kind != "raw")
+    with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
+                     timeout_s=cfg.scheduler_timeout_s) as engine:
+        result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,
+                     model_id=":".join([model_identity(str(model_dir)), file_digest(fcfg_path),
+                                        file_digest(repo_path(cfg.vehicle_config)),
+                                        file_digest(repo_path(cfg.sensors_config)),
+                                        file_digest(Path(args.references or args.dataset) / "catalogue.parquet")]),
+                     restart=args.restart, report=not args.no_report)
+    print(format_summary(result.summary))
+    print(f"-> {result.windows_path}, {result.sections_path}" + ("" if args.no_report else f", {result.report_path}"))
+    return 0

@@ -1,0 +1,151 @@
+"""Fitting a classifier family on the training split of a feature table (no files, no MLflow).
+
+:func:`run` is what the train stage and scheduled retraining both call:
+training rows (train split, labelled, majority level above the configured
+fraction), the model's input built by :func:`pipeline.model_io.model_input`
+from the family's input contract, and a fit grouped by run. Settings:
+``configs/train.yaml`` (:class:`TrainConfig`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+from models.factory import FAMILIES, make_model
+from pipeline.config import CONFIG_DIR, load_config
+from pipeline.model_io import ModelInput, model_input
+from pipeline.splits import SplitConfig, assign_splits
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CONFIG = CONFIG_DIR / "train.yaml"
+MODEL_NAMES = tuple(FAMILIES)
+
+
+@dataclass(frozen=True)
+class ThresholdSettings:
+    feature: str = "sg_magnitude__bogie1_lateral_acc_m_s2"
+
+
+@dataclass(frozen=True)
+class GradientBoostingSettings:
+    max_iter: int = 300
+    learning_rate: float = 0.08
+    max_leaf_nodes: int = 31
+    l2_regularization: float = 1.0
+    calibration: str = "isotonic"
+    n_threads: int = 1
+
+
+@dataclass(frozen=True)
+class CNNSettings:
+    max_epochs: int = 25
+    batch_size: int = 128
+    lr: float = 0.002
+    patience: int = 4
+    validation_fraction: float = 0.15
+    n_threads: int = 1
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    random_state: int = 0
+    feature_prefixes: list[str] = field(default_factory=lambda: ["sg_magnitude__", "kbf_"])
+    extra_features: list[str] = field(default_factory=lambda: ["speed_m_s"])
+    min_label_fraction: float = 0.8
+    register: bool = True
+    threshold: ThresholdSettings = field(default_factory=ThresholdSettings)
+    gradient_boosting: GradientBoostingSettings = field(default_factory=GradientBoostingSettings)
+    cnn: CNNSettings = field(default_factory=CNNSettings)
+
+    def __post_init__(self) -> None:
+        if not 0.5 <= self.min_label_fraction <= 1.0:
+            raise ValueError(f"min_label_fraction must be in [0.5, 1], got {self.min_label_fraction!r}")
+
+
+def load_train_config(path: str | Path = DEFAULT_CONFIG) -> TrainConfig:
+    return load_config(TrainConfig, path)
+
+
+def feature_columns(table: pd.DataFrame, cfg: TrainConfig) -> list[str]:
+    """The tabular model inputs: numeric columns with a configured prefix, plus the extras."""
+    cols = [c for c in table.columns if any(c.startswith(p) for p in cfg.feature_prefixes)]
+    cols += [c for c in cfg.extra_features if c in table.columns and c not in cols]
+    return [c for c in cols if pd.api.types.is_numeric_dtype(table[c])]
+
+
+def training_rows(table: pd.DataFrame, splits: SplitConfig, cfg: TrainConfig, name: str) -> np.ndarray:
+    """Row indices used for fitting: the train split, labelled, majority level >= min fraction.
+
+    The threshold baseline is fitted from constant-adhesion runs only, as in the paper.
+    """
+    if "label" not in table:
+        raise ValueError("the feature table has no 'label' column: nothing to train on")
+    mask = (assign_splits(table, splits) == "train") & table["label"].notna()
+    mask &= table["label_fraction"].astype(float) >= cfg.min_label_fraction
+    if name == "threshold":
+        mask &= table["scenario"].astype(str).str.startswith("constant")
+    idx = np.flatnonzero(mask.to_numpy())
+    if len(idx) == 0:
+        raise ValueError("no training windows: check configs/splits.yaml against the simulated sections")
+    return idx
+
+
+def build_model(name: str, cfg: TrainConfig, n_channels: int | None = None, columns: list[str] | None = None):
+    """A fresh, unfitted estimator of family ``name`` with the configured settings.
+
+    ``columns`` fixes the gradient-boosting model's inputs to the feature columns chosen by
+    :func:`feature_columns` (its own default would drop the extras such as ``speed_m_s``).
+    """
+    if name not in MODEL_NAMES:
+        raise ValueError(f"unknown model {name!r}: expected one of {', '.join(MODEL_NAMES)}")
+    params: dict[str, Any] = asdict(getattr(cfg, name))
+    if name == "cnn":
+        params["n_channels"] = n_channels
+    if name == "gradient_boosting" and columns is not None:
+        params["feature_columns"] = list(columns)
+    return make_model(name, random_state=cfg.random_state, **params)
+
+
+@dataclass
+class TrainResult:
+    model: Any
+    name: str
+    input: ModelInput  #: the model's input contract (for its manifest)
+    n_train: int
+    fit_seconds: float
+    train_accuracy: float
+
+
+def run(name: str, cfg: TrainConfig, splits: SplitConfig, table: pd.DataFrame,
+        raw: np.ndarray | None = None, feature_config: Mapping[str, Any] | None = None) -> TrainResult:
+    """Fit model ``name`` on the training rows of ``table`` (pure: no files, no MLflow).
+
+    ``feature_config`` (``asdict`` of the :class:`pipeline.feature_config.FeaturizeConfig` that
+    built ``table``) goes into the model's input contract, so scoring can refuse other features.
+    """
+    columns = feature_columns(table, cfg)
+    idx = training_rows(table, splits, cfg, name)
+    n_inputs = int(np.prod(raw.shape[1:])) if raw is not None else None
+    spec = ModelInput.for_family(name, columns, feature_config, n_inputs=n_inputs)
+    X_all = model_input(spec, table, raw)
+    X = X_all.iloc[idx] if isinstance(X_all, pd.DataFrame) else X_all[idx]
+    y = table["label"].to_numpy()[idx].astype(int)
+    n_channels = raw.shape[1] if (name == "cnn" and raw is not None) else None
+    model = build_model(name, cfg, n_channels=n_channels, columns=columns)
+    t0 = time.perf_counter()
+    # Windows of one run are correlated: calibration folds and the CNN's early-stopping
+    # split must keep whole runs on one side.
+    groups = table["run_id"].to_numpy()[idx]
+    model.fit(X, y, groups=groups)
+    fit_s = time.perf_counter() - t0
+    acc = float(np.mean(model.predict(X) == y))
+    return TrainResult(model=model, name=name, input=spec, n_train=len(idx), fit_seconds=fit_s,
+                       train_accuracy=acc)
