@@ -1,5 +1,6 @@
 # The pipeline: simulate -> ingest -> features -> train (x3) -> evaluate.
-# Every stage lists the packages it imports and the config keys it reads, so
+# Every stage lists the project modules it imports (tests/test_architecture.py
+# checks this against the import graph) and the config keys it reads, so
 # `dvc repro` reruns exactly what a change touches. MLflow stores (mlflow.db,
 # mlruns/) are never outs: each train stage writes the MLflow run id and
 # registry version into its model folder's mlflow.json instead.
@@ -29,6 +30,9 @@ stages:
       - pipeline/dataset.py
       - pipeline/adapters
       - pipeline/storage.py
+      - pipeline/config.py
+      - pipeline/progress.py
+      - railsim/params.py
       - configs/channels
     params:
       - configs/ingest.yaml:
@@ -47,6 +51,10 @@ stages:
       - pipeline/feature_table.py
       - pipeline/references.py
       - pipeline/dataset.py
+      - pipeline/engines.py
+      - pipeline/progress.py
+      - pipeline/storage.py
+      - pipeline/config.py
       - configs/vehicles/mk3.yaml
       - configs/sensors.yaml
     params:
@@ -70,6 +78,10 @@ stages:
         - pipeline/splits.py
         - pipeline/model_io.py
         - pipeline/tracking.py
+        - pipeline/dataset.py
+        - pipeline/storage.py
+        - pipeline/config.py
+        - railsim/params.py
       params:
         - configs/splits.yaml:
         - configs/train.yaml:
@@ -97,6 +109,10 @@ stages:
       - pipeline/model_io.py
       - pipeline/splits.py
       - pipeline/tracking.py
+      - pipeline/dataset.py
+      - pipeline/storage.py
+      - pipeline/config.py
+      - railsim/params.py
     params:
       - configs/splits.yaml:
       - configs/evaluate.yaml:

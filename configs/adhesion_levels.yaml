@@ -1,4 +1,4 @@
-# Polach creep-law parameters of the four adhesion levels (DESIGN.md 3.4).
+# Polach creep-law parameters of the four adhesion levels (docs/design.md 3.4).
 # mu = mu0 [(1 - A) exp(-B w) + A]; initial slope = (kA + kS)/2 x Kalker's coefficient.
 # paper_mu: the friction coefficient the seed paper quotes for each level (sec. II-B).
 dry:       # Polach, Wear 258 (2005), dry parameters; initial slope ~5.7 MN (paper: 5.77 MN)

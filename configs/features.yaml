@@ -1,11 +1,11 @@
-# Window feature table (pipeline/featurize.py, `adhesion features`). DESIGN.md 4.
+# Window feature table (pipeline/stages/featurize.py, `adhesion features`). docs/design.md 4.
 window_s: 5.0            # the paper's 5 s moving window (sec. IV-A)
 step_s: 0.5              # window stride: 0.5 s halves the time resolution of step detection (median delay 3.0 -> 2.5 s)
-sample_rate_Hz: 100.0    # run files are 100 Hz (DESIGN 3.7)
+sample_rate_Hz: 100.0    # run files are 100 Hz (docs/design.md 3.7)
 shared_lag: true         # one lag per window, found on the first sg channel, for every channel (the misalignment is the run's)
 max_lag_s: 1.2           # cross-correlation search for the residual lag per window (covers the paper's 1 s delay, Fig. 7)
 # S&G channels against the section's dry reference; each also low-passed at every lowpass_Hz
-# (DESIGN 4 "What to expect": below ~2 Hz the levels stay ordered).
+# (docs/design.md 4 "What to expect": below ~2 Hz the levels stay ordered).
 sg_channels:
   - bogie1_lateral_acc_m_s2      # the paper's S&G channel
   - bogie1_yaw_rate_rad_s

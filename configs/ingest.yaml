@@ -1,9 +1,9 @@
-# Ingest stage settings (pipeline/ingest.py, IngestConfig). Ranges are SI per channel kind,
+# Ingest stage settings (pipeline/ingestion.py, IngestConfig). Ranges are SI per channel kind,
 # picked by the column's unit suffix (_m_s2 acceleration, _rad_s angular_rate, ...).
 chunk_rows: 200000              # rows per streamed chunk (memory stays flat as files grow)
 normalise:
   target_rate_Hz: 100.0         # docs/contracts.md: every run at 100 Hz
-  anti_alias_cutoff_Hz: 40.0    # same 40 Hz as the simulator's sensor filter (DESIGN.md 3.7)
+  anti_alias_cutoff_Hz: 40.0    # same 40 Hz as the simulator's sensor filter (docs/design.md 3.7)
   taps_per_rate_ratio: 8.0      # FIR length ~ 8 x (input rate / 100 Hz) taps, odd
   rate_tolerance: 0.01          # an input within 1 % of 100 Hz is interpolated without filtering
   max_gap_s: 0.1                # *assumed*: gaps up to 0.1 s are interpolated (flag_interpolated), longer ones are NaN + flag_gap

@@ -1,4 +1,4 @@
-# Scheduled retraining (pipeline/retrain.py, `adhesion retrain`). docs/scoring.md.
+# Scheduled retraining (pipeline/stages/retrain.py, `adhesion retrain`). docs/scoring.md.
 model: cnn                      # challenger family: threshold | gradient_boosting | cnn (cnn: best on the default grid, README)
 benchmark_split: repeat_track   # the fixed benchmark split of configs/splits.yaml both models are scored on
 metric: macro_f1                # higher is better

@@ -1,4 +1,4 @@
-# Batch scoring (pipeline/score.py, `adhesion score`). docs/scoring.md.
+# Batch scoring (pipeline/stages/score.py, `adhesion score`). docs/scoring.md.
 # Operator settings, not physics: none of these is *assumed* from the paper.
 bin_length_m: 200.0          # length of a distance bin of sections.parquet along each section
 runs_per_partition: 4        # runs per work unit; peak memory ~ one partition per worker

@@ -1,4 +1,4 @@
-# Sensor noise models by kind (DESIGN.md 3.7); read into railsim.sensors.SensorSuite.
+# Sensor noise models by kind (docs/design.md 3.7); read into railsim.sensors.SensorSuite.
 # SI units throughout: noise_density [unit/sqrt(Hz)] (one-sided white), bias_std [unit] (constant
 # bias per run, drawn from N(0, bias_std^2)), quantisation [unit] (0 = none).
 # Source [modena]: shared/realdata/eth-modena-imu-gnss README, ST ASM330LHH MEMS IMU on an ETR103

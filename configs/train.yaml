@@ -1,4 +1,4 @@
-# Training (pipeline/train.py). The model family is named, never inferred.
+# Training (pipeline/stages/train.py, pipeline/training.py). The model family is named, never inferred.
 random_state: 0
 feature_prefixes: [sg_magnitude__, sg_phase__, sg_combined__, kbf_, creep_coeff_eff__, rms__, band_power__]
 extra_features: [speed_m_s, speed_ratio_to_reference]   # known on a real train

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from features.sprague_geers import SGResult, _as_pair, n_windows, sg_from_moments
+from features.sprague_geers import _as_pair, n_windows, sg_from_moments
 
 
 def align_by_distance(ref_distance_m, ref_values, cur_distance_m) -> np.ndarray:

@@ -5,7 +5,7 @@ Plan view, straight track, front half of the coach: wheelsets FF (= run-file
 body (lateral only). Creep + gravitational force and moment of each
 wheelset are random-walk states (eq. 13); no creep physics and no track
 irregularity in the model. The friction yaw damper is left out, like the paper.
-Coil and bush of the primary suspension act in PARALLEL (DESIGN 3.1); every
+Coil and bush of the primary suspension act in PARALLEL (docs/design.md 3.1); every
 number comes from :class:`railsim.params.VehicleParams`.
 
 State vector (eq. 12), index constants below::

@@ -1,7 +1,7 @@
 """Sprague & Geers magnitude, phase and combined error (paper eqs. 5-10).
 
 One window (:func:`sprague_geers`) or moving windows over a record
-(:func:`windowed`) in O(N). Convention (DESIGN 4): ``m`` is the reference
+(:func:`windowed`) in O(N). Convention (docs/design.md 4): ``m`` is the reference
 (training) history, ``c`` the current run; ``M < 0`` means the current run is
 weaker than the reference.
 

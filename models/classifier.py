@@ -25,6 +25,7 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.model_selection import GroupKFold, StratifiedKFold
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
+from threadpoolctl import threadpool_limits
 
 from models._base import default_feature_columns, is_dataframe, select_columns
 
@@ -126,8 +127,6 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
     def _threads(self):
         if self.n_threads is None:
             return contextlib.nullcontext()
-        from threadpoolctl import threadpool_limits
-
         return threadpool_limits(int(self.n_threads), user_api="openmp")
 
     def _fit(self, X, y, groups):

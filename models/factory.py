@@ -5,6 +5,7 @@ The family is always named explicitly, never inferred from which keys exist.
 
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
 #: family name -> "module:ClassName" (imported on demand so torch loads only for "cnn")
@@ -17,8 +18,6 @@ FAMILIES: dict[str, str] = {
 
 def model_class(name: str) -> type:
     """The estimator class of family ``name``; ValueError listing the families otherwise."""
-    import importlib
-
     try:
         target = FAMILIES[name]
     except (KeyError, TypeError):

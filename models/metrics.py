@@ -1,10 +1,12 @@
 """Evaluation metrics over the four adhesion levels: pure functions of label and score arrays.
 
 Classification: accuracy, macro-F1, per-class recall, a 4 x 4 confusion
-matrix. Detection (low + very low against dry + wet): detection rate at a
-false-alarm rate of at most 2 % per window, with the score threshold that
-achieves it (and the rates of a threshold fixed beforehand). Step runs: delay from the step to the first sustained detection,
-in seconds and metres.
+matrix, from :mod:`sklearn.metrics` (with the level set fixed and the input
+checked here). What scikit-learn lacks is written here: detection (low + very
+low against dry + wet), the detection rate at a false-alarm rate of at most 2 %
+per window with the score threshold that achieves it (and the rates of a
+threshold fixed beforehand); and for step runs, the delay from the step to the
+first sustained detection, in seconds and metres.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from sklearn import metrics as skm
 
 from models.labels import ALL_LEVELS, LEVEL_NAMES, is_low_adhesion, low_adhesion_score
 
@@ -33,60 +36,45 @@ def _pair(y_true, y_pred):
 def confusion_matrix(y_true, y_pred, labels=ALL_LEVELS) -> np.ndarray:
     """Counts C[i, j] of windows of true level ``labels[i]`` predicted as ``labels[j]``.
 
-    All four levels are always rows and columns (zeros where absent); labels
-    outside ``labels`` raise ValueError.
+    :func:`sklearn.metrics.confusion_matrix` with all four levels always as rows and
+    columns (zeros where absent); labels outside ``labels`` raise ValueError (scikit-learn
+    would drop them silently).
     """
     yt, yp = _pair(y_true, y_pred)
     labels = np.asarray(labels, dtype=np.int64)
-    index = {int(level): k for k, level in enumerate(labels)}
     for name, arr in (("y_true", yt), ("y_pred", yp)):
         unknown = np.setdiff1d(np.unique(arr), labels)
         if unknown.size:
             raise ValueError(f"{name} holds level(s) {unknown.tolist()} outside {labels.tolist()}")
-    lookup = np.zeros(labels.max() + 1, dtype=np.int64)
-    for level, k in index.items():
-        lookup[level] = k
-    n = len(labels)
-    return np.bincount(lookup[yt] * n + lookup[yp], minlength=n * n).reshape(n, n)
+    return skm.confusion_matrix(yt, yp, labels=labels)
 
 
 def accuracy(y_true, y_pred) -> float:
     """Fraction of windows whose predicted level equals the true level [-] (NaN when empty)."""
     yt, yp = _pair(y_true, y_pred)
-    return float(np.mean(yt == yp)) if yt.size else float("nan")
+    return float(skm.accuracy_score(yt, yp)) if yt.size else float("nan")
 
 
 def per_class_recall(y_true, y_pred, labels=ALL_LEVELS) -> dict[str, float]:
     """Recall of each level by name (``{"dry": ..., "very_low": ...}``); NaN for a level with no true windows."""
-    cm = confusion_matrix(y_true, y_pred, labels)
-    support = cm.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        recall = np.where(support > 0, np.diag(cm) / np.maximum(support, 1), np.nan)
+    yt, yp = _pair(y_true, y_pred)
+    recall = skm.recall_score(yt, yp, labels=list(labels), average=None, zero_division=np.nan)
     return {_name(level): float(r) for level, r in zip(labels, recall)}
 
 
 def macro_f1(y_true, y_pred, labels=None) -> float:
-    """Unweighted mean of per-level F1 [-].
+    """Unweighted mean of per-level F1 [-] (:func:`sklearn.metrics.f1_score`, ``average="macro"``).
 
-    ``labels=None`` averages over the levels present in ``y_true`` or
-    ``y_pred`` (as scikit-learn does), so a split without very-low windows is
-    not charged a zero for it; a level that is only predicted counts with F1 = 0.
-    F1 = 2 TP / (2 TP + FP + FN).
+    ``labels=None`` averages over the levels present in ``y_true`` or ``y_pred``,
+    so a split without very-low windows is not charged a zero for it; a level that
+    is only predicted counts with F1 = 0.
     """
     yt, yp = _pair(y_true, y_pred)
     if labels is None:
         labels = np.union1d(yt, yp)
-    labels = np.asarray(labels, dtype=np.int64)
-    if labels.size == 0:
+    if len(labels) == 0:
         return float("nan")
-    f1 = []
-    for level in labels:
-        tp = np.sum((yt == level) & (yp == level))
-        fp = np.sum((yt != level) & (yp == level))
-        fn = np.sum((yt == level) & (yp != level))
-        denom = 2 * tp + fp + fn
-        f1.append(2 * tp / denom if denom else 0.0)
-    return float(np.mean(f1))
+    return float(skm.f1_score(yt, yp, labels=list(labels), average="macro", zero_division=0.0))
 
 
 @dataclass(frozen=True)

@@ -68,7 +68,7 @@ class ThresholdClassifier(ClassifierMixin, BaseEstimator):
     :math:`t_{j-1} \\le x < t_j` (with :math:`t_0 = -\\infty, t_K = +\\infty`).
     Sorting by median, not by level number, handles a non-monotonic ordering
     (our simulator's bogie acceleration does not order wet, low and very low:
-    DESIGN.md sec. 4 "What to expect"); a class whose median lies between two
+    docs/design.md sec. 4 "What to expect"); a class whose median lies between two
     others simply owns the middle interval. The paper's Fig. 7 shows the
     almost-linear case, where this is its rule.
 

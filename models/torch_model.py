@@ -13,15 +13,15 @@ import contextlib
 
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
-from sklearn.model_selection import train_test_split
+from sklearn.model_selection import GroupShuffleSplit, train_test_split
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 
 def build_network(n_channels: int, n_classes: int, width: int, kernel_size: int, first_stride: int = 4):
     """The CNN: three strided conv blocks (strides first_stride, 2, 2), global average and max pooling, a linear head."""
-    import torch
-    from torch import nn
+    import torch  # noqa: PLC0415 (lazy: torch costs ~1 s; `import models` stays light)
+    from torch import nn  # noqa: PLC0415 (lazy: torch costs ~1 s; `import models` stays light)
 
     class _Net(nn.Module):
         def __init__(self):
@@ -47,7 +47,7 @@ def build_network(n_channels: int, n_classes: int, width: int, kernel_size: int,
 @contextlib.contextmanager
 def _torch_settings(n_threads):
     """Deterministic algorithms and a thread count for the block; restores both afterwards."""
-    import torch
+    import torch  # noqa: PLC0415 (lazy: torch costs ~1 s; `import models` stays light)
 
     old_det = torch.are_deterministic_algorithms_enabled()
     old_threads = torch.get_num_threads()
@@ -204,8 +204,6 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
             if groups.shape[0] != n:
                 raise ValueError(f"groups has {groups.shape[0]} entries for {n} rows")
             if len(np.unique(groups)) >= 2:
-                from sklearn.model_selection import GroupShuffleSplit
-
                 splitter = GroupShuffleSplit(n_splits=1, test_size=float(self.validation_fraction),
                                              random_state=seed)
                 train_idx, val_idx = next(splitter.split(idx, y_index, groups))
@@ -216,7 +214,7 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
         return np.sort(train_idx), np.sort(val_idx)
 
     def _train(self, torch, module, Xs, y_index, train_idx, val_idx, seed):
-        from torch import nn
+        from torch import nn  # noqa: PLC0415 (lazy: torch costs ~1 s; `import models` stays light)
 
         X_t = torch.from_numpy(Xs)
         y_t = torch.from_numpy(y_index.astype(np.int64))
@@ -284,7 +282,7 @@ class CNNClassifier(ClassifierMixin, BaseEstimator):
 
     def _restore_module(self, weights):
         """Network rebuilt from the hyper-parameters and a ``{name: array}`` state dict."""
-        import torch
+        import torch  # noqa: PLC0415 (lazy: torch costs ~1 s; `import models` stays light)
 
         module = self._network(len(self.classes_))
         module.load_state_dict({k: torch.as_tensor(v) for k, v in weights.items()})

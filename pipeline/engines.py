@@ -13,15 +13,19 @@ what ends up on disk; the caller re-orders by ``index`` where it matters.
 The task function and its arguments must be picklable: module-level functions,
 ``functools.partial`` of them, and plain dataclasses. Scripts that start a
 ``LocalEngine`` or a ``DaskEngine`` with processes need an
-``if __name__ == "__main__":`` guard (ECOSYSTEM.md, "Scale-out").
+``if __name__ == "__main__":`` guard (the workers re-import the main module).
 """
 
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import os
+import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterator, Sequence
+
+from threadpoolctl import threadpool_limits
 
 log = logging.getLogger(__name__)
 
@@ -73,15 +77,8 @@ THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
 
 def _limit_worker_threads() -> None:
     """Pool initializer: one native thread per worker process."""
-    import sys
-
     os.environ.update(THREAD_ENV)
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except ImportError:  # pragma: no cover - installed with scikit-learn
-        pass
+    threadpool_limits(1)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
 
@@ -97,8 +94,6 @@ class LocalEngine(Engine):
     name = "local"
 
     def __init__(self, n_workers: int | None = None, mp_context: str | None = None):
-        import multiprocessing
-
         self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
         ctx = multiprocessing.get_context(mp_context) if mp_context else None
         self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx,
@@ -154,7 +149,7 @@ class DaskEngine(Engine):
     def __init__(self, scheduler: str | None = None, n_workers: int | None = None,
                  processes: bool = True, timeout_s: float = 10.0):
         try:
-            from distributed import Client, LocalCluster
+            from distributed import Client, LocalCluster  # noqa: PLC0415 (lazy: dask only for --engine dask)
         except ImportError as exc:  # pragma: no cover - dask is a dependency
             raise EngineError(f"--engine dask needs dask.distributed: {exc}") from None
         self._cluster = None
@@ -181,7 +176,7 @@ class DaskEngine(Engine):
             self._cluster.close()
 
     def map_unordered(self, fn, tasks):
-        from distributed import as_completed
+        from distributed import as_completed  # noqa: PLC0415 (lazy: dask only for --engine dask)
 
         # pure=False: a task is cheap to describe but its side effect (the
         # partition file) must happen even for identical arguments.

@@ -7,11 +7,11 @@ The artifact ``model_dir`` holds our own safe format (:mod:`pipeline.model_io`);
 import mlflow
 import pandas as pd
 
+from pipeline.model_io import load_model
+
 
 class AdhesionPyfunc(mlflow.pyfunc.PythonModel):
     def load_context(self, context):
-        from pipeline.model_io import load_model
-
         self.model = load_model(context.artifacts["model_dir"])
 
     def predict(self, context, model_input, params=None):

@@ -4,9 +4,8 @@
 - :func:`fingerprint` and :func:`prepare_work`: ``OUT/work/`` holds one Parquet file
   per finished partition and the fingerprint of what determines the outputs, so a
   killed run restarted with the same arguments skips the finished partitions;
-- :func:`finalize`: the partition files streamed into ``windows.parquet``, the
-  sections aggregated (:mod:`pipeline.sections`) and the report written
-  (:mod:`pipeline.report.html`);
+- :func:`finalize`: the partition files streamed into ``windows.parquet`` and the
+  sections aggregated (:mod:`pipeline.sections`);
 - :func:`format_summary`: the summary printed at the end.
 """
 
@@ -24,7 +23,6 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from models.labels import LEVEL_NAMES
-from pipeline.report.html import write_report
 from pipeline.scoring import ScoreConfig
 from pipeline.sections import SectionAccumulator
 from pipeline.storage import (atomic_path, file_sha256, read_parquet_metadata, write_json_atomic,
@@ -74,14 +72,17 @@ def prepare_work(out: Path, parts: Sequence[tuple[str, ...]], fp: str, restart: 
 
 @dataclass
 class ScoreResult:
+    """Where a scoring run's outputs are, its summary, and the sections table."""
+
     windows_path: Path
     sections_path: Path
     report_path: Path
     summary: dict[str, Any] = field(default_factory=dict)
+    sections: pd.DataFrame | None = None
 
 
-def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, report: bool = True) -> ScoreResult:
-    """Stream the partition files into windows.parquet, aggregate sections, write the report."""
+def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig) -> ScoreResult:
+    """Stream the partition files into windows.parquet and aggregate the sections."""
     acc = SectionAccumulator(cfg.bin_length_m)
     totals = {"runs": 0, "windows": 0, "track_m": 0.0}
     no_ref: list[str] = []
@@ -118,10 +119,7 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, report: bo
         "bins_by_worst_level": {LEVEL_NAMES[i]: int((sections["worst_level"] == i).sum()) for i in range(len(LEVEL_NAMES))}
         if len(sections) else {},
     }
-    report_path = out / "report.html"
-    if report:
-        write_report(sections, summary, report_path)
-    return ScoreResult(windows_path, sections_path, report_path, summary)
+    return ScoreResult(windows_path, sections_path, out / "report.html", summary, sections)
 
 
 def model_identity(model: Any) -> str:

@@ -11,10 +11,13 @@ import contextlib
 import hashlib
 import json
 import os
+import subprocess
 import tempfile
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -88,8 +91,6 @@ def write_text_atomic(text: str, path: str | Path) -> Path:
 
 
 def _json_default(obj: Any):
-    import numpy as np
-
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):
@@ -110,10 +111,6 @@ def file_sha256(path: str | Path, chunk_bytes: int = 1 << 20) -> str:
 
 def code_version() -> str:
     """Package version plus git revision when available (``0.1.0+g1a2b3c4``)."""
-    import subprocess
-
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         base = version("adhesion-detection")
     except PackageNotFoundError:

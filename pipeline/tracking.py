@@ -2,7 +2,8 @@
 
 * Tracking URI: ``$MLFLOW_TRACKING_URI`` if set, otherwise a SQLite file
   ``mlflow.db`` in the project root (an absolute path, so ``dvc exp run
-  --temp`` workspaces log to the same store; ECOSYSTEM.md). Artifacts go to
+  --temp`` workspaces, which run in ``.dvc/tmp/exps/``, log to the same store
+  instead of a throw-away one). Artifacts go to
   ``mlruns/`` beside it. Neither is ever a DVC out.
 * Telemetry is disabled before mlflow is imported; mlflow is imported lazily
   (it costs about a second).
@@ -18,16 +19,18 @@ import hashlib
 import json
 import os
 import subprocess
+import warnings
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 from pipeline.config import REPO_ROOT
+from pipeline.model_io import load_model
 
 REGISTERED_MODEL = "adhesion-classifier"
 CHAMPION_ALIAS = "champion"
 EXPERIMENT = "adhesion"
 PYFUNC_CODE = Path(__file__).with_name("mlflow_pyfunc.py")
-# What the logged pyfunc needs; inferring requirements takes ~7 s and lists junk (ECOSYSTEM.md).
+# What the logged pyfunc needs; letting mlflow infer requirements took ~7 s and listed junk.
 PIP_REQUIREMENTS = ["numpy", "pandas", "scikit-learn", "skops", "torch==2.13.0", "mlflow"]
 
 
@@ -47,7 +50,7 @@ def tracking_uri() -> str:
 def mlflow_module():
     """Import mlflow with telemetry off and the tracking URI set."""
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-    import mlflow
+    import mlflow  # noqa: PLC0415 (lazy: ~1 s; telemetry must be off before the import)
 
     mlflow.set_tracking_uri(tracking_uri())
     return mlflow
@@ -122,15 +125,9 @@ def log_model_dir(model_dir: str | Path, input_example, name: str = "model",
     version is created (the ``champion`` alias is NOT moved: see ``adhesion promote``).
     """
     mlflow = mlflow_module()
-    from mlflow.models import infer_signature
-
-    from pipeline.model_io import load_model
-
     model = load_model(model_dir)
     output = model.predict_proba(input_example)
-    signature = infer_signature(input_example, output)
-    import warnings
-
+    signature = mlflow.models.infer_signature(input_example, output)
     with warnings.catch_warnings():
         # The signature is given explicitly; mlflow still nags about type hints and an input example.
         warnings.filterwarnings("ignore", message=".*type hints to the `predict` method.*")
@@ -178,19 +175,13 @@ def resolve_model(uri_or_path: str | Path, dst: str | Path | None = None) -> Pat
 
 def set_champion(version: str | int, name: str = REGISTERED_MODEL) -> None:
     """Point the registry's ``champion`` alias at ``version``."""
-    mlflow_module()
-    from mlflow import MlflowClient
-
-    MlflowClient().set_registered_model_alias(name, CHAMPION_ALIAS, str(version))
+    mlflow_module().MlflowClient().set_registered_model_alias(name, CHAMPION_ALIAS, str(version))
 
 
 def champion_version(name: str = REGISTERED_MODEL) -> str | None:
     """The version the ``champion`` alias points at, or None."""
-    mlflow_module()
-    from mlflow import MlflowClient
-    from mlflow.exceptions import MlflowException
-
+    mlflow = mlflow_module()
     try:
-        return str(MlflowClient().get_model_version_by_alias(name, CHAMPION_ALIAS).version)
-    except MlflowException:
+        return str(mlflow.MlflowClient().get_model_version_by_alias(name, CHAMPION_ALIAS).version)
+    except mlflow.exceptions.MlflowException:
         return None

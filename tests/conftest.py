@@ -2,7 +2,7 @@
 
 import os
 
-# Must be set before mlflow is first imported (ECOSYSTEM.md).
+# Must be set before mlflow is first imported (mlflow reads it at import time).
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 

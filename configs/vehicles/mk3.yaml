@@ -1,7 +1,7 @@
 # BR Mk.3 coach, plan-view parameters.
 # Source: the seed paper's Table I ("Mk.3 coach interpreted parameters") unless marked.
 # Status tags: [paper] Table I; [standard] textbook value; [datasheet] Mk3 data sheet;
-# [assumed] our best reading (DESIGN.md 3.1): change only with a source, and say so here.
+# [assumed] our best reading (docs/design.md 3.1): change only with a source, and say so here.
 name: mk3
 body_mass_kg: 24380                    # [paper] m_v
 body_yaw_inertia_kg_m2: 1129740        # [paper] I_v
@@ -12,7 +12,7 @@ wheelset_yaw_inertia_kg_m2: 910        # [paper] I_w
 wheel_radius_m: 0.457                  # [paper] r_0
 conicity: 0.131                        # [paper] lambda (sec. III-A)
 contact_semi_distance_m: 0.75          # [standard] l, half the contact-point spacing
-gravitational_stiffness_N_m: 650000.0  # [assumed] K_gy per wheelset, DESIGN 3.3 (contact-angle parameter 3-8 gives 0.3-0.9 MN/m)
+gravitational_stiffness_N_m: 650000.0  # [assumed] K_gy per wheelset, docs/design.md 3.3 (contact-angle parameter 3-8 gives 0.3-0.9 MN/m)
 bogie_semi_wheelbase_m: 1.3            # [assumed +-0.05] a, BT10 2.6 m wheelbase
 bogie_semi_spacing_m: 8.0              # [datasheet] L, 16.0 m bogie centres
 primary_lateral_arm_m: 1.0             # [assumed] b1, primary spring lateral semi-spacing
@@ -21,16 +21,16 @@ secondary_lateral_stiffness_N_m: 197000     # [paper] k_y2, per bogie
 secondary_lateral_damping_N_s_m: 40000      # [paper] f_y2, per bogie
 secondary_yaw_stiffness_Nm_rad: 175000      # [paper] k_psi2 (Table I gives "Nm"; read as N m/rad)
 yaw_damper_breakout_N: 11860                # [paper] f_psi2 friction breakout force
-yaw_damper_stiffness_N_m: 2.0e6             # [assumed] series stiffness of the elasto-plastic friction element (DESIGN 3.5): breakout at ~6 mm of damper travel
+yaw_damper_stiffness_N_m: 2.0e6             # [assumed] series stiffness of the elasto-plastic friction element (docs/design.md 3.5): breakout at ~6 mm of damper travel
 yaw_dampers_per_bogie: 1                    # [assumed] one friction element of the given breakout per bogie, acting at the arm
 primary_longitudinal_stiffness_N_m: 204800  # [paper] k_x1, coil, per side
 primary_lateral_stiffness_N_m: 204800       # [paper] k_y1, coil, per side
 primary_longitudinal_damping_N_s_m: 0       # [paper] f_x1
 primary_lateral_damping_N_s_m: 0            # [paper] f_y1
-bush_longitudinal_stiffness_N_m: 15696000   # [paper] k_x1b, radius-arm bush, in PARALLEL with the coil (DESIGN 3.1)
+bush_longitudinal_stiffness_N_m: 15696000   # [paper] k_x1b, radius-arm bush, in PARALLEL with the coil (docs/design.md 3.1)
 bush_lateral_stiffness_N_m: 15456000        # [paper] k_y1b
 bush_longitudinal_damping_N_s_m: 19400      # [paper] f_x1b
 bush_lateral_damping_N_s_m: 13200           # [paper] f_y1b
-rail_crown_radius_m: 0.30                   # [assumed] DESIGN 3.4, rail head crown radius for Hertz
+rail_crown_radius_m: 0.30                   # [assumed] docs/design.md 3.4, rail head crown radius for Hertz
 youngs_modulus_Pa: 2.10e11                  # [standard] steel
 poisson_ratio: 0.3                          # [standard] steel

@@ -2,7 +2,7 @@
 
 An adapter turns one raw input file into a :class:`SourceRun`: run metadata and
 an iterator of chunks (DataFrames with ``time_s`` and canonical SI channels).
-:mod:`pipeline.normalise` then sorts, resamples, flags and range-checks them.
+:mod:`pipeline.adapters.normalise` then sorts, resamples, flags and range-checks them.
 A new logger format is one module that calls :func:`register`.
 """
 

@@ -27,7 +27,7 @@ from pipeline.adapters.base import (
     ChannelMap, CorruptFileError, EmptyFileError, IngestError, SourceRun, check_kind, register,
 )
 from pipeline.adapters.tabular import map_chunk, require_columns, vehicle_metadata
-from pipeline.normalise import sort_dedupe
+from pipeline.adapters.normalise import sort_dedupe
 
 IMU_FIELDS = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")
 NAV_PVT = "b5620107"

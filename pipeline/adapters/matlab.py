@@ -9,18 +9,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pandas as pd
+import scipy.io
 
 from pipeline.adapters.base import (
-    ChannelMap, CorruptFileError, IngestError, MissingVariableError, SourceRun, check_kind, register, sniff,
+    ChannelMap, CorruptFileError, EmptyFileError, IngestError, MissingVariableError, SourceRun, check_kind, register,
+    sniff,
 )
 from pipeline.adapters.tabular import map_chunk, vehicle_metadata
 
 
 def _read_v5(path: Path, names: list[str]) -> dict[str, np.ndarray]:
-    import scipy.io
-
     try:
         data = scipy.io.loadmat(path, variable_names=names, squeeze_me=True)
     except Exception as exc:
@@ -29,8 +30,6 @@ def _read_v5(path: Path, names: list[str]) -> dict[str, np.ndarray]:
 
 
 def _read_v73(path: Path, names: list[str]) -> dict[str, np.ndarray]:
-    import h5py
-
     try:
         with h5py.File(path, "r") as f:
             return {k: np.asarray(f[k]).squeeze() for k in names if k in f and isinstance(f[k], h5py.Dataset)}
@@ -60,8 +59,6 @@ def open_mat(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) -> SourceR
         raise IngestError(path, f"variables have different lengths: {lengths}", column=max(lengths, key=lengths.get))
     raw = pd.DataFrame({n: data[n] for n in names})
     if len(raw) == 0:
-        from pipeline.adapters.base import EmptyFileError
-
         raise EmptyFileError(path, "the .mat variables are empty")
     chunk = map_chunk(raw, cmap, cmap.factors(), path, 0)
     return SourceRun(source="vehicle", metadata=vehicle_metadata(path, cmap), chunks=iter([chunk]),

@@ -18,17 +18,13 @@ from pipeline import tracking
 def run(version: str, name: str = tracking.REGISTERED_MODEL) -> str | None:
     """Point ``champion`` at ``version``; returns the version it pointed at before (or None)."""
     mlflow = tracking.mlflow_module()
-    from mlflow import MlflowClient
-    from mlflow.exceptions import MlflowException
-
-    client = MlflowClient()
+    client = mlflow.MlflowClient()
     try:
         client.get_model_version(name, str(version))
-    except MlflowException:
+    except mlflow.exceptions.MlflowException:
         raise ValueError(f"registered model {name!r} has no version {version} in {tracking.tracking_uri()}") from None
     previous = tracking.champion_version(name)
     tracking.set_champion(version, name)
-    del mlflow
     return previous
 
 

@@ -45,6 +45,7 @@ from pipeline.ingestion import run as ingest_run
 from pipeline.partitions import (ScoreResult, file_digest, fingerprint, finalize, format_summary, model_identity,
                                  plan_partitions, prepare_work)
 from pipeline.progress import progress
+from pipeline.report.html import write_report
 from pipeline.scoring import (DEFAULT_CONFIG, DatasetSource, ScoreConfig, ScoreTask, default_featurize_fn,
                               load_featurizer_configs, load_model_cached, load_score_config, score_task)
 from pipeline.storage import write_json_atomic
@@ -75,7 +76,9 @@ def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn
     for _ in progress(engine.map_unordered(score_task, todo), "score", total=len(todo), unit="partition"):
         pass
 
-    result = finalize(out, paths, cfg, report=report)
+    result = finalize(out, paths, cfg)
+    if report:
+        write_report(result.sections, result.summary, result.report_path)
     s = result.summary
     s.update({"partitions": len(parts), "partitions_resumed": skipped, "engine": getattr(engine, "name", "?"),
               "elapsed_s": time.perf_counter() - t0})

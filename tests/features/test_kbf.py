@@ -50,7 +50,7 @@ def test_stiffness_is_symmetric_and_a_rigid_lateral_shift_is_free(vehicle, paper
     x = np.zeros(18)
     x[[km.Y_FF, km.Y_FR, km.Y_BF, km.Y_V]] = 1.0
     np.testing.assert_allclose(A @ x, 0.0, atol=1e-6)
-    # primary yaw stiffness 2 k_x b1^2 with coil + bush in parallel (DESIGN 3.1: about 32 MN m/rad)
+    # primary yaw stiffness 2 k_x b1^2 with coil + bush in parallel (docs/design.md 3.1: about 32 MN m/rad)
     assert K[1, 1] == pytest.approx(vehicle.primary_yaw_stiffness_Nm_rad, rel=1e-12)
     assert 30e6 < vehicle.primary_yaw_stiffness_Nm_rad < 34e6
 
@@ -145,7 +145,7 @@ def test_time_varying_filter_equals_filterpy(paper_model, paper_discrete, rng):
     ours, _, _ = time_varying_filter(As, Cs, Qs, Rs, zs, P0=P0)
     kf = KalmanFilter(dim_x=18, dim_z=14)
     kf.F, kf.H, kf.Q, kf.R, kf.P = As, Cs, Qs, Rs, P0.copy()
-    kf.x = np.zeros(18)  # 1-D state: filterpy 2.0.0 does not reshape z (ECOSYSTEM.md)
+    kf.x = np.zeros(18)  # 1-D state: filterpy 2.0.0 does not reshape z, so a 2-D x would silently take a wrong shape
     theirs = []
     for z in zs:
         kf.predict()

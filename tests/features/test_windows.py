@@ -33,7 +33,7 @@ def test_nan_only_hits_its_windows(rng):
 
 
 def test_kinematic_frequency_at_200_kmh(vehicle):
-    # DESIGN 3.8: Klingel wavelength 10.16 m; 200 km/h / 10.16 m = 5.47 Hz ("about 5.5 Hz")
+    # docs/design.md 3.8: Klingel wavelength 10.16 m; 200 km/h / 10.16 m = 5.47 Hz ("about 5.5 Hz")
     assert vehicle.kinematic_wavelength_m == pytest.approx(10.16, abs=0.01)
     assert kinematic_frequency_Hz(200 / 3.6, vehicle.kinematic_wavelength_m) == pytest.approx(5.47, abs=0.01)
 

@@ -1,8 +1,7 @@
-"""Metrics against scikit-learn computed another way, the FAR bound, hand-computed step delays."""
+"""Metrics against hand-computed values, the FAR bound against brute force, hand-computed step delays."""
 
 import numpy as np
 import pytest
-import sklearn.metrics as skm
 from numpy.testing import assert_allclose, assert_array_equal
 
 from models.labels import low_adhesion_score
@@ -10,21 +9,21 @@ from models.metrics import (accuracy, classification_report, confusion_matrix, d
                             detection_at_threshold, macro_f1, per_class_recall, step_detection_delay)
 
 
-@pytest.mark.parametrize("seed", range(5))
-def test_classification_metrics_match_sklearn(seed):
-    rng = np.random.default_rng(seed)
-    present = rng.choice(4, size=rng.integers(2, 5), replace=False)  # some splits lack levels
-    y_true = rng.choice(present, size=300)
-    y_pred = np.where(rng.random(300) < 0.7, y_true, rng.integers(0, 4, 300))
-    assert_allclose(accuracy(y_true, y_pred), skm.accuracy_score(y_true, y_pred), rtol=0, atol=1e-12)
-    assert_allclose(macro_f1(y_true, y_pred), skm.f1_score(y_true, y_pred, average="macro"), rtol=0, atol=1e-12)
-    cm = confusion_matrix(y_true, y_pred)
-    assert cm.shape == (4, 4)
-    assert_array_equal(cm, skm.confusion_matrix(y_true, y_pred, labels=[0, 1, 2, 3]))
-    recall = per_class_recall(y_true, y_pred)
-    sk_recall = skm.recall_score(y_true, y_pred, labels=[0, 1, 2, 3], average=None, zero_division=np.nan)
-    assert list(recall) == ["dry", "wet", "low", "very_low"]
-    assert_allclose(list(recall.values()), sk_recall, rtol=0, atol=1e-12, equal_nan=True)
+def test_classification_metrics_hand_computed():
+    # y_true 0 0 1 1 2 3 / y_pred 0 1 1 1 2 2: per level (TP, FP, FN) = dry (1, 0, 1), wet (2, 1, 0),
+    # low (1, 1, 0), very low (0, 0, 1); F1 = 2TP / (2TP + FP + FN) = 2/3, 4/5, 2/3, 0.
+    y_true, y_pred = [0, 0, 1, 1, 2, 3], [0, 1, 1, 1, 2, 2]
+    assert_allclose(accuracy(y_true, y_pred), 4 / 6, rtol=0, atol=1e-12)
+    assert_allclose(macro_f1(y_true, y_pred), (2 / 3 + 4 / 5 + 2 / 3 + 0) / 4, rtol=0, atol=1e-12)
+    assert per_class_recall(y_true, y_pred) == {"dry": 0.5, "wet": 1.0, "low": 1.0, "very_low": 0.0}
+    assert_array_equal(confusion_matrix(y_true, y_pred), [[1, 1, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 1, 0]])
+    # levels absent from a split: averaged over the levels present (a predicted-only level counts 0)
+    assert_allclose(macro_f1([0, 0, 1], [0, 1, 1]), 2 / 3, rtol=0, atol=1e-12)
+    assert_allclose(macro_f1([0, 0], [0, 3]), (2 / 3 + 0) / 2, rtol=0, atol=1e-12)
+    recall = per_class_recall([0, 0, 1], [0, 1, 1])
+    assert recall["dry"] == 0.5 and recall["wet"] == 1.0
+    assert np.isnan(recall["low"]) and np.isnan(recall["very_low"])
+    assert np.isnan(accuracy([], []))
 
 
 def test_confusion_matrix_always_has_four_levels_and_rejects_unknown():

@@ -30,7 +30,7 @@ def test_recovers_midpoints_between_class_medians():
 
 
 def test_non_monotonic_order_follows_the_medians():
-    # very low above low (DESIGN.md 4 "What to expect"): sorted -0.5 low, -0.4 very low, -0.3 wet, 0 dry
+    # very low above low (docs/design.md 4 "What to expect"): sorted -0.5 low, -0.4 very low, -0.3 wet, 0 dry
     X, y = _exact_median_data((0.0, -0.3, -0.5, -0.4), spread=0.02)
     clf = ThresholdClassifier(feature=0).fit(X, y)
     assert_allclose(clf.thresholds_, [-0.45, -0.35, -0.15], atol=1e-12)

@@ -7,11 +7,11 @@ from railsim.params import AdhesionLevel
 
 
 def test_mk3_derived_values(vehicle):
-    # DESIGN 3.1: 34,540 kg / 4 axles -> 84.7 kN axle load; 2 k_x b1^2 ~ 32 MN m/rad.
+    # docs/design.md 3.1: 34,540 kg / 4 axles -> 84.7 kN axle load; 2 k_x b1^2 ~ 32 MN m/rad.
     assert vehicle.total_mass_kg == pytest.approx(34540.0, abs=0.5)
     assert vehicle.axle_load_N == pytest.approx(84.7e3, rel=2e-3)
     assert vehicle.primary_yaw_stiffness_Nm_rad == pytest.approx(31.8e6, rel=0.01)
-    # Klingel: 2 pi sqrt(0.457 * 0.75 / 0.131) = 10.16 m (DESIGN 3.8).
+    # Klingel: 2 pi sqrt(0.457 * 0.75 / 0.131) = 10.16 m (docs/design.md 3.8).
     assert vehicle.kinematic_wavelength_m == pytest.approx(10.16, abs=0.01)
     assert vehicle.wheelset_offsets_m == pytest.approx((0.0, 2.6, 16.0, 18.6))
 

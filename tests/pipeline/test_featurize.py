@@ -33,7 +33,7 @@ def test_very_low_is_weaker_than_its_dry_reference(runs, cfg):
     t = f.table
     assert t["has_reference"].all() and (t["reference_run_id"] == "r_dry").all()
     assert (t["label"] == 3).all() and np.allclose(t["label_fraction"], 1.0)
-    # DESIGN 4 / paper Fig. 7: M < 0 when the current run is weaker than the reference; on our simulator
+    # docs/design.md 4 / paper Fig. 7: M < 0 when the current run is weaker than the reference; on our simulator
     # the bogie accelerometer reads about -0.5 at very low against dry (docs/features.md).
     m = t["sg_magnitude__bogie1_lateral_acc_m_s2"]
     assert m.median() < -0.3

@@ -35,7 +35,7 @@ def test_sim_run_keeps_every_column_and_value(tmp_path, rng):
     assert row["duration_s"] == pytest.approx(3.0, abs=1e-9)
     assert row["speed_m_s"] == pytest.approx(44.4)
     assert list(row["channels"]) == list(df_in.columns)
-    # explicit string partitioning: "001" stays "001", not the integer 1 (ECOSYSTEM.md)
+    # explicit string partitioning: "001" stays "001", not the integer 1 (pyarrow infers integer partition keys)
     table = open_runs(tmp_path / "ds", "sim").to_table()
     assert set(table.column("run_id").to_pylist()) == {"001"}
 

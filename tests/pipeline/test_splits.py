@@ -1,6 +1,5 @@
 """Splits by section and pass cannot leak; reference selection never picks the run itself."""
 
-import numpy as np
 import pandas as pd
 import pytest
 

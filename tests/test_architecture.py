@@ -1,0 +1,88 @@
+"""The architecture holds: import-linter's layer contracts, every pipeline module in a layer,
+no oversized pipeline module, and dvc.yaml deps that cover what each stage really imports."""
+
+from __future__ import annotations
+
+import configparser
+from pathlib import Path
+
+import grimp
+import pytest
+import yaml
+from importlinter.cli import lint_imports
+
+from pipeline.cli import COMMANDS
+
+REPO = Path(__file__).resolve().parent.parent
+PACKAGES = ("railsim", "features", "models", "pipeline")
+MAX_PIPELINE_LINES = 400  # split a pipeline module before it grows past this (docs/architecture.md)
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return grimp.build_graph(*PACKAGES)
+
+
+def _contracts() -> configparser.ConfigParser:
+    cfg = configparser.ConfigParser()
+    cfg.read(REPO / ".importlinter")
+    return cfg
+
+
+def test_import_linter_contracts_are_kept(monkeypatch):
+    monkeypatch.chdir(REPO)
+    assert lint_imports(config_filename=str(REPO / ".importlinter"), no_cache=True, no_logo=True) == 0
+
+
+def test_every_pipeline_module_sits_in_a_layer(graph):
+    section = _contracts()["importlinter:contract:pipeline-layers"]
+    layered = {name.strip() for line in section["layers"].split("\n") for name in line.replace("|", ":").split(":")
+               if name.strip()}
+    children = {m.split(".")[1] for m in graph.modules if m.startswith("pipeline.") and m.count(".") >= 1}
+    assert children - layered == set(), "new pipeline modules must be added to a layer in .importlinter"
+    assert layered - children == set(), ".importlinter names modules that do not exist"
+
+
+def test_stage_modules_are_independent_and_complete(graph):
+    listed = {m.strip() for m in _contracts()["importlinter:contract:stages-independent"]["modules"].split("\n")
+              if m.strip()}
+    stages = {m for m in graph.modules if m.startswith("pipeline.stages.")}
+    assert listed == stages
+    assert {module for module, _ in COMMANDS.values()} == stages  # one stage per subcommand, no more
+
+
+def test_no_pipeline_module_over_the_size_limit():
+    sizes = {str(p.relative_to(REPO)): len(p.read_text().splitlines()) for p in (REPO / "pipeline").rglob("*.py")}
+    assert {p: n for p, n in sizes.items() if n > MAX_PIPELINE_LINES} == {}
+
+
+def _module_file(module: str) -> str:
+    path = REPO / Path(*module.split("."))
+    return str((path / "__init__.py" if path.is_dir() else path.with_suffix(".py")).relative_to(REPO))
+
+
+def _stage_module(cmd: str) -> str:
+    words = cmd.split()
+    assert words[0] == "adhesion", cmd
+    return COMMANDS[words[1]][0]
+
+
+def _dvc_stages():
+    stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    for name, stage in stages.items():
+        body = stage.get("do", stage)
+        yield name, body["cmd"], body.get("deps", [])
+
+
+@pytest.mark.parametrize("name, cmd, deps", list(_dvc_stages()), ids=[s[0] for s in _dvc_stages()])
+def test_dvc_deps_cover_the_stage_imports(graph, name, cmd, deps):
+    """Every project module the stage's command imports, directly or not, is a dep (file or folder)."""
+    module = _stage_module(cmd)
+    needed = {_module_file(m) for m in graph.find_upstream_modules(module) | {module}}
+    dep_paths = [d.rstrip("/") for d in deps]
+
+    def covered(path: str) -> bool:
+        return any(path == d or path.startswith(d + "/") for d in dep_paths)
+
+    missing = sorted(p for p in needed if not covered(p))
+    assert missing == [], f"dvc.yaml stage {name!r} does not list: {', '.join(missing)}"
