@@ -94,22 +94,24 @@ class ModelInput:
 
     @classmethod
     def from_manifest(cls, manifest: Mapping[str, Any]) -> "ModelInput":
-        """The contract recorded in a manifest (version 1: derived from family and feature columns)."""
+        """The contract recorded in a manifest (version 1: derived from family and feature columns).
+
+        The feature columns are the manifest's top-level ``feature_columns`` (recorded once).
+        """
         rec = manifest.get("input")
+        cols = manifest.get("feature_columns")
         if rec is None:
-            family = manifest["family"]
-            cols = manifest.get("feature_columns")
-            return cls.for_family(family, feature_columns=cols, n_inputs=manifest.get("n_features_in"))
-        known = {f.name for f in fields(cls)}
+            return cls.for_family(manifest["family"], feature_columns=cols, n_inputs=manifest.get("n_features_in"))
+        known = {f.name for f in fields(cls)} - {"feature_columns"}
         unknown = sorted(set(rec) - known)
         if unknown:
             raise ValueError(f"model manifest: unknown input field(s) {', '.join(unknown)}")
         rec = {k: tuple(v) if isinstance(v, list) else v for k, v in rec.items()}
-        return cls(**rec)
+        return cls(**rec, feature_columns=None if rec["kind"] == "raw" or cols is None else tuple(cols))
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready (tuples as lists)."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+        """JSON-ready (tuples as lists), without the feature columns (the manifest holds them once)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items() if k != "feature_columns"}
 
     def mismatches(self, feature_config: Mapping[str, Any]) -> list[str]:
         """``name: model X, features Y`` for every recorded featurizer field that ``feature_config`` differs in."""
@@ -182,14 +184,18 @@ def save_model(model, directory: str | Path, input_spec: ModelInput | None = Non
         with atomic_path(directory / "model.skops") as tmp:
             sio.dump(model, tmp)
         files = ["model.skops"]
+    columns = feature_columns_of(model)
     if input_spec is None:
-        input_spec = ModelInput.for_family(family, feature_columns_of(model), n_inputs=model.n_features_in_)
+        input_spec = ModelInput.for_family(family, columns, n_inputs=model.n_features_in_)
+    elif input_spec.kind == "features" and input_spec.feature_columns != tuple(columns or ()):
+        raise ValueError(f"save_model: the input contract names columns {input_spec.feature_columns} but the "
+                         f"model was fitted on {columns}")
     manifest = {
         "format_version": FORMAT_VERSION,
         "family": family,
         "input": input_spec.as_dict(),
         "class": f"{type(model).__module__}.{type(model).__name__}",
-        "feature_columns": feature_columns_of(model),
+        "feature_columns": columns,
         "n_features_in": int(model.n_features_in_),
         "classes": [_plain(c) for c in model.classes_],
         "params": {k: _plain(v) for k, v in model.get_params().items()},

@@ -134,7 +134,7 @@ def run_cli(args: argparse.Namespace) -> int:
     # them again (~1.5 s per worker, the bulk of the fixed start-up).
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference)
     featurize_fn = default_featurize_fn(fcfg_path, repo_path(cfg.vehicle_config), repo_path(cfg.sensors_config),
-                                        tabular=loaded.input_kind != "raw")
+                                        tabular=loaded.input.kind != "raw")
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
                      timeout_s=cfg.scheduler_timeout_s) as engine:
         result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,

@@ -135,8 +135,9 @@ def test_manifest_records_the_input_contract_and_score_refuses_other_features(rn
     spec = ModelInput.for_family("gradient_boosting", [SG, M], FEATURES_CONFIG)
     save_model(model, tmp_path / "m", input_spec=spec)
     rec = read_manifest(tmp_path / "m")["input"]
-    assert rec == {"kind": "features", "feature_columns": [SG, M], "n_inputs": None, "window_s": 5.0, "step_s": 0.5,
-                   "sample_rate_Hz": 100.0, "raw_channels": None, "raw_decimate": None, "sensor_set": "full"}
+    assert rec == {"kind": "features", "n_inputs": None, "window_s": 5.0, "step_s": 0.5, "sample_rate_Hz": 100.0,
+                   "raw_channels": None, "raw_decimate": None, "sensor_set": "full"}
+    assert read_manifest(tmp_path / "m")["feature_columns"] == [SG, M]  # recorded once, at the top level
     loaded = LoadedModel.load(tmp_path / "m")
     assert loaded.input == spec
     loaded.check_features(FEATURES_CONFIG)  # the same features: no error
