@@ -11,7 +11,9 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -20,6 +22,17 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 METADATA_KEY = b"adhesion"
+#: temporary files are ``.<name>.<pid>.<random><suffix>``: the pid says whose they are
+_TMP_PID = re.compile(r"^\..+\.(\d+)\.[^.]+\.[^.]+$")
+_UMASK_LOCK = threading.Lock()
+
+
+def current_umask() -> int:
+    """The process umask (read by setting and restoring it, under a lock)."""
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
 
 
 @contextlib.contextmanager
@@ -27,11 +40,17 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
     On an exception the temporary file is removed and ``path`` is untouched.
+    The file gets the mode a plain ``open`` would give it (0666 less the umask;
+    ``mkstemp`` alone makes it 0600), and its name carries this process's pid,
+    so :func:`remove_orphan_temps` never removes another live process's file.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=suffix, dir=path.parent)
+    try:
+        os.fchmod(fd, 0o666 & ~current_umask())
+    finally:
+        os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
@@ -41,6 +60,32 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def pid_alive(pid: int) -> bool:
+    """True if a process ``pid`` exists (signal 0 probes without signalling)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def remove_orphan_temps(folder: str | Path, suffix: str = ".tmp") -> list[Path]:
+    """Remove temporary files below ``folder`` left by processes that are gone; return them.
+
+    Only names written by :func:`atomic_path` whose pid is no longer alive are
+    removed; a temporary file of a live process (or one without a pid) is kept.
+    """
+    removed = []
+    for p in Path(folder).rglob(f".*{suffix}"):
+        m = _TMP_PID.match(p.name)
+        if m and int(m.group(1)) != os.getpid() and not pid_alive(int(m.group(1))):
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
 
 
 def table_with_metadata(df: pd.DataFrame, metadata: Mapping[str, Any] | None = None) -> pa.Table:
@@ -106,6 +151,16 @@ def file_sha256(path: str | Path, chunk_bytes: int = 1 << 20) -> str:
         for chunk in iter(lambda: fh.read(chunk_bytes), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def file_stamp(path: str | Path) -> tuple[int, int, int, int]:
+    """``(size [B], mtime [ns], ctime [ns], inode)`` of a file: any write or replace changes it.
+
+    ``ctime`` cannot be set back by the writer (unlike ``mtime``), so equal stamps
+    before hashing and after reading mean the bytes read are the bytes hashed.
+    """
+    st = os.stat(path)
+    return st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino
 
 
 def code_version() -> str:
