@@ -2,10 +2,16 @@
 
 Layout (docs/contracts.md section 2)::
 
-    DIR/runs/source=sim/run_id=<run_id>/part-0.parquet
-    DIR/runs/source=vehicle/vehicle=<vehicle>/date=<YYYY-MM-DD>/<run_id>.parquet
-    DIR/catalogue.parquet     one row per run version
+    DIR/runs/source=sim/run_id=<run_id>/version=<n>/part-0.parquet
+    DIR/runs/source=vehicle/vehicle=<vehicle>/date=<YYYY-MM-DD>/run_id=<run_id>/version=<n>/part-0.parquet
+    DIR/catalogue.parquet     one row per run version: (run_id, version) is unique
     DIR/rejects.jsonl         one JSON object per rejected input
+    DIR/.lock                 the dataset lock (pipeline.locks), held by a writing ingest
+
+A run keeps its ``run_id`` across versions; the catalogue's ``version`` and
+``is_latest`` say which one is current (:func:`latest_runs`). Datasets written
+before versions had their own path level (``.../run_id=<id>-v2/part-0.parquet``)
+stay readable: every reader goes through the catalogue's ``path``.
 
 Partition keys are always strings (explicit pyarrow partitioning schema; see
 ECOSYSTEM.md "Parquet partitions"). Readers: :func:`read_catalogue`,
@@ -15,6 +21,7 @@ ECOSYSTEM.md "Parquet partitions"). Readers: :func:`read_catalogue`,
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -25,32 +32,91 @@ import pyarrow.parquet as pq
 
 from pipeline.storage import METADATA_KEY, atomic_path, write_parquet_atomic
 
+log = logging.getLogger(__name__)
+
 CATALOGUE = "catalogue.parquet"
 REJECTS = "rejects.jsonl"
 RUNS = "runs"
 
 #: explicit partitioning schemas (string keys) below DIR/runs/source=<source>
 PARTITIONING = {
-    "sim": pa.schema([("run_id", pa.string())]),
-    "vehicle": pa.schema([("vehicle", pa.string()), ("date", pa.string())]),
+    "sim": pa.schema([("run_id", pa.string()), ("version", pa.string())]),
+    "vehicle": pa.schema([("vehicle", pa.string()), ("date", pa.string()), ("run_id", pa.string()),
+                          ("version", pa.string())]),
 }
 
 #: catalogue columns, in order (extra metadata columns follow)
 CATALOGUE_COLUMNS = [
-    "run_id", "base_run_id", "version", "is_latest", "source", "vehicle", "section", "date",
+    "run_id", "base_run_id", "version", "is_latest", "source_key", "source", "vehicle", "section", "date",
     "speed_m_s", "duration_s", "n_samples", "channels", "content_sha256", "input_file", "input_name",
     "path", "ingest_time", "code_version", "input_rate_Hz", "n_gap_samples", "n_interpolated_samples",
     "n_duplicate_rows_dropped", "irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed",
 ]
 
 
-def run_relpath(source: str, run_id: str, vehicle: str | None = None, date: str | None = None) -> str:
-    """Path of a run's file relative to the dataset folder."""
+class CatalogueError(ValueError):
+    """The catalogue cannot be read (``adhesion dataset repair`` rebuilds it)."""
+
+
+def run_relpath(source: str, run_id: str, version: int = 1, vehicle: str | None = None,
+                date: str | None = None) -> str:
+    """Path of one run version's file relative to the dataset folder."""
     if source == "sim":
-        return f"{RUNS}/source=sim/run_id={run_id}/part-0.parquet"
+        return f"{RUNS}/source=sim/run_id={run_id}/version={int(version)}/part-0.parquet"
     if source == "vehicle":
-        return f"{RUNS}/source=vehicle/vehicle={vehicle}/date={date}/{run_id}.parquet"
+        return (f"{RUNS}/source=vehicle/vehicle={vehicle}/date={date}/run_id={run_id}/version={int(version)}/"
+                "part-0.parquet")
     raise ValueError(f"unknown source {source!r}: expected sim or vehicle")
+
+
+def latest_runs(catalogue: pd.DataFrame) -> pd.DataFrame:
+    """The catalogue rows of every run's latest version (one row per ``run_id``), index reset.
+
+    ``is_latest`` decides where it is present (a missing value counts as latest,
+    as in catalogues that predate the column); otherwise the highest ``version``.
+    """
+    if catalogue.empty:
+        return catalogue.reset_index(drop=True)
+    if "is_latest" in catalogue:
+        return catalogue[catalogue["is_latest"].fillna(True).astype(bool)].reset_index(drop=True)
+    if "version" in catalogue:
+        top = catalogue.groupby("run_id")["version"].transform("max")
+        return catalogue[catalogue["version"] == top].reset_index(drop=True)
+    return catalogue.reset_index(drop=True)
+
+
+#: file-level Parquet key holding a run file's statistics (JSON; :func:`run_stats`)
+STATS_KEY = "adhesion_stats"
+SIM_EXTRA = ("irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed")
+_STATS = ("n_samples", "t_first", "t_last", "channels", "input_rate_Hz", "n_gap_samples", "n_interpolated_samples",
+          "n_duplicate_rows_dropped", "speed_sum", "speed_n")
+
+
+def run_stats(stats: dict[str, Any]) -> dict[str, Any]:
+    """The JSON-able statistics of one written run (what :func:`catalogue_row` needs beyond the metadata)."""
+    return {k: stats.get(k) for k in _STATS}
+
+
+def catalogue_row(meta: dict[str, Any], stats: dict[str, Any], relpath: str) -> dict[str, Any]:
+    """The catalogue row of one run version from its file metadata and :func:`run_stats`."""
+    row = {k: meta.get(k) for k in CATALOGUE_COLUMNS}
+    rate = float(meta.get("sample_rate_Hz") or 100.0)
+    row.update({
+        "is_latest": True, "path": relpath, "n_samples": stats["n_samples"],
+        "duration_s": stats["t_last"] - stats["t_first"] + 1.0 / rate,
+        "channels": stats["channels"], "input_rate_Hz": stats.get("input_rate_Hz"),
+        "n_gap_samples": stats["n_gap_samples"], "n_interpolated_samples": stats["n_interpolated_samples"],
+        "n_duplicate_rows_dropped": stats["n_duplicate_rows_dropped"] + int(meta.get("n_duplicate_rows_dropped", 0)),
+        "vehicle": meta.get("vehicle"), "section": meta.get("section"), "date": meta.get("date"),
+    })
+    mean_speed = stats["speed_sum"] / max(stats["speed_n"], 1)
+    if meta.get("source") == "sim":
+        row["speed_m_s"] = float(meta.get("speed_m_s", mean_speed))
+        for k in SIM_EXTRA:
+            row[k] = meta.get(k)
+    else:
+        row["speed_m_s"] = mean_speed
+    return row
 
 
 def empty_catalogue() -> pd.DataFrame:
@@ -62,15 +128,22 @@ def read_catalogue(dataset_dir: str | Path) -> pd.DataFrame:
     path = Path(dataset_dir) / CATALOGUE
     if not path.exists():
         return empty_catalogue()
-    return pd.read_parquet(path)
+    try:
+        cat = pd.read_parquet(path)
+    except Exception as exc:  # pyarrow raises ArrowInvalid / OSError for a truncated file
+        raise CatalogueError(f"{path}: unreadable catalogue ({exc}); rebuild it from the run files with "
+                             f"`adhesion dataset repair {Path(dataset_dir)}`") from None
+    if "source_key" not in cat:  # written before runs had a source identity
+        cat.insert(cat.columns.get_loc("is_latest") + 1 if "is_latest" in cat else 0, "source_key", None)
+    return cat
 
 
 def write_catalogue(dataset_dir: str | Path, cat: pd.DataFrame) -> Path:
     """Write the catalogue atomically, sorted by run_id for a deterministic file."""
-    cat = cat.sort_values(["run_id"], kind="stable").reset_index(drop=True)
+    cat = cat.sort_values(["run_id", "version"], kind="stable").reset_index(drop=True)
     cols = CATALOGUE_COLUMNS + [c for c in cat.columns if c not in CATALOGUE_COLUMNS]
     cat = cat.reindex(columns=cols)
-    for c in ("scenario", "section", "vehicle", "date"):
+    for c in ("scenario", "section", "vehicle", "date", "source_key"):
         cat[c] = cat[c].astype("object").where(cat[c].notna(), None)
     return write_parquet_atomic(cat, Path(dataset_dir) / CATALOGUE)
 
@@ -80,7 +153,21 @@ def read_rejects(dataset_dir: str | Path) -> list[dict[str, Any]]:
     path = Path(dataset_dir) / REJECTS
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    out = []
+    for n, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError as exc:
+            rec = None
+            log.warning("%s: line %d is not JSON (%s); skipped (it is dropped when the file is next rewritten)",
+                        path, n, exc.msg)
+        if isinstance(rec, dict) and "file" in rec:
+            out.append(rec)
+        elif rec is not None:
+            log.warning("%s: line %d is not a reject record; skipped", path, n)
+    return out
 
 
 def write_rejects(dataset_dir: str | Path, rejects: Iterable[dict[str, Any]]) -> Path:
@@ -96,25 +183,32 @@ def _file_metadata(path: Path) -> dict[str, Any]:
     return json.loads(raw) if raw else {}
 
 
-def _row(cat: pd.DataFrame, run_id: str, dataset_dir) -> pd.Series:
+def _row(cat: pd.DataFrame, run_id: str, dataset_dir, version: int | None = None) -> pd.Series:
     hit = cat[cat["run_id"] == run_id]
     if hit.empty:
         raise KeyError(f"{dataset_dir}: run_id {run_id!r} not in the catalogue")
+    if version is None:
+        latest = latest_runs(hit)
+        return (latest if len(latest) else hit.sort_values("version")).iloc[-1]
+    hit = hit[hit["version"] == int(version)]
+    if hit.empty:
+        raise KeyError(f"{dataset_dir}: run_id {run_id!r} has no version {version} in the catalogue")
     return hit.iloc[0]
 
 
-def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = None
-             ) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """One run's samples and metadata (file metadata merged with its catalogue row).
+def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = None,
+             version: int | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """One run version's samples and metadata (file metadata merged with its catalogue row).
 
     Parameters
     ----------
     dataset_dir : the dataset folder given to ``adhesion ingest --dataset``
-    run_id : the run (a version suffix ``-v2`` etc. names a later version)
+    run_id : the run
     columns : optional subset of columns to read
+    version : which version (default: the latest)
     """
     dataset_dir = Path(dataset_dir)
-    row = _row(read_catalogue(dataset_dir), run_id, dataset_dir)
+    row = _row(read_catalogue(dataset_dir), run_id, dataset_dir, version)
     path = dataset_dir / row["path"]
     table = pq.read_table(path, columns=columns, filters=[("run_id", "=", run_id)]
                           if columns is None or "run_id" in columns else None)
@@ -134,13 +228,18 @@ def _plain(v):
 
 def iter_runs(dataset_dir: str | Path, run_ids: Iterable[str] | None = None, latest_only: bool = True
               ) -> Iterator[tuple[str, pd.DataFrame, dict[str, Any]]]:
-    """Yield ``(run_id, samples, metadata)`` for the given runs (default: every latest version)."""
+    """Yield ``(run_id, samples, metadata)`` for the given runs (default: every latest version).
+
+    With ``latest_only=False`` every version is yielded (``metadata["version"]`` tells them apart).
+    """
     cat = read_catalogue(dataset_dir)
-    if run_ids is None:
-        ids = cat[cat["is_latest"].astype(bool)]["run_id"] if latest_only else cat["run_id"]
-        run_ids = list(ids)
-    for run_id in run_ids:
-        df, meta = read_run(dataset_dir, run_id)
+    rows = latest_runs(cat) if latest_only else cat
+    if run_ids is not None:
+        order = {rid: i for i, rid in enumerate(dict.fromkeys(run_ids))}
+        rows = rows[rows["run_id"].isin(list(order))]
+        rows = rows.iloc[sorted(range(len(rows)), key=lambda i: order[rows["run_id"].iloc[i]])]
+    for run_id, version in zip(rows["run_id"], rows["version"]):
+        df, meta = read_run(dataset_dir, run_id, version=int(version))
         yield run_id, df, meta
 
 

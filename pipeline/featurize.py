@@ -476,12 +476,10 @@ def plan(catalogue: pd.DataFrame, cfg: FeaturizeConfig) -> list[tuple[str, str |
 def run(cfg: FeaturizeConfig, dataset: str | Path, vehicle: VehicleParams, workers: int = 1,
         run_ids: Iterable[str] | None = None) -> FeatureTable:
     """Feature table of every run (or ``run_ids``) in an ingested dataset."""
-    from pipeline.dataset import read_catalogue
+    from pipeline.dataset import latest_runs, read_catalogue
     from pipeline.progress import progress
 
-    catalogue = read_catalogue(dataset)
-    if "is_latest" in catalogue:
-        catalogue = catalogue[catalogue["is_latest"].astype(bool)]  # older versions of a changed file stay, unused
+    catalogue = latest_runs(read_catalogue(dataset))  # older versions of a changed file stay, unused
     if catalogue.empty:
         raise ValueError(f"dataset {dataset}: the catalogue is empty; run `adhesion ingest` first")
     jobs = plan(catalogue, cfg)

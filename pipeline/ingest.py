@@ -23,7 +23,7 @@ import logging
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -33,18 +33,22 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.adapters import ChannelMap, IngestError, SourceRun, load_channel_map, open_input
-from pipeline.adapters.base import SampleRateError, safe_id
+from pipeline.adapters.base import ChangedWhileReadingError, SampleRateError, as_ingest_error
 from pipeline.adapters.sim import open_parquet, sim_metadata
 from pipeline.config import CONFIG_DIR, load_config
+from pipeline import run_identity
 from pipeline.dataset import (
-    CATALOGUE_COLUMNS, read_catalogue, read_rejects, run_relpath, write_catalogue, write_rejects,
+    STATS_KEY, catalogue_row, read_catalogue, read_rejects, run_relpath, run_stats, write_catalogue, write_rejects,
 )
+from pipeline.locks import EXIT_LOCKED, FileLock, LockedError
 from pipeline.normalise import (
     DistanceIntegrator, FiniteCounter, NormaliseConfig, SpeedDifferentiator, StreamResampler,
     check_ranges, check_rate, check_time_order, estimate_rate_Hz,
 )
 from pipeline.progress import progress
-from pipeline.storage import METADATA_KEY, atomic_path, code_version, file_sha256
+from pipeline.storage import (
+    METADATA_KEY, atomic_path, code_version, file_sha256, file_stamp, remove_orphan_temps,
+)
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +56,6 @@ DEFAULT_CONFIG = CONFIG_DIR / "ingest.yaml"
 INPUT_SUFFIXES = {".parquet", ".pq", ".csv", ".mat"}  # folder scan; named files are always tried
 #: the input rate is the median interval of the first RATE_ROWS samples (chunking-invariant)
 RATE_ROWS = 1000
-SIM_EXTRA = ("irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed")
 
 
 @dataclass(frozen=True)
@@ -61,10 +64,13 @@ class IngestConfig:
 
     normalise: NormaliseConfig
     chunk_rows: int = 200_000
+    lock_timeout_s: float = 600.0  # how long a second ingest into one dataset waits, then exits 75
 
     def __post_init__(self):
         if self.chunk_rows < 1000:
             raise ValueError(f"chunk_rows must be at least 1000, got {self.chunk_rows}")
+        if not self.lock_timeout_s >= 0:
+            raise ValueError(f"lock_timeout_s must be >= 0, got {self.lock_timeout_s}")
 
 
 @dataclass
@@ -86,9 +92,11 @@ def collect_inputs(inputs: list[str | Path]) -> list[Path]:
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            out += sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in INPUT_SUFFIXES
+            # a symlink that resolves to nothing (dangling, or a loop) is kept: it gets a reject line
+            out += sorted(f for f in p.rglob("*") if (f.is_file() or (f.is_symlink() and not f.exists()))
+                          and f.suffix.lower() in INPUT_SUFFIXES
                           and not any(part.startswith(".") for part in f.relative_to(p).parts))
-        elif p.is_file():
+        elif p.is_file() or p.is_symlink():
             out.append(p)
         else:
             raise FileNotFoundError(f"{p}: input not found")
@@ -205,8 +213,12 @@ def _vehicle_frames(run: SourceRun, cfg: IngestConfig, file: str, stats: dict):
         yield build(out)
 
 
-def write_run(run: SourceRun, path: Path, meta: dict, cfg: IngestConfig, file: str) -> dict:
-    """Normalise ``run`` and write it atomically to ``path``; return its statistics."""
+def write_run(run: SourceRun, path: Path, meta: dict, cfg: IngestConfig, file: str, verify=None) -> dict:
+    """Normalise ``run`` and write it atomically to ``path``; return its statistics.
+
+    ``verify()``, when given, runs after the last sample is read and before the
+    file is renamed into place (it raises to abandon the write).
+    """
     stats = {"counter": FiniteCounter(), "n_samples": 0, "n_gap_samples": 0, "n_interpolated_samples": 0,
              "n_duplicate_rows_dropped": 0, "n_incomplete_rows_dropped": 0, "speed_sum": 0.0, "speed_n": 0,
              "t_first": None, "t_last": None, "channels": None}
@@ -230,6 +242,10 @@ def write_run(run: SourceRun, path: Path, meta: dict, cfg: IngestConfig, file: s
             stats["counter"].check(file, names)
             if writer is None:
                 raise IngestError(file, "no samples after normalising")
+            if verify is not None:
+                verify()
+            # the catalogue row can be rebuilt from the file alone (adhesion dataset repair)
+            writer.add_key_value_metadata({STATS_KEY: json.dumps(run_stats(stats), sort_keys=True)})
         finally:
             if writer is not None:
                 writer.close()
@@ -237,58 +253,64 @@ def write_run(run: SourceRun, path: Path, meta: dict, cfg: IngestConfig, file: s
 
 
 def ingest_file(path: Path, cfg: IngestConfig, dataset_dir: Path, source: str | None,
-                cmap: ChannelMap | None, cat: pd.DataFrame, sha: str) -> dict:
-    """Ingest one input; return its catalogue row (raises :class:`IngestError`)."""
+                cmap: ChannelMap | None, cat: pd.DataFrame, sha: str, stamp: tuple | None = None) -> dict:
+    """Ingest one input; return its catalogue row (raises :class:`IngestError`).
+
+    ``stamp`` is :func:`~pipeline.storage.file_stamp` taken before ``sha`` was
+    computed; a file whose stamp differs once it has been read is rejected.
+    """
     src = source or detect_source(path)
     run = open_input(path, src, cmap, cfg.chunk_rows)
     meta = dict(run.metadata)
-    base = safe_id(meta["run_id"]) if src == "sim" else meta["base_run_id"]
-    version = int((cat["base_run_id"] == base).sum()) + 1 if len(cat) else 1
-    run_id = base if version == 1 else f"{base}-v{version}"
-    rel = run_relpath(src, run_id, meta.get("vehicle"), meta.get("date"))
-    meta.update({"run_id": run_id, "base_run_id": base, "version": version, "source": src,
+    if src == "sim":
+        raw = str(meta["run_id"])
+        key = run_identity.source_key(src, raw, path)
+        run_id, base, version = run_identity.assign(cat, key, raw)
+    else:
+        raw = f"{cmap.vehicle}_{path.stem}" if cmap is not None else meta["base_run_id"]
+        key = run_identity.source_key(src, raw, path, vehicle=cmap.vehicle if cmap is not None else meta["vehicle"])
+        run_id, base, version = run_identity.assign(cat, key, raw, base=meta["base_run_id"])
+    rel = run_relpath(src, run_id, version, meta.get("vehicle"), meta.get("date"))
+
+    def unchanged():
+        if stamp is not None and file_stamp(path) != stamp:
+            raise ChangedWhileReadingError(path, "the file changed while it was read (size, mtime, ctime or inode "
+                                           "differ from before hashing); not stored: ingest it again once complete")
+
+    meta.update({"run_id": run_id, "base_run_id": base, "version": version, "source_key": key, "source": src,
                  "content_sha256": sha, "input_file": str(path), "input_name": path.name,
                  "sample_rate_Hz": cfg.normalise.target_rate_Hz,
                  "ingest_time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                  "code_version": code_version()})
     if src == "sim":
         meta["sim_code_version"] = run.metadata.get("code_version")
-    stats = write_run(run, dataset_dir / rel, meta, cfg, str(path))
-    row = {k: meta.get(k) for k in CATALOGUE_COLUMNS}
-    row.update({
-        "is_latest": True, "path": rel, "n_samples": stats["n_samples"],
-        "duration_s": stats["t_last"] - stats["t_first"] + 1.0 / cfg.normalise.target_rate_Hz,
-        "channels": stats["channels"], "input_rate_Hz": stats.get("input_rate_Hz"),
-        "n_gap_samples": stats["n_gap_samples"], "n_interpolated_samples": stats["n_interpolated_samples"],
-        "n_duplicate_rows_dropped": stats["n_duplicate_rows_dropped"] + int(meta.get("n_duplicate_rows_dropped", 0)),
-        "vehicle": meta.get("vehicle"), "section": meta.get("section"), "date": meta.get("date"),
-    })
-    if src == "sim":
-        row["speed_m_s"] = float(meta.get("speed_m_s", stats["speed_sum"] / max(stats["speed_n"], 1)))
-        for k in SIM_EXTRA:
-            row[k] = meta.get(k)
-    else:
-        row["speed_m_s"] = stats["speed_sum"] / max(stats["speed_n"], 1)
-    return row
+    stats = write_run(run, dataset_dir / rel, meta, cfg, str(path), verify=unchanged)
+    return catalogue_row(meta, run_stats(stats), rel)
 
 
 def reject_record(path: Path, sha: str | None, exc: Exception) -> dict:
-    """The machine-readable reject line of one input."""
-    if isinstance(exc, IngestError):
-        return {"file": str(path), "error_class": exc.error_class, "column": exc.column,
-                "message": exc.problem, "content_sha256": sha}
-    return {"file": str(path), "error_class": type(exc).__name__, "column": None, "message": str(exc),
-            "content_sha256": sha}
+    """The machine-readable reject line of one input (``error_class``: docs/ingest.md, "Rejects")."""
+    err = as_ingest_error(path, exc)
+    return {"file": str(path), "error_class": err.error_class, "column": err.column,
+            "message": err.problem, "content_sha256": sha}
 
 
 # --------------------------------------------------------------------------- the stage
 def run(cfg: IngestConfig, inputs: list[str | Path], dataset_dir: str | Path, source: str | None = None,
         channel_map: ChannelMap | None = None) -> IngestSummary:
-    """Ingest ``inputs`` into ``dataset_dir``; idempotent, and safe to rerun after a kill."""
+    """Ingest ``inputs`` into ``dataset_dir``; idempotent, and safe to rerun after a kill.
+
+    Holds the dataset lock (``DIR/.lock``) throughout: a second ingest into the same
+    dataset waits up to ``cfg.lock_timeout_s``, then raises :class:`~pipeline.locks.LockedError`.
+    """
     dataset_dir = Path(dataset_dir)
     dataset_dir.mkdir(parents=True, exist_ok=True)
-    for orphan in dataset_dir.rglob(".*.tmp"):  # left by a killed run; never under a final name
-        orphan.unlink()
+    with FileLock(dataset_dir / ".lock", cfg.lock_timeout_s, what=f"ingest into {dataset_dir}"):
+        return _run_locked(cfg, inputs, dataset_dir, source, channel_map)
+
+
+def _run_locked(cfg: IngestConfig, inputs, dataset_dir: Path, source, channel_map) -> IngestSummary:
+    remove_orphan_temps(dataset_dir)  # left by a killed run; never under a final name
     root = dataset_dir.resolve()
     files = [f for f in collect_inputs(inputs) if not f.resolve().is_relative_to(root)]  # never our own output
     cat = read_catalogue(dataset_dir)
@@ -299,20 +321,21 @@ def run(cfg: IngestConfig, inputs: list[str | Path], dataset_dir: str | Path, so
     for path in progress(files, desc="ingest", total=len(files), unit="file"):
         sha = None
         try:
+            stamp = file_stamp(path)
             sha = file_sha256(path)
             if sha in known:
                 summary.duplicates.append(str(path))
                 continue
-            row = ingest_file(path, cfg, dataset_dir, source, channel_map, cat, sha)
+            row = ingest_file(path, cfg, dataset_dir, source, channel_map, cat, sha, stamp)
         except Exception as exc:  # every input is either ingested or rejected with a reason
-            if not isinstance(exc, (IngestError, ValueError, OSError)):
+            if not isinstance(exc, (IngestError, ValueError, OSError, MemoryError)):
                 log.exception("unexpected error ingesting %s", path)
             rec = reject_record(path, sha, exc)
             rejects[(rec["file"], sha)] = rec
             summary.rejected.append(rec)
             write_rejects(dataset_dir, rejects.values())
             continue
-        same = cat["base_run_id"] == row["base_run_id"] if len(cat) else None
+        same = cat["run_id"] == row["run_id"] if len(cat) else None
         if same is not None and same.any():
             cat.loc[same, "is_latest"] = False
         new = pd.DataFrame([row])
@@ -320,7 +343,7 @@ def run(cfg: IngestConfig, inputs: list[str | Path], dataset_dir: str | Path, so
         write_catalogue(dataset_dir, cat)
         known.add(sha)
         summary.ingested.append(row["run_id"])
-        stale = [k for k in rejects if k[1] == sha]
+        stale = [k for k in rejects if k[1] == sha or k[0] == str(path)]
         if stale:
             for k in stale:
                 del rejects[k]
@@ -338,12 +361,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--channel-map", metavar="FILE", default=None,
                         help="YAML channel map for vehicle inputs (configs/channels/*.yaml)")
     parser.add_argument("--config", metavar="FILE", default=str(DEFAULT_CONFIG), help="ingest settings YAML")
+    parser.add_argument("--lock-timeout-s", type=float, default=None, metavar="S",
+                        help="wait this long for another ingest into the dataset, then exit 75 "
+                             "(default: lock_timeout_s of the config)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
     cfg = load_ingest_config(args.config)
+    if args.lock_timeout_s is not None:
+        cfg = replace(cfg, lock_timeout_s=args.lock_timeout_s)
     cmap = load_channel_map(args.channel_map) if args.channel_map else None
-    summary = run(cfg, args.inputs, args.dataset, source=args.source, channel_map=cmap)
+    try:
+        summary = run(cfg, args.inputs, args.dataset, source=args.source, channel_map=cmap)
+    except LockedError as exc:
+        print(f"adhesion ingest: {exc}", file=sys.stderr)
+        return EXIT_LOCKED
     print(f"{len(summary.ingested)} ingested, {len(summary.duplicates)} skipped as duplicates, "
           f"{len(summary.rejected)} rejected")
     for rec in summary.rejected:

@@ -78,6 +78,10 @@ def check_time_order(t: np.ndarray, prev_t: float | None, row_offset: int, file:
 
     ``row_offset`` is the data-row number of ``t[0]`` (0-based), for the message.
     """
+    nonfinite = np.flatnonzero(~np.isfinite(t))
+    if nonfinite.size:
+        raise TimeOrderError(file, f"time is missing or not a finite number ({float(t[nonfinite[0]])}) at data row "
+                             f"{row_offset + nonfinite[0] + 1}", column="time_s")
     full = t if prev_t is None else np.concatenate([[prev_t], t])
     d = np.diff(full)
     bad = np.flatnonzero(~(d > 0))
@@ -85,7 +89,7 @@ def check_time_order(t: np.ndarray, prev_t: float | None, row_offset: int, file:
         i = bad[0] + (0 if prev_t is None else -1) + 1
         what = "repeats" if d[bad[0]] == 0 else "goes backwards"
         raise TimeOrderError(file, f"time {what} at data row {row_offset + i + 1} "
-                             f"({full[bad[0]]!r} s -> {full[bad[0] + 1]!r} s)", column="time_s")
+                             f"({float(full[bad[0]])!r} s -> {float(full[bad[0] + 1])!r} s)", column="time_s")
 
 
 def estimate_rate_Hz(t: np.ndarray) -> float:

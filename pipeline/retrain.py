@@ -225,12 +225,9 @@ class Steps:
         return list(summary.ingested)
 
     def latest_runs(self, dataset: Path) -> pd.DataFrame:
-        from pipeline.dataset import read_catalogue
+        from pipeline.dataset import latest_runs, read_catalogue
 
-        cat = read_catalogue(dataset)
-        if "is_latest" in cat and len(cat):
-            cat = cat[cat["is_latest"].fillna(True).astype(bool)]
-        return cat
+        return latest_runs(read_catalogue(dataset))
 
     def featurize(self, dataset: Path, run_ids: list[str]) -> tuple[pd.DataFrame, np.ndarray | None]:
         from pipeline import featurize

@@ -242,12 +242,9 @@ class DatasetSource:
 
 
 def _latest(dataset: str) -> pd.DataFrame:
-    from pipeline.dataset import read_catalogue
+    from pipeline.dataset import latest_runs, read_catalogue
 
-    cat = read_catalogue(dataset)
-    if "is_latest" in cat and len(cat):
-        cat = cat[cat["is_latest"].fillna(True).astype(bool)]
-    return cat.reset_index(drop=True)
+    return latest_runs(read_catalogue(dataset))
 
 
 @dataclass(frozen=True)

@@ -80,8 +80,45 @@ class RangeError(IngestError):
     """A channel has values outside its physical range."""
 
 
+class ChangedWhileReadingError(IngestError):
+    """The file's size, mtime, ctime or inode changed between hashing and the end of reading it."""
+
+
+class UnreadableFileError(IngestError):
+    """The file cannot be opened or read (permissions, a symlink loop or dangling link, an I/O error)."""
+
+
+class InvalidValueError(IngestError):
+    """A value cannot be represented (overflow, an undecodable byte sequence, an id that cannot be made safe)."""
+
+
+class ResourceLimitError(IngestError):
+    """Reading the file would need more memory than is available."""
+
+
+class InternalError(IngestError):
+    """An unexpected failure inside the ingest code (a bug: the message names the exception)."""
+
+
 class ChannelMapError(ConfigError):
     """A channel map is invalid (unknown key, unknown unit, unit that does not fit the name)."""
+
+
+def as_ingest_error(file: str | Path | None, exc: BaseException) -> IngestError:
+    """``exc`` as a documented :class:`IngestError` subclass (docs/ingest.md, "Rejects")."""
+    if isinstance(exc, IngestError):
+        return exc
+    name = type(exc).__name__
+    detail = str(exc) or name
+    if isinstance(exc, UnicodeDecodeError):
+        return CorruptFileError(file, f"bytes that are not valid text ({detail})")
+    if isinstance(exc, MemoryError):
+        return ResourceLimitError(file, f"out of memory while reading ({detail})")
+    if isinstance(exc, OSError):
+        return UnreadableFileError(file, f"{exc.strerror or detail} ({name})")
+    if isinstance(exc, (ValueError, OverflowError, ArithmeticError)):
+        return InvalidValueError(file, f"{detail} ({name})")
+    return InternalError(file, f"{name}: {detail}")
 
 
 # --------------------------------------------------------------------------- units

@@ -21,8 +21,10 @@ def test_empty_dataset_reads_as_empty(tmp_path):
 
 
 def test_layout_paths():
-    assert run_relpath("sim", "r1") == "runs/source=sim/run_id=r1/part-0.parquet"
-    assert run_relpath("vehicle", "x", "v1", "2026-01-02") == "runs/source=vehicle/vehicle=v1/date=2026-01-02/x.parquet"
+    assert run_relpath("sim", "r1") == "runs/source=sim/run_id=r1/version=1/part-0.parquet"
+    assert run_relpath("sim", "r1", 3) == "runs/source=sim/run_id=r1/version=3/part-0.parquet"
+    assert run_relpath("vehicle", "x", 2, "v1", "2026-01-02") == \
+        "runs/source=vehicle/vehicle=v1/date=2026-01-02/run_id=x/version=2/part-0.parquet"
     with pytest.raises(ValueError, match="unknown source 'lab'"):
         run_relpath("lab", "r1")
     assert all(f.type == "string" for schema in PARTITIONING.values() for f in schema)

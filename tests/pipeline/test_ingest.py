@@ -28,7 +28,7 @@ def test_sim_run_keeps_every_column_and_value(tmp_path, rng):
     pd.testing.assert_frame_equal(df.drop(columns="run_id"), df_in, check_exact=True)
     assert (df["run_id"] == "001").all()
     assert meta["section"] == "S01" and meta["scenario"] == "step_dry_to_very_low"
-    assert (tmp_path / "ds/runs/source=sim/run_id=001/part-0.parquet").exists()
+    assert (tmp_path / "ds/runs/source=sim/run_id=001/version=1/part-0.parquet").exists()
     cat = read_catalogue(tmp_path / "ds")
     row = cat.iloc[0]
     assert row["source"] == "sim" and row["vehicle"] == "mk3" and row["n_samples"] == 300
@@ -52,13 +52,14 @@ def test_ingest_is_idempotent_and_a_changed_file_is_a_new_version(tmp_path, rng)
     # same name, new content -> version 2; version 1 kept
     df2 = write_sim_run(src, np.random.default_rng(7), run_id="r001")
     s3 = ingest.run(cfg, [src], tmp_path / "ds")
-    assert s3.ingested == ["r001-v2"]
-    cat = read_catalogue(tmp_path / "ds").set_index("run_id")
-    assert cat.loc["r001", "version"] == 1 and not cat.loc["r001", "is_latest"]
-    assert cat.loc["r001-v2", "version"] == 2 and cat.loc["r001-v2", "is_latest"]
-    old, _ = read_run(tmp_path / "ds", "r001")
-    new, meta = read_run(tmp_path / "ds", "r001-v2")
-    assert meta["base_run_id"] == "r001"
+    assert s3.ingested == ["r001"]  # same run, version 2: the version is a column and a path level
+    cat = read_catalogue(tmp_path / "ds").set_index("version")
+    assert (cat["run_id"] == "r001").all() and sorted(cat.index) == [1, 2]
+    assert not cat.loc[1, "is_latest"] and cat.loc[2, "is_latest"]
+    assert cat.loc[2, "path"] == "runs/source=sim/run_id=r001/version=2/part-0.parquet"
+    old, _ = read_run(tmp_path / "ds", "r001", version=1)
+    new, meta = read_run(tmp_path / "ds", "r001")  # the latest by default
+    assert meta["base_run_id"] == "r001" and meta["version"] == 2
     np.testing.assert_array_equal(new["bogie1_lateral_acc_m_s2"], df2["bogie1_lateral_acc_m_s2"])
     assert not np.array_equal(old["bogie1_lateral_acc_m_s2"], new["bogie1_lateral_acc_m_s2"])
 

@@ -21,7 +21,7 @@ VOLATILE = ["ingest_time"]  # differs between any two runs by construction
 
 def _snapshot(dataset_dir):
     cat = read_catalogue(dataset_dir).drop(columns=VOLATILE).sort_values("run_id").reset_index(drop=True)
-    runs = {rid: (df, {k: v for k, v in meta.items() if k not in VOLATILE})
+    runs = {(rid, meta["version"]): (df, {k: v for k, v in meta.items() if k not in VOLATILE})
             for rid, df, meta in iter_runs(dataset_dir, latest_only=False)}
     files = sorted(str(p.relative_to(dataset_dir)) for p in dataset_dir.rglob("*") if p.is_file())
     return cat, runs, files
@@ -59,7 +59,8 @@ def test_sigkill_then_rerun_equals_uninterrupted(tmp_path):
     assert proc.returncode == -signal.SIGKILL
     assert len(read_catalogue(killed)) == 1  # part way: one of five inputs
     # a write cut short leaves only a hidden temporary, never a file under a final name
-    orphan = killed / "runs/source=sim/run_id=r3/.part-0.parquet.abc123.tmp"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    orphan = killed / f"runs/source=sim/run_id=r3/version=1/.part-0.parquet.{int(dead.stdout)}.abc123.tmp"
     orphan.parent.mkdir(parents=True)
     orphan.write_bytes(b"PAR1 half a file")
 
