@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "score": ("pipeline.score", "score track sections in batch (local processes or Dask)"),
     "retrain": ("pipeline.retrain", "scheduled retraining with guarded champion/challenger promotion"),
     "figures": ("pipeline.figures", "make the paper-style figures (Figs. 3, 4, 5, 7) as PNG"),
+    "dataset": ("pipeline.dataset_cli", "check a dataset's catalogue against its run files, or rebuild it (repair)"),
 }
 
 
