@@ -1,6 +1,7 @@
 # Ingest stage settings (pipeline/ingest.py, IngestConfig). Ranges are SI per channel kind,
 # picked by the column's unit suffix (_m_s2 acceleration, _rad_s angular_rate, ...).
 chunk_rows: 200000              # rows per streamed chunk (memory stays flat as files grow)
+lock_timeout_s: 600.0           # a second ingest into one dataset waits this long for the lock, then exits 75
 normalise:
   target_rate_Hz: 100.0         # docs/contracts.md: every run at 100 Hz
   anti_alias_cutoff_Hz: 40.0    # same 40 Hz as the simulator's sensor filter (DESIGN.md 3.7)

@@ -312,7 +312,8 @@ def run(cfg: IngestConfig, inputs: list[str | Path], dataset_dir: str | Path, so
 def _run_locked(cfg: IngestConfig, inputs, dataset_dir: Path, source, channel_map) -> IngestSummary:
     remove_orphan_temps(dataset_dir)  # left by a killed run; never under a final name
     root = dataset_dir.resolve()
-    files = [f for f in collect_inputs(inputs) if not f.resolve().is_relative_to(root)]  # never our own output
+    # never our own output; realpath, unlike Path.resolve, does not raise on a symlink loop
+    files = [f for f in collect_inputs(inputs) if not Path(os.path.realpath(f)).is_relative_to(root)]
     cat = read_catalogue(dataset_dir)
     rejects = {(r["file"], r.get("content_sha256")): r for r in read_rejects(dataset_dir)}
     known = set(cat["content_sha256"]) if len(cat) else set()

@@ -13,6 +13,7 @@ share a ``run_id`` and the same source always gets the same suffix.
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -36,7 +37,7 @@ def source_key(source: str, raw_id: str, path: Path, vehicle: str | None = None)
     """
     if source == "sim":
         return f"sim:{raw_id}"
-    return f"vehicle:{vehicle}:{Path(path).resolve()}"
+    return f"vehicle:{vehicle}:{os.path.realpath(path)}"
 
 
 def _digest(key: str, n: int) -> str:
