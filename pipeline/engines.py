@@ -18,8 +18,11 @@ The task function and its arguments must be picklable: module-level functions,
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
+import signal
+import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterator, Sequence
 
@@ -71,10 +74,33 @@ class SerialEngine(Engine):
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
-def _limit_worker_threads() -> None:
-    """Pool initializer: one native thread per worker process."""
-    import sys
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
+
+def die_with_parent(parent_pid: int) -> None:
+    """Have the kernel SIGKILL this process when its parent dies (Linux ``prctl(PR_SET_PDEATHSIG)``).
+
+    A pool worker whose parent was SIGKILLed otherwise blocks on its task pipe
+    forever. If the parent died before the call, exit now. Elsewhere a no-op.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - no usable libc
+            log.debug("prctl(PR_SET_PDEATHSIG) unavailable; workers may outlive a killed parent")
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+def _init_worker(parent_pid: int) -> None:
+    """Pool initializer: die with the parent, one native thread per worker process."""
+    die_with_parent(parent_pid)
+    _limit_worker_threads()
+
+
+def _limit_worker_threads() -> None:
+    """One native thread per worker process (BLAS, OpenMP, torch)."""
     os.environ.update(THREAD_ENV)
     try:
         from threadpoolctl import threadpool_limits
@@ -101,8 +127,10 @@ class LocalEngine(Engine):
 
         self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
         ctx = multiprocessing.get_context(mp_context) if mp_context else None
+        # the death signal fires when the forking *thread* ends: map_unordered submits from the caller's
+        # thread, which outlives the pool in every caller (score, featurize)
         self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx,
-                                         initializer=_limit_worker_threads)
+                                         initializer=_init_worker, initargs=(os.getpid(),))
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)

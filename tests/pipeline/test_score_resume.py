@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from test_score_fakes import score_fake
 
@@ -46,3 +47,55 @@ def test_sigkill_then_restart_matches_uninterrupted(tmp_path):
     for name in ("windows.parquet", "sections.parquet"):
         pd.testing.assert_frame_equal(pd.read_parquet(out / name), pd.read_parquet(clean.windows_path.parent / name),
                                       check_exact=True)
+
+
+def _children(pid: int) -> list[int]:
+    """Direct child pids of ``pid`` (Linux /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; it only waits to be reaped
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; the death signal is Linux prctl")
+def test_workers_die_with_a_sigkilled_scoring_parent(tmp_path):
+    # issue 13 item 7: killing the scorer (not its process group) left its pool workers running forever
+    out = tmp_path / "killed"
+    proc = _start(out, delay_s=0.4)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        while not list((out / "work").glob("part-*.parquet")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no partition written within 60 s"
+            time.sleep(0.05)
+        workers = _children(proc.pid)
+        assert len(workers) >= 2  # the pool of score_fake's two workers
+        proc.send_signal(signal.SIGKILL)  # the parent only
+        proc.wait(timeout=30)
+        gone_by = time.monotonic() + 5.0
+        while any(_alive(w) for w in workers) and time.monotonic() < gone_by:
+            time.sleep(0.05)
+        assert [w for w in workers if _alive(w)] == []
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in workers:  # clean up whatever survived a failing run
+            try:
+                os.kill(w, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
