@@ -26,6 +26,8 @@ import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterator, Sequence
 
+from pipeline.dask_probe import ProbeError, probe_scheduler
+
 log = logging.getLogger(__name__)
 
 ENGINES = ("local", "dask")
@@ -174,24 +176,38 @@ class DaskEngine(Engine):
     processes : bool
         LocalCluster workers as processes (True) or threads in this process.
     timeout_s : float
-        How long to wait for the scheduler before giving up [s].
+        How long to wait for the scheduler's handshake before giving up [s].
+    worker_timeout_s : float or None
+        How long to wait for at least one worker to join the scheduler [s]
+        (default: ``timeout_s``).
     """
 
     name = "dask"
 
     def __init__(self, scheduler: str | None = None, n_workers: int | None = None,
-                 processes: bool = True, timeout_s: float = 10.0):
+                 processes: bool = True, timeout_s: float = 10.0, worker_timeout_s: float | None = None):
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dask is a dependency
             raise EngineError(f"--engine dask needs dask.distributed: {exc}") from None
         self._cluster = None
         if scheduler:
+            try:  # distributed itself waits for ever on a silent peer and dies of MemoryError on junk
+                probe_scheduler(scheduler, timeout_s)
+            except ProbeError as exc:
+                raise EngineError(str(exc)) from None
             try:
                 self._client = Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise EngineError(
                     f"Dask scheduler {scheduler!r} unreachable within {timeout_s:g} s: {exc}") from None
+            wait_s = timeout_s if worker_timeout_s is None else worker_timeout_s
+            try:
+                self._client.wait_for_workers(1, timeout=wait_s)
+            except (TimeoutError, OSError):
+                self._client.close()
+                raise EngineError(f"Dask scheduler {scheduler!r}: no worker joined within {wait_s:g} s "
+                                  f"(start workers with: dask worker {scheduler})") from None
             info = self._client.scheduler_info()
             self.n_workers = max(1, len(info.get("workers", {})))
         else:

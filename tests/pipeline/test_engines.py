@@ -1,12 +1,20 @@
 """Engines: serial, process pool and Dask LocalCluster give identical scoring outputs."""
 
+import contextlib
+import socket
+import subprocess
+import sys
+import threading
 import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from pipeline.engines import EngineError, SerialEngine, make_engine
 from test_score_fakes import score_fake
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _square(x):
@@ -70,3 +78,77 @@ def test_dask_engine_connects_to_a_running_scheduler_address():
         with make_engine("dask", scheduler=cluster.scheduler_address, timeout_s=5.0) as engine:
             assert engine.n_workers == 1
             assert dict(engine.map_unordered(_square, [2, 3])) == {0: 4, 1: 9}
+
+
+# ----------------------------------------------------------------------------- Dask failures (issue 13, item 9)
+@contextlib.contextmanager
+def _listener(reply: bytes | None):
+    """A TCP listener on 127.0.0.1 that is not Dask: it sends ``reply`` (or nothing) and keeps the connection."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    conns, stop = [], threading.Event()
+
+    def serve():
+        srv.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                conn, _ = srv.accept()
+            except (socket.timeout, OSError):
+                continue
+            conns.append(conn)
+            if reply is not None:
+                conn.sendall(reply)
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        yield f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+    finally:
+        stop.set()
+        t.join()
+        for c in conns:
+            c.close()
+        srv.close()
+
+
+@pytest.mark.parametrize("reply, message", [
+    (None, "sent no Dask handshake in time"),  # an HTTP server waiting for a request, say
+    (b"HTTP/1.1 400 Bad Request\r\n\r\n" * 4, "not a Dask handshake"),  # junk: distributed read a 5 EB frame length
+    (b"\x00" * 8, "not a Dask handshake"),
+])
+def test_a_non_dask_listener_is_a_one_line_error_within_the_timeout(reply, message):
+    with _listener(reply) as address:
+        t0 = time.monotonic()
+        with pytest.raises(EngineError, match=message):
+            make_engine("dask", scheduler=address, timeout_s=1.0)
+        assert time.monotonic() - t0 < 10.0  # it hung past 120 s with a 10 s timeout
+
+
+@pytest.mark.parametrize("address, message", [
+    ("foo://127.0.0.1:8786", "unknown scheme 'foo'"),
+    ("tcp://127.0.0.1:port", "port is not a number"),
+    ("tcp://127.0.0.1", r"expected tcp://HOST:PORT"),
+])
+def test_bad_scheduler_addresses(address, message):
+    with pytest.raises(EngineError, match=message):
+        make_engine("dask", scheduler=address, timeout_s=1.0)
+
+
+def test_a_scheduler_without_workers_is_a_clear_error():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=0, processes=False, host="127.0.0.1", protocol="tcp", dashboard_address=None) as c:
+        with pytest.raises(EngineError, match=r"no worker joined within 1 s"):
+            make_engine("dask", scheduler=c.scheduler_address, timeout_s=1.0)
+
+
+@pytest.mark.parametrize("address", ["foo://127.0.0.1:8786", "silent", "tcp://127.0.0.1:9"])
+def test_no_traceback_on_exit_after_a_dask_error(address):
+    code = ("import sys\nfrom pipeline.engines import make_engine\n"
+            "try:\n    make_engine('dask', scheduler=sys.argv[1], timeout_s=1.0)\n"
+            "except OSError as exc:\n    print(exc, file=sys.stderr)\n    sys.exit(1)\n")
+    with _listener(None) as silent:
+        proc = subprocess.run([sys.executable, "-c", code, silent if address == "silent" else address],
+                              cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
