@@ -16,7 +16,8 @@ file's SHA-256 is in the manifest and checked on load.
 from __future__ import annotations
 
 import json
-import pickle  # only for its UnpicklingError: nothing here unpickles
+import pickle
+import zipfile  # only for its UnpicklingError: nothing here unpickles
 from pathlib import Path
 from typing import Sequence
 
@@ -91,7 +92,28 @@ def read_manifest(directory: str | Path) -> dict:
             raise ValueError(f"{path}: manifest lacks key {key!r}")
     if manifest["format_version"] != FORMAT_VERSION:
         raise ValueError(f"{path}: format_version {manifest['format_version']!r}, this code reads {FORMAT_VERSION}")
+    _check_manifest_files(path, manifest)
     return manifest
+
+
+#: files each family's loader reads; the manifest must hash every one of them
+FAMILY_FILES = {"threshold": ("model.skops",), "gradient_boosting": ("model.skops",), "cnn": ("weights.pt", "cnn.json")}
+
+
+def _check_manifest_files(path: Path, manifest: dict) -> None:
+    """The manifest's ``files`` must be plain names inside the folder, with hashes, covering what loading reads."""
+    files = manifest["files"]
+    if not isinstance(files, dict) or not files:
+        raise ValueError(f"{path}: manifest 'files' is empty: nothing would be hash-checked")
+    for name, digest in files.items():
+        p = Path(name)
+        if p.is_absolute() or len(p.parts) != 1 or p.name in ("", ".", ".."):
+            raise ValueError(f"{path}: manifest lists {name!r}, which is not a file inside the model folder")
+        if not (isinstance(digest, str) and len(digest) == 64):
+            raise ValueError(f"{path}: manifest hash of {name!r} is not a SHA-256 hex digest")
+    unchecked = [f for f in FAMILY_FILES.get(manifest["family"], ()) if f not in files]
+    if unchecked:
+        raise ValueError(f"{path}: manifest does not hash {', '.join(unchecked)}, which loading reads")
 
 
 def load_model(directory: str | Path, feature_columns: Sequence[str] | None = None):
@@ -144,7 +166,10 @@ def check_feature_schema(manifest_or_model, columns: Sequence[str], source: str 
 def _load_skops(path: Path):
     import skops.io as sio
 
-    untrusted = sorted(set(sio.get_untrusted_types(file=path)) - set(SKOPS_TRUSTED_TYPES))
+    try:
+        untrusted = sorted(set(sio.get_untrusted_types(file=path)) - set(SKOPS_TRUSTED_TYPES))
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:  # a skops file is a zip archive
+        raise ValueError(f"{path}: not a skops file (a pickle?); refusing to load it ({type(exc).__name__})") from None
     if untrusted:
         raise ValueError(f"{path}: refusing to load untrusted type(s) {', '.join(untrusted)}")
     return sio.load(path, trusted=list(SKOPS_TRUSTED_TYPES))

@@ -121,3 +121,42 @@ def test_missing_manifest_and_unfitted_model(tmp_path):
         load_model(tmp_path)
     with pytest.raises(ValueError, match="not fitted"):
         save_model(ThresholdClassifier(), tmp_path / "x")
+
+
+def _rewrite_manifest(folder, **changes):
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest.update(changes)
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    return manifest
+
+
+@pytest.mark.parametrize("files, message", [
+    ({}, "'files' is empty"),  # used to turn hash checking off silently
+    ({"../outside.bin": "0" * 64}, "not a file inside the model folder"),
+    ({"/etc/hostname": "0" * 64}, "not a file inside the model folder"),
+    ({"sub/model.skops": "0" * 64}, "not a file inside the model folder"),
+    ({"model.skops": "abc"}, "not a SHA-256 hex digest"),
+    ({"notes.txt": "0" * 64}, "does not hash model.skops"),
+])
+def test_manifest_files_must_be_inside_the_folder_and_cover_the_model(rng, tmp_path, files, message):
+    df, y = _table(rng)
+    save_model(ThresholdClassifier().fit(df, y), tmp_path / "m")
+    (tmp_path / "m" / "notes.txt").write_text("x")
+    _rewrite_manifest(tmp_path / "m", files=files)
+    with pytest.raises(ValueError, match=message):
+        load_model(tmp_path / "m")
+
+
+def test_a_pickle_in_place_of_model_skops_is_a_one_line_refusal(rng, tmp_path):
+    import pickle
+
+    from pipeline.storage import file_sha256
+
+    df, y = _table(rng)
+    save_model(ThresholdClassifier().fit(df, y), tmp_path / "m")
+    path = tmp_path / "m" / "model.skops"
+    path.write_bytes(pickle.dumps({"not": "skops"}))
+    _rewrite_manifest(tmp_path / "m", files={"model.skops": file_sha256(path)})
+    with pytest.raises(ValueError, match=r"not a skops file \(a pickle\?\); refusing") as err:
+        load_model(tmp_path / "m")
+    assert "\n" not in str(err.value)
