@@ -383,10 +383,13 @@ def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn
     t0 = time.perf_counter()
     out = Path(out)
     work = out / "work"
-    parts = plan_partitions(source.catalogue(), cfg.runs_per_partition)
+    cat = source.catalogue()
+    parts = plan_partitions(cat, cfg.runs_per_partition)
     if not parts:
         raise ValueError("nothing to score: the dataset's catalogue is empty")
-    fp = fingerprint(parts, cfg, model_id or _model_identity(model))
+    # a new version keeps its run_id: the content hashes tell a resumed run that the data changed
+    data = {"content_sha256": sorted(map(str, cat["content_sha256"]))} if "content_sha256" in cat else None
+    fp = fingerprint(parts, cfg, model_id or _model_identity(model), extra=data)
     state_path = work / WORK_STATE
     if state_path.exists():
         state = json.loads(state_path.read_text())

@@ -164,3 +164,29 @@ def test_score_config_file_loads_and_rejects_unknown_keys(tmp_path):
     bad.write_text("bin_length_m: -1.0\n")
     with pytest.raises(ValueError, match="bin_length_m must be positive"):
         load_score_config(bad)
+
+
+class _VersionedSource(FakeSource):
+    """The fake fleet with a content hash per run, as an ingested catalogue has."""
+
+    def __init__(self, changed: str | None = None, **kw):
+        super().__init__(**kw)
+        self.changed = changed
+
+    def catalogue(self):
+        cat = super().catalogue()
+        cat["content_sha256"] = [("new-" if rid == self.changed else "old-") + rid for rid in cat["run_id"]]
+        return cat
+
+
+def test_a_new_version_of_a_run_is_not_resumed_from_the_old_ones_partitions(tmp_path):
+    # a new version keeps its run_id (issue 13 item 1), so the run_ids alone no longer say the data changed
+    from pipeline.score import run
+
+    cfg = ScoreConfig(bin_length_m=400.0, runs_per_partition=2)
+    run(cfg, _VersionedSource(n_runs=4), FakeModel(), tmp_path / "out", featurizer(), model_id="fake", report=False)
+    with pytest.raises(ValueError, match="work folder of a different scoring run"):
+        run(cfg, _VersionedSource(changed="r002", n_runs=4), FakeModel(), tmp_path / "out", featurizer(),
+            model_id="fake", report=False)
+    # the same data resumes
+    run(cfg, _VersionedSource(n_runs=4), FakeModel(), tmp_path / "out", featurizer(), model_id="fake", report=False)
