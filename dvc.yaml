@@ -26,6 +26,8 @@ stages:
       - data/sim
       - pipeline/ingest.py
       - pipeline/dataset.py
+      - pipeline/run_identity.py
+      - pipeline/locks.py
       - pipeline/normalise.py
       - pipeline/adapters
       - pipeline/storage.py

@@ -2,7 +2,8 @@
 
 The kernel drops a ``flock`` when its holder dies (SIGKILL included), so a lock
 file left behind never blocks anyone. The file holds the holder's pid, host and
-start time, for the message a waiting process prints.
+start time while held (for the message a waiting process prints) and is empty
+otherwise.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ class FileLock:
 
     def release(self) -> None:
         if self._fd is not None:
+            os.ftruncate(self._fd, 0)  # an idle lock file is empty (stable in a DVC output)
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = None

@@ -55,6 +55,7 @@ def test_two_concurrent_ingests_lose_nothing(tmp_path):
     outs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
     assert len(read_catalogue(ds)) == 20 and read_rejects(ds) == []
+    assert (ds / ".lock").read_bytes() == b""  # idle: no pid or time left in the dataset
     _assert_nothing_lost(ds, a + b)
 
 
