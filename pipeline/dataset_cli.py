@@ -26,8 +26,8 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from pipeline.dataset import (
-    CATALOGUE, REJECTS, RUNS, STATS_KEY, CatalogueError, catalogue_row, read_catalogue, read_rejects,
-    write_catalogue, write_rejects,
+    CATALOGUE, REJECTS, RUNS, STATS_KEY, CatalogueError, catalogue_row, empty_catalogue, read_catalogue,
+    read_rejects, write_catalogue, write_rejects,
 )
 from pipeline.locks import EXIT_LOCKED, FileLock, LockedError
 from pipeline.storage import METADATA_KEY, remove_orphan_temps
@@ -152,7 +152,7 @@ def rebuild_catalogue(dataset_dir: Path) -> pd.DataFrame:
     """The catalogue as the run files describe it (``is_latest``: the highest version of each run)."""
     files, _ = _scan(dataset_dir)
     if not files:
-        return read_catalogue(dataset_dir / "__none__")  # the empty catalogue
+        return empty_catalogue()
     cat = pd.DataFrame(list(files.values()))
     cat["version"] = cat["version"].astype(int)
     cat = cat.drop_duplicates(["run_id", "version"], keep="last")  # two files claiming one version: one wins

@@ -9,7 +9,7 @@ import pandas as pd
 from pipeline import ingest
 from pipeline.adapters import load_channel_map
 from pipeline.config import CONFIG_DIR, load_config
-from pipeline.dataset import latest_runs, read_catalogue, read_run
+from pipeline.dataset import empty_catalogue, latest_runs, read_catalogue, read_run
 from pipeline.run_identity import MAX_ID_CHARS, assign, source_key
 from pipeline.simulate import GridConfig, grid_specs
 from test_ingest_support import logger_frame, small_config, write_logger_csv, write_map, write_sim_run
@@ -108,14 +108,14 @@ def test_a_300_character_id_is_shortened_not_an_os_error(tmp_path):
 def test_default_grid_run_ids_are_kept_exactly():
     # features, splits and metrics key on these ids: ingest must not rename any of them
     specs = grid_specs(load_config(GridConfig, CONFIG_DIR / "simulate.yaml"))
-    empty = read_catalogue("/nonexistent-dataset-folder")
+    empty = empty_catalogue()
     assert len(specs) > 10
     for spec in specs:
         assert assign(empty, source_key("sim", spec.run_id, None), spec.run_id) == (spec.run_id, spec.run_id, 1)
 
 
 def test_assign_is_stable_and_versions_link_one_source_only():
-    empty = read_catalogue("/nonexistent-dataset-folder")
+    empty = empty_catalogue()
     k1, k2 = source_key("sim", "a b", None), source_key("sim", "a\0b", None)
     # the disambiguator is a function of the raw source identity only
     assert assign(empty, k1, "a b")[0] == assign(empty, k1, "a b")[0] != assign(empty, k2, "a\0b")[0]
