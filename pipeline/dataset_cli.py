@@ -160,7 +160,8 @@ def rebuild_catalogue(dataset_dir: Path) -> pd.DataFrame:
     return cat
 
 
-def repair(dataset_dir: str | Path, lock_timeout_s: float = DEFAULT_LOCK_TIMEOUT_S) -> tuple[DatasetReport, DatasetReport]:
+def repair(dataset_dir: str | Path, lock_timeout_s: float = DEFAULT_LOCK_TIMEOUT_S
+           ) -> tuple[DatasetReport, DatasetReport]:
     """Rebuild the catalogue from the run files under the dataset lock; return (before, after)."""
     dataset_dir = Path(dataset_dir)
     with FileLock(dataset_dir / ".lock", lock_timeout_s, what=f"repair of {dataset_dir}"):

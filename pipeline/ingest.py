@@ -336,7 +336,11 @@ def _run_locked(cfg: IngestConfig, inputs, dataset_dir: Path, source, channel_ma
             summary.rejected.append(rec)
             write_rejects(dataset_dir, rejects.values())
             continue
-        same = cat["run_id"] == row["run_id"] if len(cat) else None
+        # older versions: same run_id, or (rows from before source_key, linked by base name) the same base
+        same = None
+        if len(cat):
+            legacy = cat["source_key"].isna() & (cat["base_run_id"] == row["base_run_id"]) & (row["version"] > 1)
+            same = (cat["run_id"] == row["run_id"]) | legacy
         if same is not None and same.any():
             cat.loc[same, "is_latest"] = False
         new = pd.DataFrame([row])

@@ -57,7 +57,7 @@ def assign(catalogue: pd.DataFrame, key: str, raw_name: str, base: str | None = 
         keys = cat["source_key"] if "source_key" in cat else pd.Series([None] * len(cat), index=cat.index)
         mine = (keys == key) | (keys.isna() & (cat["base_run_id"] == base))
         if mine.any():
-            rows = cat[mine]
+            rows = cat[mine].sort_values("version", kind="stable")  # legacy rows: version 1 has the plain id
             return str(rows["run_id"].iloc[0]), str(rows["base_run_id"].iloc[0]), int(rows["version"].max()) + 1
         taken = set(cat["run_id"].astype(str))
     else:
