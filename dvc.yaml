@@ -28,6 +28,8 @@ stages:
       - pipeline/stages/ingest.py
       - pipeline/ingestion.py
       - pipeline/dataset.py
+      - pipeline/run_identity.py
+      - pipeline/locks.py
       - pipeline/adapters
       - pipeline/storage.py
       - pipeline/config.py
@@ -52,6 +54,7 @@ stages:
       - pipeline/references.py
       - pipeline/dataset.py
       - pipeline/engines.py
+      - pipeline/dask_probe.py
       - pipeline/progress.py
       - pipeline/storage.py
       - pipeline/config.py

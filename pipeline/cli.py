@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "score": ("pipeline.stages.score", "score track sections in batch (local processes or Dask)"),
     "retrain": ("pipeline.stages.retrain", "scheduled retraining with guarded champion/challenger promotion"),
     "figures": ("pipeline.stages.figures", "make the paper-style figures (Figs. 3, 4, 5, 7) as PNG"),
+    "dataset": ("pipeline.stages.dataset", "check a dataset's catalogue against its run files, or rebuild it (repair)"),
 }
 
 

@@ -18,14 +18,18 @@ The task function and its arguments must be picklable: module-level functions,
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import multiprocessing
 import os
+import signal
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterator, Sequence
 
 from threadpoolctl import threadpool_limits
+
+from pipeline.dask_probe import ProbeError, probe_scheduler
 
 log = logging.getLogger(__name__)
 
@@ -75,8 +79,33 @@ class SerialEngine(Engine):
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Have the kernel SIGKILL this process when its parent dies (Linux ``prctl(PR_SET_PDEATHSIG)``).
+
+    A pool worker whose parent was SIGKILLed otherwise blocks on its task pipe
+    forever. If the parent died before the call, exit now. Elsewhere a no-op.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - no usable libc
+            log.debug("prctl(PR_SET_PDEATHSIG) unavailable; workers may outlive a killed parent")
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+def _init_worker(parent_pid: int) -> None:
+    """Pool initializer: die with the parent, one native thread per worker process."""
+    die_with_parent(parent_pid)
+    _limit_worker_threads()
+
+
 def _limit_worker_threads() -> None:
-    """Pool initializer: one native thread per worker process."""
+    """One native thread per worker process (BLAS, OpenMP, torch)."""
     os.environ.update(THREAD_ENV)
     threadpool_limits(1)
     if "torch" in sys.modules:
@@ -96,8 +125,10 @@ class LocalEngine(Engine):
     def __init__(self, n_workers: int | None = None, mp_context: str | None = None):
         self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
         ctx = multiprocessing.get_context(mp_context) if mp_context else None
+        # the death signal fires when the forking *thread* ends: map_unordered submits from the caller's
+        # thread, which outlives the pool in every caller (score, featurize)
         self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx,
-                                         initializer=_limit_worker_threads)
+                                         initializer=_init_worker, initargs=(os.getpid(),))
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -141,24 +172,38 @@ class DaskEngine(Engine):
     processes : bool
         LocalCluster workers as processes (True) or threads in this process.
     timeout_s : float
-        How long to wait for the scheduler before giving up [s].
+        How long to wait for the scheduler's handshake before giving up [s].
+    worker_timeout_s : float or None
+        How long to wait for at least one worker to join the scheduler [s]
+        (default: ``timeout_s``).
     """
 
     name = "dask"
 
     def __init__(self, scheduler: str | None = None, n_workers: int | None = None,
-                 processes: bool = True, timeout_s: float = 10.0):
+                 processes: bool = True, timeout_s: float = 10.0, worker_timeout_s: float | None = None):
         try:
             from distributed import Client, LocalCluster  # noqa: PLC0415 (lazy: dask only for --engine dask)
         except ImportError as exc:  # pragma: no cover - dask is a dependency
             raise EngineError(f"--engine dask needs dask.distributed: {exc}") from None
         self._cluster = None
         if scheduler:
+            try:  # distributed itself waits for ever on a silent peer and dies of MemoryError on junk
+                probe_scheduler(scheduler, timeout_s)
+            except ProbeError as exc:
+                raise EngineError(str(exc)) from None
             try:
                 self._client = Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise EngineError(
                     f"Dask scheduler {scheduler!r} unreachable within {timeout_s:g} s: {exc}") from None
+            wait_s = timeout_s if worker_timeout_s is None else worker_timeout_s
+            try:
+                self._client.wait_for_workers(1, timeout=wait_s)
+            except (TimeoutError, OSError):
+                self._client.close()
+                raise EngineError(f"Dask scheduler {scheduler!r}: no worker joined within {wait_s:g} s "
+                                  f"(start workers with: dask worker {scheduler})") from None
             info = self._client.scheduler_info()
             self.n_workers = max(1, len(info.get("workers", {})))
         else:

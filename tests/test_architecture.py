@@ -4,12 +4,13 @@ no oversized pipeline module, and dvc.yaml deps that cover what each stage reall
 from __future__ import annotations
 
 import configparser
+import subprocess
+import sys
 from pathlib import Path
 
 import grimp
 import pytest
 import yaml
-from importlinter.cli import lint_imports
 
 from pipeline.cli import COMMANDS
 
@@ -29,9 +30,12 @@ def _contracts() -> configparser.ConfigParser:
     return cfg
 
 
-def test_import_linter_contracts_are_kept(monkeypatch):
-    monkeypatch.chdir(REPO)
-    assert lint_imports(config_filename=str(REPO / ".importlinter"), no_cache=True, no_logo=True) == 0
+def test_import_linter_contracts_are_kept():
+    # In a subprocess: import-linter reconfigures logging, which would disable this process's loggers.
+    code = ("import sys; from importlinter.cli import lint_imports; "
+            "sys.exit(lint_imports(config_filename='.importlinter', no_cache=True, no_logo=True))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
 def test_every_pipeline_module_sits_in_a_layer(graph):

@@ -62,10 +62,13 @@ def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn
     """
     t0 = time.perf_counter()
     out = Path(out)
-    parts = plan_partitions(source.catalogue(), cfg.runs_per_partition)
+    cat = source.catalogue()
+    parts = plan_partitions(cat, cfg.runs_per_partition)
     if not parts:
         raise ValueError("nothing to score: the dataset's catalogue is empty")
-    fp = fingerprint(parts, cfg, model_id or model_identity(model))
+    # a new version keeps its run_id: the content hashes tell a resumed run that the data changed
+    data = {"content_sha256": sorted(map(str, cat["content_sha256"]))} if "content_sha256" in cat else None
+    fp = fingerprint(parts, cfg, model_id or model_identity(model), extra=data)
     paths = prepare_work(out, parts, fp, restart=restart)
     todo = [ScoreTask(i, p, str(paths[i]), source, model, cfg, featurize_fn)
             for i, p in enumerate(parts) if not paths[i].exists()]
