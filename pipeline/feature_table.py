@@ -34,7 +34,7 @@ from railsim.params import VehicleParams
 log = logging.getLogger(__name__)
 
 META_COLUMNS = [
-    "run_id", "section", "source", "vehicle", "scenario", "speed_m_s", "irregularity_scale", "pass_index",
+    "run_id", "version", "section", "source", "vehicle", "scenario", "speed_m_s", "irregularity_scale", "pass_index",
     "window_start_s", "window_end_s", "window_start_m", "window_end_m", "reference_run_id", "has_reference",
     "has_kbf", "misalignment_s",
 ]
@@ -160,7 +160,8 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     has_kbf = bool(kbf_cols) and np.isfinite(next(iter(kbf_cols.values()))).any()
 
     meta: dict[str, Any] = {key: run_meta.get(key) for key in
-                            ("run_id", "section", "source", "vehicle", "scenario", "irregularity_scale", "pass_index")}
+                            ("run_id", "version", "section", "source", "vehicle", "scenario", "irregularity_scale",
+                             "pass_index")}
     ref_speed = float((ref_meta or {}).get("speed_m_s") or np.nan) if has_ref else np.nan
     meta.update(speed_m_s=speed, reference_run_id=(ref_meta or {}).get("run_id", "") if has_ref else "",
                 has_reference=has_ref, has_kbf=has_kbf,

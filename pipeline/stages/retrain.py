@@ -8,8 +8,9 @@ Made for cron. One call:
    (logged); a live holder makes this call exit 75;
 2. ingests the files of the drop folder not yet in the dataset (content hash;
    ingest is idempotent), with ``--channel-map`` for vehicle logs;
-3. rebuilds features incrementally: only latest runs missing from the feature
-   table are featurised and appended; labels for fleet runs come from the
+3. rebuilds features incrementally: only latest run versions missing from the
+   feature table (keyed on run_id and version, so a changed file's new version
+   replaces its old windows) are featurised and appended; labels for fleet runs come from the
    channel map's label column (via ingest) or from ``--events``
    (:mod:`pipeline.events`); unlabelled windows are kept (for scoring) but never
    trained on;
@@ -19,6 +20,11 @@ Made for cron. One call:
 5. logs both metric sets and the decision to MLflow, registers the challenger
    as a new version and moves ``champion`` only if the challenger is not worse
    than the champion by more than ``margin`` (``configs/retrain.yaml``).
+
+Steps 3-5 are journalled in ``<work>/journal.json`` (:mod:`pipeline.journal`): a
+retrain killed at any step is finished by the next call, for the runs that were
+new to it (they are already in the feature table by then, so without the
+journal the next call would find "nothing new").
 
 ``--dry-run`` takes no lock and changes nothing: it prints the plan (files to
 ingest, runs to featurise, current champion) and exits 4 when there is nothing
@@ -61,6 +67,7 @@ from pipeline.feature_config import load_featurize_config, with_noise_densities
 from pipeline.feature_table import featurize_dataset
 from pipeline.ingestion import load_ingest_config
 from pipeline.ingestion import run as ingest_run
+from pipeline.journal import Journal
 from pipeline.locks import FileLock, LockedError
 from pipeline.model_io import ModelInput, load_model, model_input, read_manifest, save_model
 from pipeline.promotion import Decision, decide
@@ -238,10 +245,17 @@ def _read_features(paths: RetrainPaths) -> tuple[pd.DataFrame | None, np.ndarray
     return table, raw
 
 
+def _keys(df: pd.DataFrame | None) -> set[tuple[str, int]]:
+    """(run_id, version) of every row; a table or catalogue without versions is version 1 throughout."""
+    if df is None or not len(df):
+        return set()
+    versions = df["version"].fillna(1).astype(int) if "version" in df else pd.Series(1, index=df.index)
+    return set(zip(df["run_id"].astype(str), versions))
+
+
 def _missing_runs(steps: Steps, dataset: Path, table: pd.DataFrame | None) -> list[str]:
-    cat = steps.latest_runs(dataset)
-    have = set(table["run_id"].astype(str)) if table is not None else set()
-    return sorted(set(cat["run_id"].astype(str)) - have) if len(cat) else []
+    """Latest run versions of the dataset that the feature table lacks (a new version counts as missing)."""
+    return sorted({rid for rid, _ in _keys(steps.latest_runs(dataset)) - _keys(table)})
 
 
 def _plan(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
@@ -258,22 +272,81 @@ def _plan(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
 
 
 def _retrain(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
+    """The steps of one retrain, journalled (:mod:`pipeline.journal`): a call killed at any step is
+    finished by the next call, for the data that was new to it."""
     t0 = time.perf_counter()
-    files = steps.pending_files(paths.drop, paths.dataset)
-    ingested = steps.ingest(files, paths.dataset) if files else []
+    journal = Journal(paths.work)
     table, raw = _read_features(paths)
-    if table is not None:  # runs superseded by a later version (ingest's -v2 ...) leave the table
-        latest = set(steps.latest_runs(paths.dataset)["run_id"].astype(str))
-        keep = table["run_id"].astype(str).isin(latest).to_numpy()
-        if not keep.all():
-            log.info("dropping %d window(s) of superseded run versions", int((~keep).sum()))
-            table = table[keep].reset_index(drop=True)
-            raw = raw[keep] if raw is not None else None
+    if journal.unfinished:
+        log.warning("%s: resuming the retrain started %s (new runs: %s)", journal.path, journal.data.get("started"),
+                    ", ".join(journal.context.get("new_runs", [])) or "none")
+        files, ingested = [], list(journal.context.get("ingested", []))
+    else:
+        files = steps.pending_files(paths.drop, paths.dataset)
+        ingested = steps.ingest(files, paths.dataset) if files else []
+    table, raw = _drop_superseded(steps, paths, table, raw)
     missing = _missing_runs(steps, paths.dataset, table)
-    if not missing:
-        return Outcome(EXIT_NOTHING_NEW, f"nothing new: {len(files)} drop file(s), {len(ingested)} new run(s), "
-                       f"features up to date", details={"ingested": ingested})
-    new_table, new_raw = steps.featurize(paths.dataset, missing)
+    if not journal.unfinished:
+        if not missing:
+            return Outcome(EXIT_NOTHING_NEW, f"nothing new: {len(files)} drop file(s), {len(ingested)} new run(s), "
+                           f"features up to date", details={"ingested": ingested})
+        journal.start(new_runs=missing, ingested=ingested)
+    new_runs = list(journal.context["new_runs"])
+    if missing:  # not yet in the table (a resumed call may find them there already)
+        table, raw = _append_features(steps, paths, table, raw, missing)
+    journal.mark("features")
+
+    if journal.done("train"):
+        challenger_dir = Path(journal.done("train")["challenger_dir"])
+    else:
+        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ") + f"-{os.getpid()}"
+        # Folder named model_dir: MLflow keeps the artifact under its basename, and
+        # pipeline.tracking.resolve_model looks for artifacts/model_dir.
+        challenger_dir = steps.train(table, raw, paths.work / f"challenger-{stamp}" / "model_dir")
+        journal.mark("train", challenger_dir=str(challenger_dir))
+    ch_metrics = steps.evaluate(challenger_dir, table, raw)
+    champ = steps.champion(paths.work)
+    champ_metrics = steps.evaluate(champ[0], table, raw) if champ else None
+    decision = decide(ch_metrics, champ_metrics, cfg.metric, cfg.margin)
+    bench_runs = sorted(set(table["run_id"].astype(str)))  # same table for both models
+    context = {"ingested_runs": len(ingested), "featurized_runs": len(new_runs), "benchmark_split": cfg.benchmark_split,
+               "benchmark_windows": int(ch_metrics.get("n_windows", -1)), "table_runs": len(bench_runs)}
+    if journal.done("publish"):
+        version = journal.done("publish")["version"]
+    else:
+        version = steps.publish(challenger_dir, table, raw, decision, ch_metrics, champ_metrics,
+                                champ[1] if champ else None, context)
+        journal.mark("publish", version=version)
+    if decision.promote:
+        steps.promote(version)
+    details = {"decision": asdict(decision), "challenger": ch_metrics, "champion": champ_metrics,
+               "challenger_version": version, "champion_version": champ[1] if champ else None,
+               "elapsed_s": time.perf_counter() - t0, "new_runs": new_runs, **context}
+    write_json_atomic(details, paths.work / "last_retrain.json")
+    journal.finish()
+    if decision.promote:
+        return Outcome(EXIT_PROMOTED, f"promoted version {version}: {decision.reason}", decision, details)
+    return Outcome(EXIT_KEPT, f"kept champion version {champ[1] if champ else '?'} (challenger registered as "
+                   f"version {version}): {decision.reason}", decision, details)
+
+
+def _drop_superseded(steps: Steps, paths: RetrainPaths, table: pd.DataFrame | None, raw: np.ndarray | None):
+    """The table without the windows of run versions that a later version superseded."""
+    if table is None:
+        return table, raw
+    latest = _keys(steps.latest_runs(paths.dataset))
+    versions = table["version"].fillna(1).astype(int) if "version" in table else pd.Series(1, index=table.index)
+    keep = np.array([k in latest for k in zip(table["run_id"].astype(str), versions)], dtype=bool)
+    if keep.all():
+        return table, raw
+    log.info("dropping %d window(s) of superseded run versions", int((~keep).sum()))
+    return table[keep].reset_index(drop=True), raw[keep] if raw is not None else None
+
+
+def _append_features(steps: Steps, paths: RetrainPaths, table: pd.DataFrame | None, raw: np.ndarray | None,
+                     run_ids: list[str]) -> tuple[pd.DataFrame, np.ndarray | None]:
+    """Featurise ``run_ids``, label them from the events file, append them and write the table."""
+    new_table, new_raw = steps.featurize(paths.dataset, run_ids)
     if paths.events is not None:
         dates = new_table["run_id"].map(_run_dates(steps, paths.dataset))
         new_table = apply_events(new_table, read_events(paths.events), run_dates=dates)
@@ -283,30 +356,7 @@ def _retrain(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
     fcfg = steps.feature_config()
     write_feature_table(table, paths.features, raw, paths.raw, raw_channels=fcfg.raw_channels,
                         metadata={"config": asdict(fcfg), "updated_by": "retrain"})
-
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ") + f"-{os.getpid()}"
-    # Folder named model_dir: MLflow keeps the artifact under its basename, and
-    # pipeline.tracking.resolve_model looks for artifacts/model_dir.
-    challenger_dir = steps.train(table, raw, paths.work / f"challenger-{stamp}" / "model_dir")
-    ch_metrics = steps.evaluate(challenger_dir, table, raw)
-    champ = steps.champion(paths.work)
-    champ_metrics = steps.evaluate(champ[0], table, raw) if champ else None
-    decision = decide(ch_metrics, champ_metrics, cfg.metric, cfg.margin)
-    bench_runs = sorted(set(table["run_id"].astype(str)))  # same table for both models
-    context = {"ingested_runs": len(ingested), "featurized_runs": len(missing), "benchmark_split": cfg.benchmark_split,
-               "benchmark_windows": int(ch_metrics.get("n_windows", -1)), "table_runs": len(bench_runs)}
-    version = steps.publish(challenger_dir, table, raw, decision, ch_metrics, champ_metrics,
-                            champ[1] if champ else None, context)
-    if decision.promote:
-        steps.promote(version)
-    details = {"decision": asdict(decision), "challenger": ch_metrics, "champion": champ_metrics,
-               "challenger_version": version, "champion_version": champ[1] if champ else None,
-               "elapsed_s": time.perf_counter() - t0, **context}
-    write_json_atomic(details, paths.work / "last_retrain.json")
-    if decision.promote:
-        return Outcome(EXIT_PROMOTED, f"promoted version {version}: {decision.reason}", decision, details)
-    return Outcome(EXIT_KEPT, f"kept champion version {champ[1] if champ else '?'} (challenger registered as "
-                   f"version {version}): {decision.reason}", decision, details)
+    return table, raw
 
 
 def _run_dates(steps: Steps, dataset: Path) -> dict[str, Any]:

@@ -216,3 +216,56 @@ def test_cli_prints_exit_code(tmp_path, capsys):
     rc = main(["retrain", "--drop", str(tmp_path / "missing"), "--dataset", str(tmp_path / "ds"), "--features",
                str(tmp_path / "f.parquet"), "--work", str(tmp_path / "w"), "--dry-run"])
     assert rc == 1 and "drop folder" in capsys.readouterr().err
+
+
+class Killed(BaseException):
+    """Stands in for SIGKILL at a step: nothing after it runs, no except clause catches it."""
+
+
+class KillingSteps(FakeSteps):
+    """FakeSteps that die once at ``step`` (after the feature table was written, for train and later)."""
+
+    def __init__(self, cfg, step):
+        super().__init__(cfg)
+        self.kill_at = step
+
+    def _maybe_die(self, step):
+        if self.kill_at == step:
+            self.kill_at = None
+            raise Killed(step)
+
+    def train(self, table, raw, out_dir):
+        self._maybe_die("train")
+        return super().train(table, raw, out_dir)
+
+    def evaluate(self, model_dir, table, raw):
+        self._maybe_die("evaluate")
+        return super().evaluate(model_dir, table, raw)
+
+    def publish(self, *args):
+        self._maybe_die("publish")
+        return super().publish(*args)
+
+    def promote(self, version):
+        self._maybe_die("promote")
+        return super().promote(version)
+
+
+@pytest.mark.parametrize("step", ["train", "evaluate", "publish", "promote"])
+def test_a_retrain_killed_at_any_step_is_finished_by_the_next_call(tmp_path, step):
+    paths = _paths(tmp_path)
+    steps = KillingSteps(CFG, step)
+    for name in ("r001", "r002"):
+        (paths.drop / f"{name}.parquet").write_bytes(name.encode())
+    with pytest.raises(Killed):
+        run(CFG, paths, steps)
+    assert (paths.work / "journal.json").exists()
+    assert pd.read_parquet(paths.features)["run_id"].nunique() == 2  # the new runs are in the table already
+    out = run(CFG, paths, steps)  # the rerun used to say "nothing new" (exit 4)
+    assert out.exit_code == EXIT_PROMOTED, out.message
+    assert out.details["new_runs"] == ["r001", "r002"]
+    assert steps.featurized == [["r001", "r002"]]  # featurised once, not again on resume
+    assert len(steps.published) == 1  # registered once, whichever step died
+    assert steps.promoted == ["2"]
+    assert not (paths.work / "journal.json").exists() and (paths.work / "journal-done.json").exists()
+    assert run(CFG, paths, steps).exit_code == EXIT_NOTHING_NEW  # and then there is nothing new

@@ -1,12 +1,10 @@
-"""Retrain and run versions: a new version keeps its run_id (issue 13 item 1, docs/ingest.md "Run identity").
+"""Retrain and run versions: a new version keeps its run_id (docs/ingest.md "Run identity").
 
-Open: retrain's incremental feature table is keyed on run_id alone, so a changed file's new
-version is neither re-featurised nor are its old windows dropped. The retrain journal
-(issue 13 item 8) is to key it on (run_id, version); this test marks the target.
+Retrain keys its incremental feature table on (run_id, version): a changed file's new version
+is re-featurised and the old version's windows leave the table.
 """
 
 import pandas as pd
-import pytest
 
 from pipeline.stages.retrain import EXIT_PROMOTED, run
 from test_retrain import CFG, FakeSteps, _paths
@@ -35,7 +33,6 @@ class VersionedSteps(FakeSteps):
         return table, raw
 
 
-@pytest.mark.xfail(strict=True, reason="retrain keys its feature table on run_id only (issue 13 item 8)")
 def test_a_new_version_of_a_run_is_refeaturised(tmp_path):
     paths = _paths(tmp_path)
     steps = VersionedSteps(CFG)
