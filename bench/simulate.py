@@ -2,7 +2,7 @@
 
 Prints simulated seconds per CPU second (= per core: the process is single-threaded numpy) and
 per wall second, for one run and for the default grid (configs/simulate.yaml) as one batch, and
-the ratio against solve_ivp at matched accuracy. Also, with --rms-table, the DESIGN 3.8 RMS table.
+the ratio against solve_ivp at matched accuracy. Also, with --rms-table, the RMS table of docs/simulator.md (paper sec. II-C).
 
     .venv/bin/python bench/simulate.py [--duration-s 5] [--rms-table]
 """
@@ -66,7 +66,8 @@ def accuracy_match(sim, spec, t_end_s):
     from railsim.simulator import Simulator
 
     s0 = dataclasses.replace(spec, duration_s=t_end_s)
-    sim0 = Simulator(sim.vehicle, sim.levels, dataclasses.replace(sim.settings, settle_s=0.0), sim.suite)
+    sim0 = Simulator(sim.vehicle, sim.levels, dataclasses.replace(sim.settings, settle_s=0.0), sim.suite,
+                     sim.track_spec)
     (x_rk4, w_rk4, c_rk4) = timed(lambda: sim0.simulate_batch([s0], record=False)[:, 0])
     scale = np.abs(ref[6:10]).max()
     err_rk4 = np.abs(x_rk4[6:10] - ref[6:10]).max() / scale
@@ -84,12 +85,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration-s", type=float, default=5.0, help="simulated time per run [s]")
     ap.add_argument("--ivp-s", type=float, default=1.0, help="simulated time for the solve_ivp comparison [s]")
-    ap.add_argument("--rms-table", action="store_true", help="also print the DESIGN 3.8 RMS table (slow)")
+    ap.add_argument("--rms-table", action="store_true", help="also print the RMS table of docs/simulator.md (paper sec. II-C) (slow)")
     args = ap.parse_args(argv)
     sim = build_simulator()
     settle = sim.settings.settle_s
     grid = grid_specs(load_config(GridConfig, DEFAULT_GRID))
-    print(f"simulator: RK4 h = {sim.settings.step_s * 1e3:g} ms, settle {settle} s; "
+    print(f"simulator: RK4 h = {sim.settings.dt_s * 1e3:g} ms, settle {settle} s; "
           f"{os.cpu_count()} CPUs on the machine (shared: numbers are noisy under contention)")
 
     one = with_duration(grid[:1], args.duration_s)
@@ -126,7 +127,7 @@ def main(argv=None) -> int:
 
 
 def rms_table(sim, sections=(1001, 1002, 1003, 1004), duration_s=60.0):
-    """RMS of wheelset 1 forces at 100/200 km/h, full-scale irregularity, dry/very low (DESIGN 3.8)."""
+    """RMS of wheelset 1 forces at 100/200 km/h, full-scale irregularity, dry/very low (paper sec. II-C; docs/simulator.md)."""
     specs = [RunSpec(f"t{sec}_{kmh}_{lev}", kmh / 3.6, duration_s, AdhesionProfile.constant(lev), track_seed=sec)
              for sec in sections for kmh in (200, 100) for lev in ("dry", "very_low")]
     res = sim.simulate(specs)

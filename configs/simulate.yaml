@@ -1,4 +1,4 @@
-# The scenario grid of `adhesion simulate --config configs/simulate.yaml` (issue 2, DESIGN 3).
+# The scenario grid of `adhesion simulate --config configs/simulate.yaml` (issue 2; docs/simulator.md).
 # Every section gets a dry reference pass (pass_index 0) at each speed and scale, at the nominal
 # speed over the section's track. Every later pass runs with a new noise seed, at a speed within
 # +-speed_jitter of nominal, over the track degraded by degrade_fraction (a new degradation per pass).

@@ -15,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, ConfigError, load_adhesion_levels,
-                             load_config, load_vehicle)
+from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, load_adhesion_levels, load_config,
+                             load_vehicle)
 from railsim.params import AdhesionLevel
+from railsim.sensors import SensorSuite
 from railsim.simulator import RunSpec, Simulator, SimulatorSettings
+from railsim.track import TrackSpec
 
 log = logging.getLogger(__name__)
 
@@ -239,24 +241,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def build_simulator(vehicle_path=DEFAULT_VEHICLE, levels_path=DEFAULT_LEVELS,
                     simulator_path=DEFAULT_SIMULATOR, sensors_path=DEFAULT_SENSORS,
                     track_path=DEFAULT_TRACK) -> Simulator:
-    """Simulator from the config files (vehicle, adhesion levels, numerics, sensor noise, track band).
+    """Simulator from the config files (vehicle, adhesion levels, numerics, sensor noise, track).
 
-    The calibrated irregularity amplitude factor and the spectrum level live in configs/simulator.yaml;
-    configs/track.yaml gives the grid and band and must not set a second, different factor or level.
+    The spectrum level and the calibrated irregularity amplitude factor live in configs/track.yaml only.
     """
-    from railsim.sensors import SensorSuite
-    from railsim.track import TrackSpec
-
     settings = load_config(SimulatorSettings, simulator_path)
     suite = load_config(SensorSuite, sensors_path)
     track = load_config(TrackSpec, track_path)
-    if track.amplitude_factor != 1.0 and track.amplitude_factor != settings.irregularity_amplitude_factor:
-        raise ConfigError(f"{track_path}: amplitude_factor = {track.amplitude_factor} conflicts with "
-                          f"irregularity_amplitude_factor = {settings.irregularity_amplitude_factor} in "
-                          f"{simulator_path} (the calibrated factor lives there; leave 1.0 in {track_path})")
-    if track.interference != settings.interference:
-        raise ConfigError(f"{track_path}: interference = {track.interference!r} conflicts with "
-                          f"interference = {settings.interference!r} in {simulator_path}")
     return Simulator(load_vehicle(vehicle_path), load_adhesion_levels(levels_path), settings, suite, track)
 
 

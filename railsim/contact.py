@@ -1,6 +1,6 @@
 """Wheel/rail contact patch: Hertz ellipse and Kalker's linear creep coefficients.
 
-Pure numerics (DESIGN.md 3.4). ``contact_patch`` turns the vehicle's wheel
+Pure numerics. ``contact_patch`` turns the vehicle's wheel
 radius, rail crown radius and elastic constants into the contact ellipse
 (semi-axes ``a_m`` along the rolling direction x, ``b_m`` lateral) and Kalker's
 creep coefficients ``f11_N``, ``f22_N``, ``f23_Nm``, which the creep law
@@ -112,7 +112,7 @@ def kalker_coefficients(nu, a_over_b):
     C11 = pi^2 / (4 (1 - nu)), C22 = pi^2 / 4, C23 -> 0. For b/a < 0.1
     (a/b > 10) the coefficients grow without bound and this function raises.
     The coefficients enter f11 = G a b C11, f22 = G a b C22,
-    f23 = G (ab)^(3/2) C23 (DESIGN.md 3.4).
+    f23 = G (ab)^(3/2) C23 (Kalker 1990).
 
     References
     ----------
@@ -276,7 +276,7 @@ def contact_patch(vehicle: VehicleParams, wheel_load_N: float | None = None) -> 
     Notes
     -----
     A = 1/(2 r0), B = 1/(2 R_crown), E* = E / (2 (1 - nu^2)), G = E / (2 (1 + nu)),
-    f11 = G a b C11, f22 = G a b C22, f23 = G (ab)^(3/2) C23 (DESIGN.md 3.4).
+    f11 = G a b C11, f22 = G a b C22, f23 = G (ab)^(3/2) C23 (Kalker 1990).
     For the Mk.3: a ~ 5.4 mm, b ~ 4.1 mm, f11 ~ 8.3 MN.
 
     References

@@ -1,6 +1,6 @@
 """Wheel/rail creep forces: Polach's nonlinear law and Kalker's linear law.
 
-Pure numerics (DESIGN.md 3.4). Forces are per wheel and OPPOSE the creepage.
+Pure numerics. Forces are per wheel and OPPOSE the creepage.
 The hot path, :func:`polach_creep_forces`, is called by the dynamics on arrays
 of shape (8 wheels, n_runs) at every right-hand-side evaluation: it is written
 as a handful of element-wise numpy operations with no division by the
@@ -119,8 +119,7 @@ def initial_slope_N(patch: ContactPatch, kA, kS, direction: str = "x"):
 
     Notes
     -----
-    From F ~ (2 Q mu / pi)(kA + kS) eps for small eps (Polach 2005, eq. 11 and
-    DESIGN.md 3.4). For the Mk.3 dry set this is about 5.7 MN (paper: 5.77 MN).
+    From F ~ (2 Q mu / pi)(kA + kS) eps for small eps (Polach 2005, eq. 11). For the Mk.3 dry set this is about 5.7 MN (paper: 5.77 MN).
 
     References
     ----------

@@ -1,6 +1,6 @@
 """Plan-view 14-DOF Mk.3 vehicle: state layout and right-hand side.
 
-Degrees of freedom (DESIGN 3): body lateral/yaw, two bogies lateral/yaw, four
+Degrees of freedom (docs/simulator.md): body lateral/yaw, two bogies lateral/yaw, four
 wheelsets lateral/yaw; 14 displacements, 14 velocities and one internal state
 (the force) of the elasto-plastic friction yaw damper of each bogie: 30 states.
 
@@ -94,15 +94,15 @@ class PlanViewModel:
     -----
     Equations of motion ``M q'' + C q' + K q = Q_creep + Q_damper + K_gy y_t``
     with springs assembled as ``K += k g^T g`` from the relative-displacement row
-    ``g`` of each element (primary coil and bush in PARALLEL, DESIGN 3.1).
+    ``g`` of each element (primary coil and bush in PARALLEL, docs/simulator.md).
 
-    Wheelset creepages (DESIGN 3.2), right/left wheel = +/-:
+    Wheelset creepages (Wickens 2003, ch. 2), right/left wheel = +/-:
     ``xi_y = y'/V - psi``, ``xi_x = +/-(lambda (y - y_t)/r0 + l psi'/V)``.
     Lateral creep force ``F_c = F_yR + F_yL``, creep moment
     ``M_c = l (F_xR - F_xL)``; small-creepage limit = the paper's eqs. (3)-(4).
     Gravitational force ``F_g = -K_gy (y - y_t)``.
 
-    Friction yaw damper (DESIGN 3.5), damper travel u = b_d (psi_b - psi_v):
+    Friction yaw damper (docs/simulator.md; Wen 1976), damper travel u = b_d (psi_b - psi_v):
     ``F' = k_d u' [1 - (1 + sgn(F u'))/2 |F/F_b|^n]`` (Bouc-Wen form of a
     stiffness in series with a Coulomb slider: stiffness k_d while
     |F| < F_b, sliding at F_b; no sign() of velocity in the force, so no chatter).

@@ -23,7 +23,7 @@ assert DOF_NAMES.index("body_yaw") == PSI_BODY and DOF_NAMES.index("ws1_yaw") ==
 
 
 def creep_slope_factor(level: PolachParams) -> float:
-    """Initial slope of Polach's curve relative to Kalker's, (kA + kS)/2 [-] (DESIGN 3.4)."""
+    """Initial slope of Polach's curve relative to Kalker's, (kA + kS)/2 [-] (Polach 2005)."""
     return 0.5 * (level.kA + level.kS)
 
 
@@ -67,14 +67,14 @@ def state_matrix(model: PlanViewModel, speed_m_s: float, slope_factor: float,
         A[list(DAMPER_FORCE), :] = 0.0
     f11 = slope_factor * model.patch.f11_N
     f22 = slope_factor * model.patch.f22_N
-    V, l = speed_m_s, model.l
+    V, l_c = speed_m_s, model.l
     for i in range(4):
         y, p = Y_WS[i], PSI_WS[i]
-        m, I = model.mass[y], model.mass[p]
+        m, I_w = model.mass[y], model.mass[p]
         A[VEL + y, VEL + y] += -2 * f22 / (V * m)
         A[VEL + y, p] += 2 * f22 / m
-        A[VEL + p, y] += -2 * f11 * l * model.lam / (model.r0 * I)
-        A[VEL + p, VEL + p] += -2 * f11 * l * l / (V * I)
+        A[VEL + p, y] += -2 * f11 * l_c * model.lam / (model.r0 * I_w)
+        A[VEL + p, VEL + p] += -2 * f11 * l_c * l_c / (V * I_w)
     return A
 
 
@@ -148,13 +148,13 @@ def free_wheelset_matrix(vehicle: VehicleParams, f11_N: float, f22_N: float, spe
     speed the inertia terms vanish and the motion is Klingel's kinematic oscillation of
     wavelength 2 pi sqrt(r0 l / lambda).
     """
-    m, I = vehicle.wheelset_mass_kg, vehicle.wheelset_yaw_inertia_kg_m2
-    l, lam, r0, V = vehicle.contact_semi_distance_m, vehicle.conicity, vehicle.wheel_radius_m, speed_m_s
+    m, I_w = vehicle.wheelset_mass_kg, vehicle.wheelset_yaw_inertia_kg_m2
+    l_c, lam, r0, V = vehicle.contact_semi_distance_m, vehicle.conicity, vehicle.wheel_radius_m, speed_m_s
     return np.array([
         [0, 0, 1, 0],
         [0, 0, 0, 1],
         [0, 2 * f22_N / m, -2 * f22_N / (m * V), 0],
-        [-2 * f11_N * l * lam / (r0 * I), 0, 0, -2 * f11_N * l * l / (I * V)],
+        [-2 * f11_N * l_c * lam / (r0 * I_w), 0, 0, -2 * f11_N * l_c * l_c / (I_w * V)],
     ])
 
 

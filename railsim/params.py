@@ -11,7 +11,7 @@ Glossary (suffixes): ``_m`` metres, ``_kg`` kilograms, ``_kg_m2`` kg m^2,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from enum import IntEnum
 
 GRAVITY_M_S2 = 9.81
@@ -58,7 +58,7 @@ def _require_positive(obj, *names: str, allow_zero: bool = False) -> None:
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Plan-view Mk.3 coach parameters: the paper's Table I plus DESIGN 3.1 geometry.
+    """Plan-view Mk.3 coach parameters: the paper's Table I plus the geometry it omits (docs/simulator.md).
 
     All values per component (per wheelset, per bogie side pair as stated).
     """
@@ -76,7 +76,7 @@ class VehicleParams:
     conicity: float
     contact_semi_distance_m: float
     gravitational_stiffness_N_m: float
-    # vehicle geometry (DESIGN 3.1)
+    # vehicle geometry the paper omits (assumed values: docs/simulator.md)
     bogie_semi_wheelbase_m: float
     bogie_semi_spacing_m: float
     primary_lateral_arm_m: float
@@ -88,7 +88,7 @@ class VehicleParams:
     yaw_damper_breakout_N: float
     yaw_damper_stiffness_N_m: float
     yaw_dampers_per_bogie: int
-    # primary suspension (per wheelset side; coil and bush in PARALLEL, DESIGN 3.1)
+    # primary suspension (per wheelset side; coil and bush in PARALLEL, docs/simulator.md)
     primary_longitudinal_stiffness_N_m: float
     primary_lateral_stiffness_N_m: float
     primary_longitudinal_damping_N_s_m: float
@@ -173,7 +173,7 @@ class VehicleParams:
 
 @dataclass(frozen=True)
 class PolachParams:
-    """Polach creep-law parameters for one adhesion level (DESIGN 3.4).
+    """Polach creep-law parameters for one adhesion level (Polach, Wear 258 (2005) 992-1000).
 
     mu = mu0 [(1 - A) exp(-B w) + A], w the slip speed [m/s]; kA, kS the
     reduction factors of the adhesion and slip areas.

@@ -1,6 +1,6 @@
 """Adhesion scenarios: which creep-law parameters act where and when.
 
-Pure numerics (DESIGN.md 3.4). An :class:`AdhesionProfile` describes the
+Pure numerics. An :class:`AdhesionProfile` describes the
 adhesion along the track and in time: a constant level, a step (at a time, or
 at a distance that each wheelset reaches in turn), contaminated patches on a
 base level, or a continuously varying, seeded profile. Every profile is
@@ -254,7 +254,7 @@ def polach_arrays(profile: AdhesionProfile, levels: AdhesionLevels, time_s, dist
 
     References
     ----------
-    O. Polach, Wear 258 (2005) 992-1000 (the parameter sets); DESIGN.md 3.4.
+    O. Polach, Wear 258 (2005) 992-1000 (the parameter sets); docs/simulator.md.
     """
     table = _level_table(levels)
     if profile.kind == "constant":  # fast path: no interpolation

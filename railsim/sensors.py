@@ -1,6 +1,6 @@
 """Sensor models: white noise given as a density, a constant bias per run, anti-alias filter, decimation.
 
-Pure numerics (DESIGN.md 3.7). The simulator integrates at about 1 kHz; each
+Pure numerics. The simulator integrates at about 1 kHz; each
 sensor channel gets white noise of the configured density and a per-run bias
 at that rate, then a causal 4th-order Butterworth anti-alias low-pass (40 Hz)
 and decimation to 100 Hz, as a real data logger would. The same filter and
@@ -26,9 +26,11 @@ __all__ = [
     "SENSOR_KINDS",
     "SensorSpec",
     "SensorSuite",
+    "StreamingAntiAlias",
     "anti_alias_decimate",
     "butterworth_sos",
     "decimation_factor",
+    "filtered_noise",
     "kind_of_channel",
     "measure",
 ]
@@ -210,11 +212,11 @@ def measure(truth: dict, kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: 
     state of truth + b), then quantisation round(y / q) q if q > 0. After the
     filter the noise RMS is noise_density sqrt(1.026 cutoff): about
     0.0064 m/s^2 for 0.001 m/s^2/sqrt(Hz) and 0.045 deg/s for
-    0.007 deg/s/sqrt(Hz) (DESIGN.md 3.7), whatever fs_in.
+    0.007 deg/s/sqrt(Hz) (configs/sensors.yaml), whatever fs_in.
 
     References
     ----------
-    DESIGN.md 3.7; IEEE Std 952-1997 (gyro noise terms: angle random walk as a
+    IEEE Std 952-1997 (gyro noise terms: angle random walk as a
     rate noise density).
     """
     if set(truth) != set(kinds):
@@ -232,10 +234,10 @@ def measure(truth: dict, kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: 
         x = np.asarray(truth[name], dtype=float)
         if x.ndim < 1 or not np.all(np.isfinite(x)):
             raise ValueError(f"measure: channel {name!r} must be a finite array with time last")
-        bias = rng.normal(0.0, spec.bias_std, size=x.shape[:-1] + (1,)) if spec.bias_std > 0 else 0.0
+        bias, noise = _draw_bias_noise(spec, rng, x.shape, sigma_scale)
         noisy = x + bias
-        if spec.noise_density > 0:
-            noisy = noisy + rng.normal(0.0, spec.noise_density * sigma_scale, size=x.shape)
+        if noise is not None:
+            noisy = noisy + noise
         start = x[..., 0] + (bias[..., 0] if spec.bias_std > 0 else 0.0)
         y = anti_alias_decimate(noisy, fs_in_Hz, fs_out_Hz, cutoff_Hz, initial=start)
         if spec.quantisation > 0:
@@ -243,3 +245,98 @@ def measure(truth: dict, kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: 
         measured[name] = y
         true[name] = anti_alias_decimate(x, fs_in_Hz, fs_out_Hz, cutoff_Hz)
     return measured, true
+
+
+def _draw_bias_noise(spec: SensorSpec, rng: np.random.Generator, shape: tuple, sigma_scale: float):
+    """One channel's draws, bias first: bias (shape[:-1] + (1,)) or 0.0, white noise (shape) or None."""
+    bias = rng.normal(0.0, spec.bias_std, size=shape[:-1] + (1,)) if spec.bias_std > 0 else 0.0
+    noise = rng.normal(0.0, spec.noise_density * sigma_scale, size=shape) if spec.noise_density > 0 else None
+    return bias, noise
+
+
+def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.random.Generator, n_in: int,
+                   fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0) -> dict:
+    """Filtered, decimated bias + white noise of one run's channels, without the truth.
+
+    Parameters
+    ----------
+    kinds : dict[str, str]
+        Channel name -> sensor kind, as in :func:`measure`.
+    suite : SensorSuite
+        Noise model per kind.
+    fs_in_Hz : float
+        Integration (input) rate [Hz].
+    rng : numpy.random.Generator
+        Noise and bias source, drawn as :func:`measure` draws it (channels in sorted-name order;
+        per channel the bias, then the white noise of the ``n_in`` input samples).
+    n_in : int
+        Input samples of the run.
+    fs_out_Hz, cutoff_Hz : float
+        Output rate and anti-alias cutoff [Hz].
+
+    Returns
+    -------
+    dict[str, ndarray]
+        Channel name -> filtered noise at the output rate, ``ceil(n_in / q)`` samples [unit of the kind].
+
+    Notes
+    -----
+    The anti-alias filter is linear, so ``filter(truth + bias + noise) = filter(truth) +
+    filter(bias + noise)`` when both filters start settled (truth on its first sample, the noise
+    part on the bias): adding this to the filtered truth gives :func:`measure`'s ``measured``
+    before quantisation, with the filter designed once for all channels. A test checks it against
+    :func:`measure` itself.
+    """
+    q = decimation_factor(fs_in_Hz, fs_out_Hz)
+    sigma_scale = math.sqrt(fs_in_Hz / 2.0)
+    names = sorted(kinds)
+    raw = np.zeros((len(names), n_in))
+    bias = np.zeros(len(names))
+    for i, name in enumerate(names):
+        b, noise = _draw_bias_noise(suite[kinds[name]], rng, (n_in,), sigma_scale)
+        if suite[kinds[name]].bias_std > 0:
+            bias[i] = b[0]
+        if noise is not None:
+            raw[i] = noise
+    raw += bias[:, None]
+    sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
+    zi = signal.sosfilt_zi(sos)[:, :, None] * bias[None, None, :]
+    y, _ = signal.sosfilt(sos, raw.T, axis=0, zi=zi)
+    y = y[::q]
+    return {name: y[:, i] for i, name in enumerate(names)}
+
+
+class StreamingAntiAlias:
+    """:func:`anti_alias_decimate` fed chunk by chunk, time along axis 0.
+
+    Parameters
+    ----------
+    fs_in_Hz, fs_out_Hz, cutoff_Hz : float
+        As :func:`anti_alias_decimate` [Hz].
+
+    Notes
+    -----
+    The filter starts settled on the first sample it is given (as :func:`anti_alias_decimate`
+    with ``initial=None``) and carries its state between chunks, so the concatenated output equals
+    the one-shot result over the whole record (a test compares them). :meth:`push` returns the
+    decimated samples of the chunk and the output index of the first.
+    """
+
+    def __init__(self, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0):
+        self.q = decimation_factor(fs_in_Hz, fs_out_Hz)
+        if not cutoff_Hz < fs_out_Hz / 2:
+            raise ValueError(f"cutoff_Hz = {cutoff_Hz} must be below the output Nyquist frequency {fs_out_Hz / 2}")
+        self.sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
+        self._zi = None
+        self._n_in = 0  # input samples filtered so far
+
+    def push(self, chunk: np.ndarray) -> tuple[int, np.ndarray]:
+        """Filter the next ``chunk`` (time along axis 0); return (first output index, decimated samples)."""
+        if self._zi is None:
+            zi = signal.sosfilt_zi(self.sos)
+            self._zi = zi.reshape(zi.shape + (1,) * (chunk.ndim - 1)) * chunk[0][None, None]
+        y, self._zi = signal.sosfilt(self.sos, chunk, axis=0, zi=self._zi)
+        q, n_done = self.q, self._n_in
+        picked = y[(-n_done) % q::q]
+        self._n_in += len(chunk)
+        return -(-n_done // q), picked

@@ -1,9 +1,10 @@
 """High-level simulator: a batch of :class:`RunSpec` -> list of :class:`RunResult`.
 
 One pass integrates all runs of a batch together (states of shape
-(30, n_runs)) with fixed-step RK4 at ``SimulatorSettings.step_s`` (1 kHz),
+(30, n_runs)) with fixed-step RK4 at ``SimulatorSettings.dt_s`` (1 kHz),
 records the truth at every step, then anti-aliases (40 Hz) and decimates to
-100 Hz through ``railsim.sensors.measure``, which also adds sensor noise and bias.
+100 Hz with ``railsim.sensors.StreamingAntiAlias`` and adds the filtered sensor
+noise and bias of ``railsim.sensors.filtered_noise`` (together: ``railsim.sensors.measure``).
 Pure numerics: no file I/O; randomness from the seeds in each RunSpec.
 """
 
@@ -12,12 +13,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-import numpy as np
+import re
 
-from railsim.dynamics import (N_STATES, PSI_BODY, PSI_BOGIE, PSI_WS, VEL, Y_BODY, Y_BOGIE, Y_WS,
-                              CreepInputs, PlanViewModel)
+import numpy as np
+import pandas as pd
+
+from railsim.contact import contact_patch
+from railsim.dynamics import N_STATES, PSI_BOGIE, PSI_WS, VEL, Y_BODY, Y_BOGIE, Y_WS, PlanViewModel
 from railsim.integrate import rk4_step
 from railsim.params import AdhesionLevels, VehicleParams
+from railsim.scenarios import polach_arrays
+from railsim.sensors import SensorSuite, StreamingAntiAlias, filtered_noise
+from railsim.track import TrackSpec, degrade_alignment
 
 
 class SimulationError(ValueError):
@@ -30,17 +37,12 @@ class SimulatorSettings:
 
     Attributes
     ----------
-    step_s : float
-        Integration step [s] (1 ms: primary bush modes near 28 Hz).
+    dt_s : float
+        RK4 integration step [s] (1 ms: primary bush modes near 28 Hz, docs/simulator.md).
     output_rate_Hz : float
         Sample rate of the run files [Hz].
     cutoff_Hz : float
         Anti-alias low-pass corner before decimation [Hz].
-    irregularity_amplitude_factor : float
-        Multiplies the ERRI B176 alignment at irregularity scale 1.0 [-]
-        (calibrated once, on the dry lateral creep force, DESIGN 3.8).
-    interference : str
-        ERRI B176 spectrum, ``low`` or ``high``.
     damper_exponent : float
         Bouc-Wen exponent of the elasto-plastic friction yaw damper [-].
     accelerometer_offset_m : float
@@ -58,11 +60,9 @@ class SimulatorSettings:
         Steps whose inputs are precomputed at once.
     """
 
-    step_s: float = 1e-3
+    dt_s: float = 1e-3
     output_rate_Hz: float = 100.0
     cutoff_Hz: float = 40.0
-    irregularity_amplitude_factor: float = 1.0
-    interference: str = "low"
     damper_exponent: float = 4.0
     accelerometer_offset_m: float = 1.0
     settle_s: float = 2.0
@@ -72,20 +72,18 @@ class SimulatorSettings:
     chunk_steps: int = 2000
 
     def __post_init__(self) -> None:
-        for name in ("step_s", "output_rate_Hz", "cutoff_Hz", "irregularity_amplitude_factor",
-                     "max_wheelset_lateral_m", "batch_size", "chunk_steps"):
+        for name in ("dt_s", "output_rate_Hz", "cutoff_Hz", "max_wheelset_lateral_m", "batch_size",
+                     "chunk_steps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"SimulatorSettings.{name} must be positive, got {getattr(self, name)!r}")
         if self.settle_s < 0 or self.start_distance_m < 0:
             raise ValueError("SimulatorSettings.settle_s and start_distance_m must be non-negative")
-        ratio = 1.0 / (self.step_s * self.output_rate_Hz)
+        ratio = 1.0 / (self.dt_s * self.output_rate_Hz)
         if abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError(f"SimulatorSettings: 1/step_s must be a multiple of output_rate_Hz, "
-                             f"got step_s={self.step_s}, output_rate_Hz={self.output_rate_Hz}")
+            raise ValueError(f"SimulatorSettings: 1/dt_s must be a multiple of output_rate_Hz, "
+                             f"got dt_s={self.dt_s}, output_rate_Hz={self.output_rate_Hz}")
         if self.cutoff_Hz >= 0.5 * self.output_rate_Hz:
             raise ValueError("SimulatorSettings.cutoff_Hz must be below the output Nyquist frequency")
-        if self.interference not in ("low", "high"):
-            raise ValueError(f"SimulatorSettings.interference must be 'low' or 'high', got {self.interference!r}")
 
 
 @dataclass(frozen=True)
@@ -137,8 +135,6 @@ class RunSpec:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        import re
-
         if not re.fullmatch(r"[A-Za-z0-9_-]+", self.run_id or ""):
             raise ValueError(f"RunSpec.run_id {self.run_id!r}: only letters, digits, '-' and '_' allowed")
         if not (np.isfinite(self.speed_m_s) and self.speed_m_s > 0):
@@ -185,7 +181,12 @@ _RI = {name: i for i, name in enumerate(_REC)}
 _STATE_ROWS = np.array(list(Y_WS) + [VEL + i for i in Y_WS] + list(PSI_WS) + [VEL + i for i in PSI_WS]
                        + list(Y_BOGIE) + [VEL + i for i in Y_BOGIE] + list(PSI_BOGIE)
                        + [VEL + i for i in PSI_BOGIE])
-assert len(_STATE_ROWS) == 24 and _REC[24] == "acc_bogie1"
+_R_STATES = slice(_RI["y_ws1"], _RI["vpsi_bogie2"] + 1)  # rows copied from the state, in _STATE_ROWS order
+_R_FC = slice(_RI["Fc1"], _RI["Fc4"] + 1)
+_R_MC = slice(_RI["Mc1"], _RI["Mc4"] + 1)
+_R_FG = slice(_RI["Fg1"], _RI["Fg4"] + 1)
+assert len(_STATE_ROWS) == _R_STATES.stop - _R_STATES.start
+_SENSOR_KINDS = {name: kind for name, (_, kind) in SENSOR_CHANNELS.items()}
 
 
 @dataclass
@@ -207,8 +208,6 @@ class RunResult:
 
     def to_frame(self):
         """The run as a pandas DataFrame (one row per sample)."""
-        import pandas as pd
-
         return pd.DataFrame(self.columns)
 
 
@@ -222,9 +221,9 @@ class Simulator:
     settings : SimulatorSettings
     suite : object, optional
         ``railsim.sensors.SensorSuite`` (noise and bias of each sensor kind).
-    track_spec : object, optional
-        ``railsim.track.TrackSpec``: grid step, wavelength band and margin of the alignment.
-        The spectrum level and the amplitude factor come from ``settings``.
+    track_spec : TrackSpec, optional
+        Track irregularity (``configs/track.yaml``): spectrum level, calibrated amplitude factor,
+        grid step, wavelength band and margin of the alignment; default ``TrackSpec()``.
     """
 
     def __init__(self, vehicle: VehicleParams, levels: AdhesionLevels,
@@ -232,26 +231,20 @@ class Simulator:
         self.vehicle = vehicle
         self.levels = levels
         self.settings = settings or SimulatorSettings()
-        self.suite = suite
-        self.track_spec = track_spec
-        self.patch = _parts.contact_patch(vehicle)
+        self.suite = suite or SensorSuite.noiseless()
+        self.track_spec = track_spec or TrackSpec()
+        self.patch = contact_patch(vehicle)
         self.model = PlanViewModel(vehicle, self.patch, damper_exponent=self.settings.damper_exponent)
         self.offsets_m = np.asarray(vehicle.wheelset_offsets_m, dtype=float)
 
     # --- inputs ------------------------------------------------------------------
     def alignment(self, spec: RunSpec):
         """Track alignment of the run's section (scaled, degraded for the pass)."""
-        s = self.settings
-        ts = self.track_spec
-        band = {} if ts is None else dict(dx_m=ts.dx_m, wavelength_min_m=ts.wavelength_min_m,
-                                          wavelength_max_m=ts.wavelength_max_m)
-        length = s.start_distance_m + spec.speed_m_s * spec.duration_s + (50.0 if ts is None else ts.margin_m)
-        track = _parts.generate_alignment(np.random.default_rng(spec.track_seed), length,
-                                          interference=s.interference, scale=spec.irregularity_scale,
-                                          amplitude_factor=s.irregularity_amplitude_factor, **band)
+        length_m = self.settings.start_distance_m + spec.speed_m_s * spec.duration_s
+        track = self.track_spec.generate(np.random.default_rng(spec.track_seed), length_m,
+                                         scale=spec.irregularity_scale)
         if spec.degrade_fraction > 0:
-            track = _parts.degrade_alignment(track, np.random.default_rng(spec.degrade_seed),
-                                             spec.degrade_fraction)
+            track = degrade_alignment(track, np.random.default_rng(spec.degrade_seed), spec.degrade_fraction)
         return track
 
     def _positions(self, spec: RunSpec, t_s: np.ndarray) -> np.ndarray:
@@ -300,7 +293,7 @@ class Simulator:
         """
         s = self.settings
         n = len(specs)
-        h = s.step_s
+        h = s.dt_s
         durations = {sp.duration_s for sp in specs}
         if len(durations) != 1:
             raise ValueError("simulate_batch: all runs of a batch need the same duration_s")
@@ -314,13 +307,10 @@ class Simulator:
         raw = [] if keep_raw else None
         if record:
             # streaming anti-alias filter + decimation of the 1 kHz record, chunk by chunk
-            q = int(round(1.0 / (h * s.output_rate_Hz)))
-            n_out = -(-n_rec // q)
-            sos = self._sos()
+            stream = StreamingAntiAlias(1.0 / h, s.output_rate_Hz, s.cutoff_Hz)
+            n_out = -(-n_rec // stream.q)
             buf = np.empty((s.chunk_steps, len(_REC), n))
             dec = np.empty((n_out, len(_REC), n), dtype=np.float32)
-            zi = None
-            n_done = 0  # recorded samples filtered so far
         model = self.model
 
         def f(Xs, u):
@@ -339,7 +329,7 @@ class Simulator:
                 t_step = t_half[0:2 * kc:2]
                 pos_s = pos[:, 0:2 * kc:2]
                 t_ws = t_step[None, :] - self.offsets_m[:, None] / sp.speed_m_s
-                arr = _parts.polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos_s.ravel())
+                arr = polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos_s.ravel())
                 for key in par:
                     par[key][:, :, r] = np.asarray(arr[key], dtype=float).reshape(4, -1).T
             gy = gy_k * yt
@@ -364,14 +354,8 @@ class Simulator:
                 seg = buf[:c0 + kc - max(c0, n_settle)]
                 if raw is not None:
                     raw.append(seg.copy())
-                if zi is None:  # filter starts settled on the first sample (as anti_alias_decimate)
-                    zi = _parts.sosfilt_zi(sos)[:, :, None, None] * seg[0][None, None]
-                y, zi = _parts.sosfilt(sos, seg, zi)
-                first = (-n_done) % q
-                picked = y[first::q]
-                k0 = -(-n_done // q)
+                k0, picked = stream.push(seg)
                 dec[k0:k0 + len(picked)] = picked
-                n_done += len(seg)
         if not record:
             return X
         if raw is not None:
@@ -384,16 +368,16 @@ class Simulator:
 
     def _record(self, row, X, k1, Fc, Mc, yt):
         off = self.settings.accelerometer_offset_m
-        row[:24] = X[_STATE_ROWS]
-        row[24] = k1[VEL + Y_BOGIE[0]] + off * k1[VEL + PSI_BOGIE[0]]
-        row[25] = k1[VEL + Y_BOGIE[1]] + off * k1[VEL + PSI_BOGIE[1]]
-        row[26] = X[Y_BODY]
-        row[27] = X[VEL + Y_BODY]
-        row[28] = k1[VEL + Y_BODY]
-        row[29:33] = Fc
-        row[33:37] = Mc
-        row[37:41] = self.model.gravitational_force_N(X, yt)
-        row[41] = yt[0]
+        row[_R_STATES] = X[_STATE_ROWS]
+        for j in range(2):  # accelerometer at `off` ahead of the bogie centre: y_b'' + off psi_b''
+            row[_RI[f"acc_bogie{j + 1}"]] = k1[VEL + Y_BOGIE[j]] + off * k1[VEL + PSI_BOGIE[j]]
+        row[_RI["y_body"]] = X[Y_BODY]
+        row[_RI["vy_body"]] = X[VEL + Y_BODY]
+        row[_RI["acc_body"]] = k1[VEL + Y_BODY]
+        row[_R_FC] = Fc
+        row[_R_MC] = Mc
+        row[_R_FG] = self.model.gravitational_force_N(X, yt)
+        row[_RI["yt1"]] = yt[0]
 
     def _check(self, X, yt, specs, t_s):
         bad = ~np.all(np.isfinite(X), axis=0)
@@ -403,46 +387,6 @@ class Simulator:
             raise SimulationError(
                 f"simulation unstable or NaN by t = {t_s:.2f} s in run(s) {names}: wheelset lateral "
                 f"displacement beyond {self.settings.max_wheelset_lateral_m} m relative to the track")
-
-    def _suite(self):
-        from railsim.sensors import SensorSuite
-
-        return self.suite or SensorSuite.noiseless()
-
-    def _filtered_noise(self, noise_seed: int, n_in: int, n_out: int) -> dict:
-        """Filtered, decimated bias + white noise of every sensor channel of one run.
-
-        The noise model and the draw order of ``railsim.sensors.measure`` (channels in sorted-name
-        order; per channel a bias N(0, bias_std^2), then white noise N(0, density^2 fs/2) per input
-        sample; the filter settled on the bias), with the filter designed once instead of per
-        channel. A test checks the result against ``measure`` itself.
-        """
-        s = self.settings
-        fs_in = 1.0 / s.step_s
-        rng = np.random.default_rng(noise_seed)
-        suite = self._suite()
-        sigma_scale = np.sqrt(fs_in / 2.0)
-        names = sorted(SENSOR_CHANNELS)
-        raw = np.zeros((len(names), n_in))
-        bias = np.zeros(len(names))
-        for i, name in enumerate(names):
-            spec = suite[SENSOR_CHANNELS[name][1]]
-            if spec.bias_std > 0:
-                bias[i] = rng.normal(0.0, spec.bias_std, size=(1,))[0]
-            if spec.noise_density > 0:
-                raw[i] = rng.normal(0.0, spec.noise_density * sigma_scale, size=n_in)
-        raw += bias[:, None]
-        sos = self._sos()
-        zi = _parts.sosfilt_zi(sos)[:, :, None] * bias[None, None, :]
-        y, _ = _parts.sosfilt(sos, raw.T, zi)
-        q = int(round(fs_in / s.output_rate_Hz))
-        y = y[::q][:n_out]
-        return {name: y[:, i] for i, name in enumerate(names)}
-
-    def _sos(self):
-        if getattr(self, "_sos_cache", None) is None:
-            self._sos_cache = _parts.butterworth_sos(1.0 / self.settings.step_s, self.settings.cutoff_Hz)
-        return self._sos_cache
 
     def _finish(self, spec: RunSpec, dec: np.ndarray, n_rec: int) -> RunResult:
         """Columns and metadata of one run from its filtered, decimated record (n_out, n_channels).
@@ -455,11 +399,12 @@ class Simulator:
         n_out = dec.shape[0]
         dec = dec.astype(float)
         true = {name: dec[:, _RI[src]] for name, (src, _) in SENSOR_CHANNELS.items()}
-        noise = self._filtered_noise(spec.noise_seed, n_rec, n_out)
+        noise = filtered_noise(_SENSOR_KINDS, self.suite, 1.0 / s.dt_s, np.random.default_rng(spec.noise_seed),
+                               n_rec, s.output_rate_Hz, s.cutoff_Hz)
         measured = {}
         for name, (_, kind) in SENSOR_CHANNELS.items():
             y = true[name] + noise[name]
-            qz = self._suite()[kind].quantisation
+            qz = self.suite[kind].quantisation
             measured[name] = np.round(y / qz) * qz if qz > 0 else y
         dec_truth = {"track_alignment_m": dec[:, _RI["yt1"]]}
         for k in range(1, 5):
@@ -469,7 +414,7 @@ class Simulator:
         dec = dec_truth
         t = np.arange(n_out) / s.output_rate_Hz
         x1 = s.start_distance_m + spec.speed_m_s * t
-        arr = _parts.polach_arrays(spec.profile, self.levels, t, x1)
+        arr = polach_arrays(spec.profile, self.levels, t, x1)
         cols: dict[str, np.ndarray] = {
             "time_s": t, "distance_m": x1, "speed_m_s": np.full(n_out, spec.speed_m_s),
             "adhesion_level": np.asarray(arr["level"]).astype(np.int8),
@@ -490,66 +435,9 @@ class Simulator:
             "speed_kmh": float(spec.speed_m_s * 3.6), "irregularity_scale": float(spec.irregularity_scale),
             "scenario": spec.scenario, "duration_s": float(spec.duration_s),
             "sample_rate_Hz": float(s.output_rate_Hz), "degrade_fraction": float(spec.degrade_fraction),
-            "start_distance_m": float(s.start_distance_m), "interference": s.interference,
-            "irregularity_amplitude_factor": float(s.irregularity_amplitude_factor),
-            "step_s": float(s.step_s), **spec.extra,
+            "start_distance_m": float(s.start_distance_m), "interference": self.track_spec.interference,
+            "irregularity_amplitude_factor": float(self.track_spec.amplitude_factor),
+            "dt_s": float(s.dt_s), "accelerometer_offset_m": float(s.accelerometer_offset_m), **spec.extra,
             "adhesion_profile": spec.profile.to_dict() if hasattr(spec.profile, "to_dict") else repr(spec.profile),
         }
         return RunResult(spec, cols, meta)
-
-
-# --- parts of the library: railsim.track / sensors / scenarios, with temporary stand-ins --------
-class _Parts:
-    """Calls into the parts library; stand-ins are used only while a part is missing."""
-
-    @staticmethod
-    def contact_patch(vehicle):
-        from railsim.contact import contact_patch
-
-        return contact_patch(vehicle)
-
-    @staticmethod
-    def polach_creep_forces(*args):
-        from railsim.creep import polach_creep_forces
-
-        return polach_creep_forces(*args)
-
-    @staticmethod
-    def generate_alignment(rng, length_m, interference, scale, amplitude_factor, **band):
-        from railsim.track import generate_alignment
-
-        return generate_alignment(rng, length_m, interference=interference, scale=scale,
-                                  amplitude_factor=amplitude_factor, **band)
-
-    @staticmethod
-    def degrade_alignment(track, rng, fraction):
-        from railsim.track import degrade_alignment
-
-        return degrade_alignment(track, rng, fraction)
-
-    @staticmethod
-    def polach_arrays(profile, levels, time_s, distance_m):
-        from railsim.scenarios import polach_arrays
-
-        return polach_arrays(profile, levels, time_s, distance_m)
-
-    @staticmethod
-    def butterworth_sos(fs_in_Hz, cutoff_Hz):
-        from railsim.sensors import butterworth_sos
-
-        return butterworth_sos(fs_in_Hz, cutoff_Hz)
-
-    @staticmethod
-    def sosfilt_zi(sos):
-        from scipy.signal import sosfilt_zi
-
-        return sosfilt_zi(sos)
-
-    @staticmethod
-    def sosfilt(sos, x, zi):
-        from scipy.signal import sosfilt
-
-        return sosfilt(sos, x, axis=0, zi=zi)
-
-
-_parts = _Parts()

@@ -1,6 +1,6 @@
 """Lateral track alignment: ERRI B176 spectrum, seeded realisations, degradation.
 
-Pure numerics (DESIGN.md 3.6). A track section is one realisation of the
+Pure numerics. A track section is one realisation of the
 spectrum (seed + spectrum + scale). :func:`generate_alignment` builds it as a
 sum of cosines with random phases, evaluated by an inverse real FFT on a
 uniform distance grid; :meth:`TrackAlignment.at` interpolates it at any
@@ -31,7 +31,7 @@ __all__ = [
     "generate_alignment",
 ]
 
-# ERRI B176 ("German") lateral alignment spectrum constants (DESIGN.md 3.6).
+# ERRI B176 ("German") lateral alignment spectrum constants (ERRI B176/DT 290, 1993).
 B176_LOW_A = 2.119e-7   # [m rad] low interference
 B176_HIGH_A = 6.125e-7  # [m rad] high interference
 OMEGA_C = 0.8246        # [rad/m]
@@ -63,7 +63,7 @@ def b176_alignment_psd(omega_rad_m, A_a):
     References
     ----------
     ERRI B176/DT 290, "Bogies with steered or steering wheelsets", Utrecht
-    (1993); DESIGN.md 3.6.
+    (1993).
 
     Examples
     --------
@@ -174,9 +174,8 @@ class TrackSpec:
     wavelength_min_m, wavelength_max_m : float
         Band of the realisation [m].
     amplitude_factor : float
-        Calibration factor of the irregularity amplitude (DESIGN.md 3.8) [-].
-    degradation_fraction : float
-        Default ``fraction`` of :func:`degrade_alignment` between passes [-].
+        The one calibration factor of the irregularity amplitude at scale 1.0, fitted on the dry
+        lateral creep force (docs/simulator.md, RMS table) [-].
     margin_m : float
         Extra length generated beyond the run and the wheelset offsets [m].
     """
@@ -186,7 +185,6 @@ class TrackSpec:
     wavelength_min_m: float = 2.0
     wavelength_max_m: float = 150.0
     amplitude_factor: float = 1.0
-    degradation_fraction: float = 0.05
     margin_m: float = 50.0
 
     def __post_init__(self) -> None:
@@ -197,8 +195,6 @@ class TrackSpec:
             raise ValueError(f"TrackSpec.dx_m must be in (0, wavelength_min_m/4], got {self.dx_m!r}")
         if not self.amplitude_factor >= 0:
             raise ValueError(f"TrackSpec.amplitude_factor must be non-negative, got {self.amplitude_factor!r}")
-        if not 0 <= self.degradation_fraction <= 1:
-            raise ValueError(f"TrackSpec.degradation_fraction must be in [0, 1], got {self.degradation_fraction!r}")
         if not self.margin_m >= 0:
             raise ValueError(f"TrackSpec.margin_m must be non-negative, got {self.margin_m!r}")
 
@@ -233,7 +229,7 @@ def generate_alignment(rng: np.random.Generator, length_m: float, *, dx_m: float
     scale : float
         Irregularity scale: 1.0 full, 0.5 half (the paper's "full"/"half") [-].
     amplitude_factor : float
-        The one calibration factor DESIGN.md 3.8 allows, from config [-].
+        The one calibration factor (configs/track.yaml, docs/simulator.md) [-].
     wavelength_min_m, wavelength_max_m : float
         Band limits of the realisation [m].
 
@@ -293,7 +289,7 @@ def band_rms_m(track: TrackAlignment, wavelength_min_m: float = 3.0, wavelength_
     ----------
     track : TrackAlignment
     wavelength_min_m, wavelength_max_m : float
-        Band limits [m] (DESIGN.md 3.6 quotes 3-70 m).
+        Band limits [m] (default 3-70 m, the band of the ~1.4 mm RMS figure).
 
     Returns
     -------

@@ -22,10 +22,9 @@ repeat_passes: 1
 """
 
 FAST_SIM = """
-step_s: 0.001
+dt_s: 0.001
 output_rate_Hz: 100.0
 cutoff_Hz: 40.0
-irregularity_amplitude_factor: 1.0
 settle_s: 0.2
 start_distance_m: 150.0
 batch_size: 16

@@ -33,7 +33,9 @@ def test_hertz_satisfies_integral_form(A, B):
     k = 3 * N / (4 * np.pi * E_star)
 
     def curvature(p, q):
-        f = lambda u: 2.0 / ((p**2 + u * u) ** 1.5 * (q**2 + u * u) ** 0.5)  # w = u^2
+        def f(u):  # w = u^2
+            return 2.0 / ((p**2 + u * u) ** 1.5 * (q**2 + u * u) ** 0.5)
+
         return k * quad(f, 0, np.inf, epsabs=0, epsrel=1e-11, limit=200)[0]
 
     np.testing.assert_allclose(curvature(a, b), A, rtol=1e-7)

@@ -7,9 +7,11 @@ from scipy import signal
 from railsim.sensors import (
     SensorSpec,
     SensorSuite,
+    StreamingAntiAlias,
     anti_alias_decimate,
     butterworth_sos,
     decimation_factor,
+    filtered_noise,
     kind_of_channel,
     measure,
 )
@@ -131,3 +133,32 @@ def test_kinds_and_bad_input(suite):
         SensorSpec(noise_density=-1.0)
     with pytest.raises(KeyError, match="unknown sensor kind"):
         suite["lidar"]
+
+
+@pytest.mark.parametrize("chunk", [1000, 337, 7])
+def test_streaming_filter_equals_one_shot(rng, chunk):
+    """Two routes: the filter fed chunk by chunk (any chunk length) against anti_alias_decimate on the whole record."""
+    x = rng.normal(size=(2503, 3, 2)).cumsum(axis=0)  # (time, channels, runs), not settled at the start
+    whole = anti_alias_decimate(x, 1000.0, 100.0, 40.0, axis=0)
+    stream = StreamingAntiAlias(1000.0, 100.0, 40.0)
+    out = np.full_like(whole, np.nan)
+    for c0 in range(0, len(x), chunk):
+        k0, picked = stream.push(x[c0:c0 + chunk])
+        out[k0:k0 + len(picked)] = picked
+    np.testing.assert_allclose(out, whole, rtol=1e-12, atol=1e-12 * np.abs(whole).max())
+
+
+def test_filtered_noise_is_measure_of_zero_truth(suite):
+    """Two routes: filtered_noise alone against measure() of an all-zero truth with the same seed."""
+    kinds = {"b_acc_m_s2": "acc", "a_rate_rad_s": "gyro", "c_disp_m": "disp"}
+    n_in = 1234
+    noise = filtered_noise(kinds, suite, 1000.0, np.random.default_rng(9), n_in)
+    unquantised = SensorSuite(*(SensorSpec(suite[k].noise_density, suite[k].bias_std) for k in
+                                ("acc", "gyro", "disp", "vel", "yaw")))
+    measured, _ = measure({k: np.zeros((1, n_in)) for k in kinds}, kinds, unquantised, 1000.0,
+                          np.random.default_rng(9))
+    for name in kinds:
+        assert noise[name].shape == (-(-n_in // 10),)
+        assert np.std(noise[name]) > 0
+        np.testing.assert_allclose(noise[name], measured[name][0], rtol=1e-12,
+                                   atol=1e-12 * np.abs(measured[name]).max())
