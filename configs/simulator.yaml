@@ -12,3 +12,4 @@ start_distance_m: 150.0       # wheelset 1 position along the section at t = 0 [
 max_wheelset_lateral_m: 0.02  # |y_w - y_t| beyond this counts as unstable (flange contact) [m]
 batch_size: 256               # runs integrated together in one pass: the default grid (212 runs) is one batch (~0.3 GB)
 chunk_steps: 1000             # steps whose inputs (and 1 kHz record) are held at once
+engine: numba                 # numba: compiled kernel (railsim/kernel.py); numpy: the vectorised reference path

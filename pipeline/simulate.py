@@ -15,8 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from tqdm.auto import tqdm
+
 from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, load_adhesion_levels, load_config,
                              load_vehicle)
+from pipeline.sim_pool import available_cores, simulate_to_files
+from pipeline.storage import code_version
 from railsim.params import AdhesionLevel
 from railsim.sensors import SensorSuite
 from railsim.simulator import RunSpec, Simulator, SimulatorSettings
@@ -184,39 +188,18 @@ def single_spec(speed_kmh: float, level: str, duration_s: float, seed: int, scal
                    pass_index=1, scenario=scenario, extra={"scenario_details": details})
 
 
-def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_progress: bool = True) -> list[Path]:
-    """Simulate ``specs`` batch by batch and write one Parquet file per run into ``out_dir``.
+def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_progress: bool = True,
+        workers: int = 1) -> list[Path]:
+    """Simulate ``specs`` on ``workers`` processes and write one Parquet file per run into ``out_dir``.
 
     Each file is written atomically as soon as its run is finished; an unstable run raises before
-    any file of its batch is written (the default grid is one batch).
+    any file of its batch is written. The files do not depend on ``workers`` (pipeline.sim_pool).
     """
-    from pipeline.storage import code_version, write_parquet_atomic
-
-    out_dir = Path(out_dir)
-    version = code_version()
-    paths: list[Path] = []
-    bs = simulator.settings.batch_size
-    batches = [specs[i:i + bs] for i in range(0, len(specs), bs)]
-    from tqdm.auto import tqdm
-
     bar = tqdm(total=len(specs), desc="simulate", unit="run", disable=None if show_progress else True, leave=False)
-    for batch in batches:
-        done = [0.0]
-
-        def tick(steps, total, n=len(batch), done=done):
-            frac = n * steps / total
-            bar.update(frac - done[0])
-            done[0] = frac
-
-        def write(res):
-            meta = dict(res.metadata, code_version=version)
-            path = out_dir / f"{res.spec.run_id}.parquet"
-            write_parquet_atomic(res.to_frame(), path, meta)
-            paths.append(path)
-
-        simulator.simulate_batch(batch, on_chunk=tick, on_result=write)
-    bar.close()
-    return paths
+    try:
+        return simulate_to_files(specs, simulator, out_dir, code_version(), workers, on_batch=bar.update)
+    finally:
+        bar.close()
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -236,6 +219,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--levels", type=Path, default=DEFAULT_LEVELS, help="Polach parameters (configs/adhesion_levels.yaml)")
     p.add_argument("--sensors", type=Path, default=DEFAULT_SENSORS, help="sensor noise (configs/sensors.yaml)")
     p.add_argument("--track", type=Path, default=DEFAULT_TRACK, help="irregularity band (configs/track.yaml)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: every core this process may use); the output does not depend on it")
 
 
 def build_simulator(vehicle_path=DEFAULT_VEHICLE, levels_path=DEFAULT_LEVELS,
@@ -260,7 +245,10 @@ def run_cli(args: argparse.Namespace) -> int:
             raise ValueError(f"--duration-s must be positive, got {args.duration_s!r}")
         specs = [single_spec(args.speed_kmh, args.level, args.duration_s, args.seed, args.irregularity_scale,
                              args.step_to, args.step_at_s)]
-    paths = run(specs, sim, args.out)
+    workers = available_cores() if args.workers is None else args.workers
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers!r}")
+    paths = run(specs, sim, args.out, workers=workers)
     log.info("wrote %d run files to %s", len(paths), args.out)
     print(f"adhesion simulate: wrote {len(paths)} run file(s) to {args.out}")
     return 0

@@ -19,8 +19,9 @@ import numpy as np
 import pandas as pd
 
 from railsim.contact import contact_patch
-from railsim.dynamics import N_STATES, PSI_BOGIE, PSI_WS, VEL, Y_BODY, Y_BOGIE, Y_WS, PlanViewModel
+from railsim.dynamics import N_STATES, PSI_BOGIE, VEL, Y_BODY, Y_BOGIE, Y_WS, PlanViewModel
 from railsim.integrate import rk4_step
+from railsim.kernel import N_REC, REC_NAMES, STATE_ROWS, kernel_constants, rk4_chunk
 from railsim.params import AdhesionLevels, VehicleParams
 from railsim.scenarios import polach_arrays
 from railsim.sensors import SensorSuite, StreamingAntiAlias, filtered_noise
@@ -58,6 +59,9 @@ class SimulatorSettings:
         Runs integrated together in one pass.
     chunk_steps : int
         Steps whose inputs are precomputed at once.
+    engine : str
+        ``numba``: the compiled kernel (``railsim.kernel``, the default); ``numpy``: the vectorised
+        numpy right-hand side, the reference the tests compare the kernel against.
     """
 
     dt_s: float = 1e-3
@@ -70,12 +74,15 @@ class SimulatorSettings:
     max_wheelset_lateral_m: float = 0.02
     batch_size: int = 32
     chunk_steps: int = 2000
+    engine: str = "numba"
 
     def __post_init__(self) -> None:
         for name in ("dt_s", "output_rate_Hz", "cutoff_Hz", "max_wheelset_lateral_m", "batch_size",
                      "chunk_steps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"SimulatorSettings.{name} must be positive, got {getattr(self, name)!r}")
+        if self.engine not in ("numba", "numpy"):
+            raise ValueError(f"SimulatorSettings.engine must be 'numba' or 'numpy', got {self.engine!r}")
         if self.settle_s < 0 or self.start_distance_m < 0:
             raise ValueError("SimulatorSettings.settle_s and start_distance_m must be non-negative")
         ratio = 1.0 / (self.dt_s * self.output_rate_Hz)
@@ -170,17 +177,10 @@ def _sensor_channels() -> dict[str, tuple[str, str]]:
 SENSOR_CHANNELS = _sensor_channels()
 TRUTH_CHANNELS = tuple(f"ws{k}_{q}" for k in range(1, 5) for q in
                        ("lateral_creep_force_N", "creep_moment_Nm", "gravitational_force_N"))
-# 1 kHz record layout
-_REC = ([f"y_ws{k}" for k in range(1, 5)] + [f"vy_ws{k}" for k in range(1, 5)]
-        + [f"psi_ws{k}" for k in range(1, 5)] + [f"vpsi_ws{k}" for k in range(1, 5)]
-        + [f"{p}_bogie{j}" for p in ("y", "vy", "psi", "vpsi", "acc") for j in (1, 2)]
-        + ["y_body", "vy_body", "acc_body"]
-        + [f"Fc{k}" for k in range(1, 5)] + [f"Mc{k}" for k in range(1, 5)] + [f"Fg{k}" for k in range(1, 5)]
-        + ["yt1"])
+# record layout at the integration rate (one definition, shared with the compiled kernel)
+_REC = REC_NAMES
 _RI = {name: i for i, name in enumerate(_REC)}
-_STATE_ROWS = np.array(list(Y_WS) + [VEL + i for i in Y_WS] + list(PSI_WS) + [VEL + i for i in PSI_WS]
-                       + list(Y_BOGIE) + [VEL + i for i in Y_BOGIE] + list(PSI_BOGIE)
-                       + [VEL + i for i in PSI_BOGIE])
+_STATE_ROWS = STATE_ROWS
 _R_STATES = slice(_RI["y_ws1"], _RI["vpsi_bogie2"] + 1)  # rows copied from the state, in _STATE_ROWS order
 _R_FC = slice(_RI["Fc1"], _RI["Fc4"] + 1)
 _R_MC = slice(_RI["Mc1"], _RI["Mc4"] + 1)
@@ -236,6 +236,8 @@ class Simulator:
         self.patch = contact_patch(vehicle)
         self.model = PlanViewModel(vehicle, self.patch, damper_exponent=self.settings.damper_exponent)
         self.offsets_m = np.asarray(vehicle.wheelset_offsets_m, dtype=float)
+        kc = kernel_constants(self.model, self.settings.accelerometer_offset_m)
+        self._kernel = (kc.indptr, kc.indices, kc.values, kc.scalars)
 
     # --- inputs ------------------------------------------------------------------
     def alignment(self, spec: RunSpec):
@@ -335,18 +337,24 @@ class Simulator:
             gy = gy_k * yt
             inv_V, m1, m2, nbV, kA, kS = model.pack_inputs(V, par["mu0"], par["A"], par["B_s_m"],
                                                            par["kA"], par["kS"])
-            for m in range(kc):
-                pk = (inv_V, m1[m], m2[m], nbV[m], kA[m], kS[m])
-                u0 = (yt[2 * m], gy[2 * m], pk)
-                uh = (yt[2 * m + 1], gy[2 * m + 1], pk)
-                u1 = (yt[2 * m + 2], gy[2 * m + 2], pk)
-                step = c0 + m
-                if record and step >= n_settle:
-                    k1, Fc, Mc = model.rhs_fast(X, u0[0], u0[1], pk, return_forces=True)
-                    self._record(buf[step - max(c0, n_settle)], X, k1, Fc, Mc, yt[2 * m])
-                    X = rk4_step(f, X, h, u0, uh, u1, k1=k1)
-                else:
-                    X = rk4_step(f, X, h, u0, uh, u1)
+            rec_from = max(n_settle - c0, 0) if record else kc  # first recorded step of the chunk
+            if s.engine == "numba":
+                X = np.ascontiguousarray(X)
+                par_k = np.stack([m1, m2, np.broadcast_to(nbV, m1.shape), kA, kS], axis=1)
+                rec = buf[:kc - min(rec_from, kc)] if record else np.empty((0, N_REC, n))
+                rk4_chunk(X, yt, gy, par_k, inv_V[0], inv_V[1], h, rec, rec_from, *self._kernel)
+            else:
+                for m in range(kc):
+                    pk = (inv_V, m1[m], m2[m], nbV[m], kA[m], kS[m])
+                    u0 = (yt[2 * m], gy[2 * m], pk)
+                    uh = (yt[2 * m + 1], gy[2 * m + 1], pk)
+                    u1 = (yt[2 * m + 2], gy[2 * m + 2], pk)
+                    if m >= rec_from:
+                        k1, Fc, Mc = model.rhs_fast(X, u0[0], u0[1], pk, return_forces=True)
+                        self._record(buf[m - rec_from], X, k1, Fc, Mc, yt[2 * m])
+                        X = rk4_step(f, X, h, u0, uh, u1, k1=k1)
+                    else:
+                        X = rk4_step(f, X, h, u0, uh, u1)
             self._check(X, yt[-1], specs, (c0 + kc - n_settle) * h)
             if on_chunk is not None:
                 on_chunk(c0 + kc, n_total)

@@ -1,0 +1,119 @@
+"""Run a list of RunSpecs on every core: batches of runs spread over a process pool.
+
+Each worker process gets the :class:`railsim.simulator.Simulator` once (forked, or pickled
+under other start methods), integrates whole batches and writes each finished run's Parquet
+file itself (atomically, ``pipeline.storage.write_parquet_atomic``), so no run's columns cross
+a process boundary. Runs are independent in the simulator, so the files do not depend on the
+worker count or the batch size (a test compares them to 1e-9).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+from pipeline.storage import write_parquet_atomic
+
+_WORKER: dict = {}
+
+
+def available_cores() -> int:
+    """Cores this process may run on (the affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def plan_batches(n_runs: int, batch_size: int, workers: int) -> list[slice]:
+    """Contiguous batches of at most ``batch_size`` runs, at least two per worker where runs allow.
+
+    Smaller batches balance the load between workers; the compiled kernel runs at the same
+    speed per run from about 32 runs per batch up.
+    """
+    if n_runs <= 0:
+        return []
+    if batch_size < 1 or workers < 1:
+        raise ValueError(f"batch_size and workers must be >= 1, got {batch_size!r}, {workers!r}")
+    per = n_runs if workers == 1 else -(-n_runs // (2 * workers))
+    size = max(1, min(batch_size, per))
+    return [slice(i, min(i + size, n_runs)) for i in range(0, n_runs, size)]
+
+
+def _init_worker(simulator, out_dir: str, code_version: str) -> None:
+    _WORKER.update(simulator=simulator, out_dir=Path(out_dir), code_version=code_version)
+
+
+def write_result(res, out_dir: Path, code_version: str) -> Path:
+    """Write one :class:`railsim.simulator.RunResult` as ``<run_id>.parquet`` in ``out_dir``."""
+    path = Path(out_dir) / f"{res.spec.run_id}.parquet"
+    write_parquet_atomic(res.to_frame(), path, dict(res.metadata, code_version=code_version))
+    return path
+
+
+def _run_batch(specs) -> list[str]:
+    sim, out_dir, version = _WORKER["simulator"], _WORKER["out_dir"], _WORKER["code_version"]
+    paths: list[str] = []
+    sim.simulate_batch(specs, on_result=lambda res: paths.append(str(write_result(res, out_dir, version))))
+    return paths
+
+
+def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version: str, workers: int,
+                      on_batch=None) -> list[Path]:
+    """Simulate ``specs`` with ``workers`` processes and write one Parquet file per run.
+
+    Parameters
+    ----------
+    specs : list of RunSpec
+    simulator : railsim.simulator.Simulator
+    out_dir : path
+        Existing output folder.
+    code_version : str
+        Stored in every file's metadata.
+    workers : int
+        Worker processes; 1 runs in this process (no pool).
+    on_batch : callable, optional
+        Called with the number of runs of each finished batch (progress bars).
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order of ``specs``.
+
+    Raises
+    ------
+    railsim.simulator.SimulationError
+        From the first batch that goes unstable; batches still running are cancelled.
+    """
+    batches = [specs[b] for b in plan_batches(len(specs), simulator.settings.batch_size, workers)]
+    by_id: dict[str, Path] = {}
+    if workers == 1 or len(batches) <= 1:
+        _init_worker(simulator, str(out_dir), code_version)
+        try:
+            for batch in batches:
+                by_id.update((Path(p).stem, Path(p)) for p in _run_batch(batch))
+                if on_batch is not None:
+                    on_batch(len(batch))
+        finally:
+            _WORKER.clear()
+    else:
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=ctx,
+                                 initializer=_init_worker,
+                                 initargs=(simulator, str(out_dir), code_version)) as pool:
+            pending = {pool.submit(_run_batch, b): len(b) for b in batches}
+            try:
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        n = pending.pop(fut)
+                        by_id.update((Path(p).stem, Path(p)) for p in fut.result())
+                        if on_batch is not None:
+                            on_batch(n)
+            except BaseException:
+                for fut in pending:
+                    fut.cancel()
+                raise
+    return [by_id[s.run_id] for s in specs]
