@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+import numba
 import numpy as np
 from scipy import signal
 
@@ -301,7 +302,8 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
     raw += bias[:, None]
     sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
     zi = signal.sosfilt_zi(sos)[:, :, None] * bias[None, None, :]
-    y, _ = signal.sosfilt(sos, raw.T, axis=0, zi=zi)
+    y = np.empty((n_in, len(names)))
+    _sosfilt_rows(sos, np.ascontiguousarray(raw.T), zi, y)
     y = y[::q]
     return {name: y[:, i] for i, name in enumerate(names)}
 
@@ -332,11 +334,34 @@ class StreamingAntiAlias:
 
     def push(self, chunk: np.ndarray) -> tuple[int, np.ndarray]:
         """Filter the next ``chunk`` (time along axis 0); return (first output index, decimated samples)."""
+        x = np.ascontiguousarray(chunk, dtype=float).reshape(len(chunk), -1)
         if self._zi is None:
-            zi = signal.sosfilt_zi(self.sos)
-            self._zi = zi.reshape(zi.shape + (1,) * (chunk.ndim - 1)) * chunk[0][None, None]
-        y, self._zi = signal.sosfilt(self.sos, chunk, axis=0, zi=self._zi)
+            self._zi = signal.sosfilt_zi(self.sos)[:, :, None] * x[0][None, None]
+        y = np.empty_like(x)
+        _sosfilt_rows(self.sos, x, self._zi, y)
+        y = y.reshape(chunk.shape)
         q, n_done = self.q, self._n_in
         picked = y[(-n_done) % q::q]
         self._n_in += len(chunk)
         return -(-n_done // q), picked
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _sosfilt_rows(sos, x, zi, y):
+    """``scipy.signal.sosfilt`` along axis 0 of x (n_time, n_series), state zi (n_sections, 2, n_series) in place.
+
+    The same transposed direct form II, operation for operation, as scipy's C loop, but with the
+    series innermost, so a chunk of the (time, channel, run) record filters in one vectorised pass.
+    """
+    n_t, n_x = x.shape
+    for t in range(n_t):
+        for m in range(n_x):
+            y[t, m] = x[t, m]
+        for k in range(sos.shape[0]):
+            b0, b1, b2, a1, a2 = sos[k, 0], sos[k, 1], sos[k, 2], sos[k, 4], sos[k, 5]
+            for m in range(n_x):
+                xc = y[t, m]
+                xn = b0 * xc + zi[k, 0, m]
+                zi[k, 0, m] = b1 * xc - a1 * xn + zi[k, 1, m]
+                zi[k, 1, m] = b2 * xc - a2 * xn
+                y[t, m] = xn

@@ -148,3 +148,41 @@ def test_single_run_seed_is_the_grid_section_track():
     s03 = next(s for s in grid if s.section == "S03")
     one = single_spec(200.0, "dry", 1.0, 3, 1.0)
     assert one.section == "S03" and one.track_seed == s03.track_seed
+
+
+def test_output_does_not_depend_on_workers_or_batch_size(tmp_path, configs):
+    """Same files (every column to 1e-9) with 1 or 2 worker processes and batches of 16 or 2 runs."""
+    grid, sim = configs
+    small = tmp_path / "sim_b2.yaml"
+    small.write_text(FAST_SIM.replace("batch_size: 16", "batch_size: 2"))
+    outs = {}
+    for label, sim_cfg, workers in (("w1_b16", sim, "1"), ("w2_b16", sim, "2"), ("w2_b2", small, "2")):
+        outs[label] = tmp_path / label
+        assert main(["simulate", "--config", str(grid), "--simulator-config", str(sim_cfg), "--workers", workers,
+                     "--out", str(outs[label])]) == 0
+    names = sorted(p.name for p in outs["w1_b16"].glob("*.parquet"))
+    assert len(names) == 8
+    for label in ("w2_b16", "w2_b2"):
+        assert sorted(p.name for p in outs[label].glob("*.parquet")) == names
+        for name in names:
+            ref, got = pd.read_parquet(outs["w1_b16"] / name), pd.read_parquet(outs[label] / name)
+            assert list(got.columns) == list(ref.columns)
+            for col in ref.columns:
+                np.testing.assert_allclose(got[col].to_numpy(float), ref[col].to_numpy(float), rtol=1e-9,
+                                           atol=1e-9 * np.abs(ref[col].to_numpy(float)).max(),
+                                           err_msg=f"{label}/{name}: {col}")
+
+
+def test_plan_batches_cover_every_run_once():
+    from pipeline.sim_pool import plan_batches
+
+    for n, bs, w in ((212, 256, 2), (212, 256, 1), (8, 16, 2), (5, 2, 3), (1, 256, 16)):
+        batches = plan_batches(n, bs, w)
+        covered = [i for b in batches for i in range(b.start, b.stop)]
+        assert covered == list(range(n))
+        assert max(b.stop - b.start for b in batches) <= bs
+        if w > 1 and n >= 2 * w:
+            assert len(batches) >= 2 * w  # every worker gets work, twice for balance
+    assert plan_batches(0, 4, 2) == []
+    with pytest.raises(ValueError):
+        plan_batches(4, 0, 1)

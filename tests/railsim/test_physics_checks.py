@@ -8,12 +8,13 @@ from railsim.sensors import SensorSuite, measure
 from railsim.simulator import SENSOR_CHANNELS, RunSpec, Simulator, SimulatorSettings
 
 
-@pytest.fixture(scope="module")
-def sim(vehicle, levels):
+@pytest.fixture(scope="module", params=["numba", "numpy"])
+def sim(vehicle, levels, request):
+    """The simulator on the compiled kernel and on the numpy reference path: both must pass."""
     from pipeline.config import CONFIG_DIR, load_config
 
     suite = load_config(SensorSuite, CONFIG_DIR / "sensors.yaml")
-    return Simulator(vehicle, levels, SimulatorSettings(settle_s=0.5, batch_size=8), suite)
+    return Simulator(vehicle, levels, SimulatorSettings(settle_s=0.5, batch_size=8, engine=request.param), suite)
 
 
 def test_stable_at_200_kmh_in_every_level_nonlinear(sim):
