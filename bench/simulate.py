@@ -1,8 +1,9 @@
-"""Benchmark of the batched simulator against scipy.integrate.solve_ivp (RK45) on the same RHS.
+"""Benchmark of the simulator: compiled kernel against the numpy path, both against solve_ivp (RK45).
 
-Prints simulated seconds per CPU second (= per core: the process is single-threaded numpy) and
-per wall second, for one run and for the default grid (configs/simulate.yaml) as one batch, and
-the ratio against solve_ivp at matched accuracy. Also, with --rms-table, the RMS table of docs/simulator.md (paper sec. II-C).
+Prints simulated seconds per CPU second (= per core: one process, one thread) and per wall
+second, for the default grid (configs/simulate.yaml) as one batch (integration only, then with
+recording, sensors and 100 Hz output) and for a lone run, on both engines in the same run with
+the ratio numba / numpy, and the ratio against solve_ivp at matched accuracy. Also, with --rms-table, the RMS table of docs/simulator.md (paper sec. II-C).
 
     .venv/bin/python bench/simulate.py [--duration-s 5] [--rms-table]
 """
@@ -10,6 +11,7 @@ the ratio against solve_ivp at matched accuracy. Also, with --rms-table, the RMS
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -24,7 +26,7 @@ from pipeline.config import load_config  # noqa: E402
 from pipeline.simulate import DEFAULT_GRID, GridConfig, build_simulator, grid_specs  # noqa: E402
 from railsim.dynamics import N_STATES, CreepInputs  # noqa: E402
 from railsim.scenarios import AdhesionProfile  # noqa: E402
-from railsim.simulator import RunSpec  # noqa: E402
+from railsim.simulator import RunSpec, Simulator  # noqa: E402
 
 
 def timed(fn):
@@ -33,9 +35,13 @@ def timed(fn):
     return out, time.perf_counter() - w0, time.process_time() - c0
 
 
-def with_duration(specs, duration_s):
-    import dataclasses
+def engine(sim, name):
+    """``sim`` with ``settings.engine = name`` (numpy: the reference path; numba: the compiled kernel)."""
+    return Simulator(sim.vehicle, sim.levels, dataclasses.replace(sim.settings, engine=name), sim.suite,
+                     sim.track_spec)
 
+
+def with_duration(specs, duration_s):
     return [dataclasses.replace(s, duration_s=duration_s) for s in specs]
 
 
@@ -61,10 +67,6 @@ def accuracy_match(sim, spec, t_end_s):
     f = single_run_ode(sim, spec)
     x0 = np.zeros(N_STATES)
     ref = solve_ivp(f, (0, t_end_s), x0, method="DOP853", rtol=1e-11, atol=1e-14).y[:, -1]
-    import dataclasses
-
-    from railsim.simulator import Simulator
-
     s0 = dataclasses.replace(spec, duration_s=t_end_s)
     sim0 = Simulator(sim.vehicle, sim.levels, dataclasses.replace(sim.settings, settle_s=0.0), sim.suite,
                      sim.track_spec)
@@ -86,41 +88,56 @@ def main(argv=None) -> int:
     ap.add_argument("--duration-s", type=float, default=5.0, help="simulated time per run [s]")
     ap.add_argument("--ivp-s", type=float, default=1.0, help="simulated time for the solve_ivp comparison [s]")
     ap.add_argument("--rms-table", action="store_true", help="also print the RMS table of docs/simulator.md (paper sec. II-C) (slow)")
+    ap.add_argument("--lone-s", type=float, default=60.0, help="recorded time of the lone run [s]")
     args = ap.parse_args(argv)
     sim = build_simulator()
+    sims = {eng: engine(sim, eng) for eng in ("numpy", "numba")}
     settle = sim.settings.settle_s
     grid = grid_specs(load_config(GridConfig, DEFAULT_GRID))
     print(f"simulator: RK4 h = {sim.settings.dt_s * 1e3:g} ms, settle {settle} s; "
-          f"{os.cpu_count()} CPUs on the machine (shared: numbers are noisy under contention)")
+          f"{os.cpu_count()} CPUs on the machine (shared: numbers are noisy under contention); "
+          f"load average {os.getloadavg()[0]:.2f} at the start")
+    sims["numba"].simulate_batch(with_duration(grid[:2], 0.1))  # compile (or load the cache) outside the timings
 
-    one = with_duration(grid[:1], args.duration_s)
-    _, w1, c1 = timed(lambda: sim.simulate_batch(one, record=False))
     sim_s1 = args.duration_s + settle
-    print(f"one run, integrate only : {sim_s1 / c1:8.1f} sim-s per CPU-s ({sim_s1 / w1:8.1f} per wall-s)")
-
     batch = with_duration(grid, args.duration_s)
-    _, wb, cb = timed(lambda: sim.simulate_batch(batch, record=False))
-    sim_sb = len(batch) * sim_s1
-    print(f"default grid ({len(batch)} runs) as one batch, integrate only: {sim_sb / cb:8.1f} sim-s per CPU-s "
-          f"({sim_sb / wb:8.1f} per wall-s)")
+    rate = {}
+    for eng, s in sims.items():
+        _, wb, cb = timed(lambda: s.simulate_batch(batch, record=False))
+        rate[eng, "int"] = len(batch) * sim_s1 / cb
+        print(f"[{eng:5s}] default grid ({len(batch)} runs) as one batch, integrate only: "
+              f"{rate[eng, 'int']:8.1f} sim-s per CPU-s ({len(batch) * sim_s1 / wb:8.1f} per wall-s)")
+    print(f"  ratio numba / numpy, integrate only: {rate['numba', 'int'] / rate['numpy', 'int']:6.1f}x")
     rec = batch[:128]
-    _, wr, cr = timed(lambda: sim.simulate_batch(rec, record=True))
-    print(f"{len(rec)} runs with recording, sensors and 100 Hz output: {len(rec) * sim_s1 / cr:8.1f} sim-s per "
-          f"CPU-s ({len(rec) * sim_s1 / wr:8.1f} per wall-s)")
-    full_grid_s = len(grid) * (grid[0].duration_s + settle) / (len(rec) * sim_s1 / cr)
+    for eng, s in sims.items():
+        _, wr, cr = timed(lambda: s.simulate_batch(rec, record=True))
+        rate[eng, "rec"] = len(rec) * sim_s1 / cr
+        print(f"[{eng:5s}] {len(rec)} runs with recording, sensors and 100 Hz output: {rate[eng, 'rec']:8.1f} "
+              f"sim-s per CPU-s ({len(rec) * sim_s1 / wr:8.1f} per wall-s)")
+    print(f"  ratio numba / numpy, with recording: {rate['numba', 'rec'] / rate['numpy', 'rec']:6.1f}x")
+    full_grid_s = len(grid) * (grid[0].duration_s + settle) / rate["numba", "rec"]
     print(f"  -> the default grid ({len(grid)} runs x {grid[0].duration_s:g} s) would take about "
-          f"{full_grid_s:.0f} CPU-s on one core")
+          f"{full_grid_s:.0f} CPU-s in the simulator (without writing files)")
+
+    for eng, dur in (("numpy", min(args.lone_s, 10.0)), ("numba", args.lone_s)):
+        lone = with_duration(grid[:1], dur)
+        _, wl, cl = timed(lambda: sims[eng].simulate(lone))
+        rate[eng, "lone"] = (dur + settle) / cl
+        print(f"[{eng:5s}] lone run of {dur:g} s, recorded and measured: {rate[eng, 'lone']:8.1f} sim-s per CPU-s "
+              f"({wl:.2f} s wall)")
+    print(f"  ratio numba / numpy, lone run: {rate['numba', 'lone'] / rate['numpy', 'lone']:6.1f}x")
 
     spec = RunSpec("ivp", 200 / 3.6, args.ivp_s, AdhesionProfile.constant("dry"), track_seed=1001)
-    err_rk4, w_rk4, c_rk4, rows = accuracy_match(sim, spec, args.ivp_s)
+    err_rk4, w_rk4, c_rk4, rows = accuracy_match(sims["numpy"], spec, args.ivp_s)
     print(f"accuracy match over {args.ivp_s:g} s (error of wheelset lateral displacement vs DOP853 rtol 1e-11):")
     print(f"  RK4 h = 1 ms (simulator, 1 run): rel. error {err_rk4:.2e}, {c_rk4:.3f} CPU-s")
     for rtol, err, w, c, nfev in rows:
         print(f"  solve_ivp RK45 rtol {rtol:.0e}: rel. error {err:.2e}, {c:.3f} CPU-s, {nfev} RHS evaluations")
     c_ivp = rows[-1][3]
     print(f"ratio solve_ivp (matched) / simulator, one run : {c_ivp / c_rk4:8.1f}x")
-    per_run_batch = cb / len(batch) * args.ivp_s / sim_s1
-    print(f"ratio solve_ivp (matched) / simulator, per run in the batch: {c_ivp / per_run_batch:8.1f}x")
+    for eng in ("numpy", "numba"):
+        per_run_batch = args.ivp_s / rate[eng, "int"]
+        print(f"ratio solve_ivp (matched) / simulator [{eng}], per run in the batch: {c_ivp / per_run_batch:8.1f}x")
     if args.rms_table:
         rms_table(sim)
     return 0

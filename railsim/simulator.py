@@ -25,7 +25,7 @@ from railsim.kernel import N_REC, REC_NAMES, STATE_ROWS, kernel_constants, rk4_c
 from railsim.params import AdhesionLevels, VehicleParams
 from railsim.scenarios import polach_arrays
 from railsim.sensors import SensorSuite, StreamingAntiAlias, filtered_noise
-from railsim.track import TrackSpec, degrade_alignment
+from railsim.track import TrackSpec, TrackStack, degrade_alignment
 
 
 class SimulationError(ValueError):
@@ -249,13 +249,13 @@ class Simulator:
             track = degrade_alignment(track, np.random.default_rng(spec.degrade_seed), spec.degrade_fraction)
         return track
 
-    def _positions(self, spec: RunSpec, t_s: np.ndarray) -> np.ndarray:
-        """Positions of wheelsets 1-4 along the track at times t_s, shape (4, len(t_s)) [m]."""
-        x1 = self.settings.start_distance_m + spec.speed_m_s * t_s
-        if x1[0] - self.offsets_m[-1] < 0:
+    def _check_start(self, specs, x1_m: np.ndarray) -> None:
+        """ValueError naming the first run whose last wheelset would start before the track (x1_m [m] at the start)."""
+        short = np.flatnonzero(x1_m - self.offsets_m[-1] < 0)
+        if short.size:
+            spec = specs[short[0]]
             raise ValueError(f"run {spec.run_id}: start_distance_m = {self.settings.start_distance_m} m is too "
                              f"short for settle_s = {self.settings.settle_s} s at {spec.speed_m_s:.1f} m/s")
-        return x1[None, :] - self.offsets_m[:, None]
 
     # --- simulation --------------------------------------------------------------
     def simulate(self, specs: Sequence[RunSpec], record: bool = True, progress=None) -> list[RunResult]:
@@ -320,18 +320,28 @@ class Simulator:
 
         gy_k = model.K_gy / self.vehicle.wheelset_mass_kg
         K = s.chunk_steps
+        stack = TrackStack(tracks)
+        keys = ("mu0", "kA", "kS", "A", "B_s_m")
+        # constant profiles: one parameter set per run for the whole run
+        fixed = [r for r, sp in enumerate(specs) if sp.profile.kind == "constant"]
+        const = {key: np.array([getattr(self.levels[specs[r].profile.level], key) for r in fixed]) for key in keys}
         for c0 in range(0, n_total, K):
             kc = min(K, n_total - c0)
             t_half = (c0 - n_settle + 0.5 * np.arange(2 * kc + 1)) * h
-            yt = np.empty((2 * kc + 1, 4, n))
-            par = {key: np.empty((kc, 4, n)) for key in ("mu0", "kA", "kS", "A", "B_s_m")}
+            x1 = s.start_distance_m + V * t_half[:, None]             # wheelset 1 (2 kc + 1, n) [m]
+            if c0 == 0:
+                self._check_start(specs, x1[0])
+            pos = x1[:, None, :] - self.offsets_m[None, :, None]      # every wheelset (2 kc + 1, 4, n) [m]
+            yt = stack.at(pos)
+            par = {key: np.empty((kc, 4, n)) for key in keys}
+            for key in keys:
+                par[key][:, :, fixed] = const[key]
+            t_step = t_half[0:2 * kc:2]
             for r, sp in enumerate(specs):
-                pos = self._positions(sp, t_half)
-                yt[:, :, r] = tracks[r].at(pos.ravel()).reshape(4, -1).T
-                t_step = t_half[0:2 * kc:2]
-                pos_s = pos[:, 0:2 * kc:2]
+                if sp.profile.kind == "constant":
+                    continue
                 t_ws = t_step[None, :] - self.offsets_m[:, None] / sp.speed_m_s
-                arr = polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos_s.ravel())
+                arr = polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos[0:2 * kc:2, :, r].T.ravel())
                 for key in par:
                     par[key][:, :, r] = np.asarray(arr[key], dtype=float).reshape(4, -1).T
             gy = gy_k * yt

@@ -24,6 +24,7 @@ __all__ = [
     "OMEGA_R",
     "TrackAlignment",
     "TrackSpec",
+    "TrackStack",
     "b176_alignment_psd",
     "band_rms_m",
     "degrade_alignment",
@@ -154,11 +155,50 @@ class TrackAlignment:
                                  f"max {np.nanmax(x):.3f} m")
         elif outside != "clamp":
             raise ValueError(f"TrackAlignment.at: outside must be 'error' or 'clamp', got {outside!r}")
-        u = np.clip(u, 0.0, n - 1.0)
-        i = np.minimum(u.astype(np.intp), n - 2)
-        frac = u - i
-        y = self.alignment_m
-        return y[i] + frac * (y[i + 1] - y[i])
+        return _lerp(self.alignment_m, u, n, 0)
+
+
+def _lerp(y, u, n, base):
+    """Linear interpolation at grid coordinate u (clamped to [0, n - 1]) in y[base:base + n]."""
+    u = np.clip(u, 0.0, n - 1.0)
+    i = np.minimum(u.astype(np.intp), n - 2)
+    frac = u - i
+    i = i + base
+    return y[i] + frac * (y[i + 1] - y[i])
+
+
+class TrackStack:
+    """Several runs' alignments in one array, so one call interpolates a whole batch.
+
+    ``stack.at(x_m)`` with ``x_m`` of shape (..., n_runs) equals ``tracks[r].at(x_m[..., r])``
+    for every run r (the same arithmetic; a test compares them).
+
+    Parameters
+    ----------
+    tracks : sequence of TrackAlignment
+        Grids starting at 0 m (as :func:`generate_alignment` makes them).
+    """
+
+    def __init__(self, tracks):
+        if any(t.distance_m[0] != 0.0 for t in tracks):
+            raise ValueError("TrackStack: every track grid must start at 0 m")
+        self.n_pts = np.array([t.distance_m.size for t in tracks], dtype=np.intp)
+        self.base = np.concatenate([[0], np.cumsum(self.n_pts)[:-1]]).astype(np.intp)
+        self.inv_dx = np.array([1.0 / t.dx_m for t in tracks])
+        self.y = np.concatenate([t.alignment_m for t in tracks])
+        self.end_m = np.array([t.distance_m[-1] for t in tracks])
+
+    def at(self, x_m) -> np.ndarray:
+        """Alignment at distances ``x_m`` (..., n_runs) [m]; ``ValueError`` outside a run's track."""
+        x = np.asarray(x_m, dtype=float)
+        u = x * self.inv_dx
+        n = self.n_pts
+        if np.any(u < -1e-9) or np.any(u > n - 1 + 1e-9) or np.any(np.isnan(u)):
+            bad = int(np.flatnonzero(np.any((u < -1e-9) | (u > n - 1 + 1e-9) | np.isnan(u),
+                                            axis=tuple(range(u.ndim - 1))))[0])
+            raise ValueError(f"TrackStack.at: distance outside the track of run {bad} "
+                             f"[0, {self.end_m[bad]:.3f}] m")
+        return _lerp(self.y, u, n, self.base)
 
 
 @dataclass(frozen=True)

@@ -125,3 +125,17 @@ def test_track_config_builds(tmp_path):
         build_dataclass(TrackSpec, {"interference": "medium"}, "track.yaml")
     with pytest.raises(ValueError, match="dx_m"):
         generate_alignment(np.random.default_rng(1), 100.0, dx_m=1.0)
+
+
+def test_track_stack_equals_each_tracks_own_interpolation():
+    """Two routes: one batched TrackStack.at call against TrackAlignment.at run by run (exact)."""
+    from railsim.track import TrackStack
+
+    tracks = [generate_alignment(np.random.default_rng(s), L, dx_m=0.25) for s, L in ((1, 300.0), (2, 520.0), (3, 410.0))]
+    tracks[1] = degrade_alignment(tracks[1], np.random.default_rng(9), 0.05)
+    x = np.random.default_rng(4).uniform(0.0, 300.0, size=(50, 4, 3))
+    got = TrackStack(tracks).at(x)
+    for r, t in enumerate(tracks):
+        np.testing.assert_array_equal(got[..., r], t.at(x[..., r]))
+    with pytest.raises(ValueError, match="run 0"):
+        TrackStack(tracks).at(np.full((1, 3), 400.0))
