@@ -9,6 +9,7 @@ worker count or the batch size (a test compares them to 1e-9).
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -99,6 +100,9 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
         finally:
             _WORKER.clear()
     else:
+        # Compile the kernels here (or load them from numba's cache) before forking, so that the
+        # workers inherit them instead of each compiling its own copy (~15 CPU-s on a fresh clone).
+        simulator.simulate_batch([dataclasses.replace(specs[0], duration_s=10 * simulator.settings.dt_s)])
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
         with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=ctx,
                                  initializer=_init_worker,
