@@ -44,7 +44,7 @@ def test_hertz_satisfies_integral_form(A, B):
 
 
 def test_mk3_contact_patch_matches_design(vehicle):
-    # DESIGN.md 3.4: 0.457 m wheel on a 0.30 m crown at 42.4 kN, E = 210 GPa, nu = 0.3:
+    # configs/vehicles/mk3.yaml: 0.457 m wheel on a 0.30 m crown at 42.4 kN, E = 210 GPa, nu = 0.3:
     # a ~ 5.4 mm, b ~ 4.1 mm, f11 ~ 8.2 MN; quoted to 2 digits, so 2 % / 3 % tolerance.
     p = contact_patch(vehicle)
     assert p.wheel_load_N == pytest.approx(42.4e3, rel=2e-3)

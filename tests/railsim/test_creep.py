@@ -39,10 +39,10 @@ def test_initial_slope_equals_reduced_kalker(patch, levels, level):
 
 
 def test_initial_slopes_match_paper(patch, levels):
-    # seed paper sec. II-B: f11 = f22 = 5.77 MN dry, 0.339 MN very low (3 % agreed in DESIGN 3.4)
+    # seed paper sec. II-B: f11 = f22 = 5.77 MN dry, 0.339 MN very low ((kA + kS)/2 x Kalker's f11 is to match within 3 %)
     assert initial_slope_N(patch, levels.dry.kA, levels.dry.kS) == pytest.approx(5.77e6, rel=0.03)
     assert initial_slope_N(patch, levels.very_low.kA, levels.very_low.kS) == pytest.approx(0.339e6, rel=0.03)
-    # the levels are ordered in initial slope (DESIGN 3.4 table: 5.7, 1.6, 0.65, 0.34 MN)
+    # the levels are ordered in initial slope (configs/adhesion_levels.yaml: about 5.7, 1.6, 0.65, 0.34 MN)
     slopes = [initial_slope_N(patch, p.kA, p.kS) for p in levels.as_list()]
     assert np.all(np.diff(slopes) < 0)
     np.testing.assert_allclose(slopes, [5.7e6, 1.6e6, 0.65e6, 0.34e6], rtol=0.05)

@@ -86,7 +86,7 @@ def test_damper_force_saturates_at_breakout(model, vehicle, levels):
         dX = model.rhs_batch(X, np.zeros((4, 1)), inp)
         F += h * dX[DAMPER_FORCE[0], 0]
     assert 0.9 * vehicle.yaw_damper_breakout_N < F <= vehicle.yaw_damper_breakout_N * (1 + 1e-9)
-    # elastic slope at zero force: dF/dt = k_d b_d psi' (DESIGN 3.5)
+    # elastic slope at zero force: dF/dt = k_d b_d psi' (Wen 1976)
     X[DAMPER_FORCE[0], 0] = 0.0
     dX = model.rhs_batch(X, np.zeros((4, 1)), inp)
     expected = vehicle.yaw_damper_stiffness_N_m * vehicle.yaw_damper_arm_m * rate

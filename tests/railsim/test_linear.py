@@ -1,4 +1,4 @@
-"""Tests of the linearised 14-DOF model (railsim.linear): DESIGN 3.8 checks."""
+"""Tests of the linearised 14-DOF model (railsim.linear): docs/simulator.md checks."""
 
 import numpy as np
 import pytest
@@ -14,7 +14,7 @@ def model(vehicle):
 
 
 def test_klingel_wavelength_from_free_wheelset_eigenvalues(vehicle, model):
-    # closed form 2 pi sqrt(r0 l / lambda) = 10.16 m (DESIGN 3.8, Klingel 1883) with r0 = 0.457 m,
+    # closed form 2 pi sqrt(r0 l / lambda) = 10.16 m (docs/simulator.md, Klingel 1883) with r0 = 0.457 m,
     # l = 0.75 m, lambda = 0.131; suspension removed, linear (Kalker) creep, low speed
     expected_m = 10.16
     wl = L.kinematic_wavelength_from_eigen_m(vehicle, model.patch.f11_N, model.patch.f22_N, speed_m_s=2.0)
@@ -24,7 +24,7 @@ def test_klingel_wavelength_from_free_wheelset_eigenvalues(vehicle, model):
 
 @pytest.mark.parametrize("damper", ["stuck", "slipping"])
 def test_body_lateral_mode_in_design_band(model, levels, damper):
-    # DESIGN 3.8: body lateral and yaw modes on the secondary suspension in 0.55-0.8 Hz
+    # docs/simulator.md: body lateral and yaw modes on the secondary suspension in 0.55-0.8 Hz
     A = L.state_matrix(model, 200 / 3.6, L.creep_slope_factor(levels.dry), damper=damper)
     body = [m for m in L.modes(A) if m.dominant_dof in ("body_lateral", "body_yaw") and m.frequency_Hz < 2]
     lateral = min(body, key=lambda m: m.frequency_Hz)
@@ -32,7 +32,7 @@ def test_body_lateral_mode_in_design_band(model, levels, damper):
 
 
 def test_body_yaw_mode_in_design_band_with_damper_sliding(model, levels):
-    # DESIGN 3.8 band 0.55-0.8 Hz; holds with the friction damper sliding (no series stiffness).
+    # docs/simulator.md band 0.55-0.8 Hz; holds with the friction damper sliding (no series stiffness).
     # With the damper stuck its 2.9 MN m/rad series stiffness raises it to ~0.83 Hz (docs/simulator.md).
     A = L.state_matrix(model, 200 / 3.6, L.creep_slope_factor(levels.dry), damper="slipping")
     yaw = [m for m in L.modes(A) if m.dominant_dof == "body_yaw" and m.frequency_Hz < 2]
@@ -43,13 +43,13 @@ def test_body_yaw_mode_in_design_band_with_damper_sliding(model, levels):
 @pytest.mark.parametrize("name", ["dry", "wet", "low", "very_low"])
 @pytest.mark.parametrize("damper", ["stuck", "slipping"])
 def test_stable_at_200_kmh_in_every_level(model, levels, name, damper):
-    # DESIGN 3.8 / issue 2: a 200 km/h coach is stable in all four adhesion levels
+    # docs/simulator.md / issue 2: a 200 km/h coach is stable in all four adhesion levels
     A = L.state_matrix(model, 200 / 3.6, L.creep_slope_factor(levels[name]), damper=damper)
     assert L.max_growth_rate(A) < -0.1
 
 
 def test_critical_speeds_above_200_kmh(model, levels):
-    # DESIGN 3.3: a linear check with K_gy = 0.65 MN/m gives ~280 km/h dry, ~390 km/h very low
+    # docs/simulator.md: a linear check with K_gy = 0.65 MN/m gives ~280 km/h dry, ~390 km/h very low
     # (ours, damper sliding: ~261 and ~388 km/h; stuck: ~302 km/h and none below 720 km/h)
     dry = 3.6 * L.critical_speed_m_s(model, L.creep_slope_factor(levels.dry), 30, 150, tol_m_s=0.5,
                                      damper="slipping")

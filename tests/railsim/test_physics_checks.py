@@ -1,4 +1,4 @@
-"""Physics checks of the nonlinear simulator (DESIGN 3.8), short runs."""
+"""Physics checks of the nonlinear simulator (docs/simulator.md), short runs."""
 
 import numpy as np
 import pytest
@@ -18,7 +18,7 @@ def sim(vehicle, levels, request):
 
 
 def test_stable_at_200_kmh_in_every_level_nonlinear(sim):
-    """DESIGN 3.8: a 200 km/h run in each level stays bounded (and a kicked vehicle on smooth track decays)."""
+    """docs/simulator.md: a 200 km/h run in each level stays bounded (and a kicked vehicle on smooth track decays)."""
     specs = [RunSpec(f"r{lev}", 200 / 3.6, 3.0, AdhesionProfile.constant(lev), irregularity_scale=1.0,
                      track_seed=11) for lev in range(4)]
     res = sim.simulate(specs)

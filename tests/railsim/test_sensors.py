@@ -35,7 +35,7 @@ def _tone_amplitude(y, f_Hz, fs_Hz):
 
 @pytest.mark.parametrize("fs_in", [1000.0, 2000.0])
 def test_filtered_noise_level_is_rate_independent(suite, fs_in):
-    # DESIGN 3.7: density x sqrt(bandwidth): ~0.0064 m/s^2 (0.001 m/s^2/sqrt(Hz)) and
+    # configs/sensors.yaml: density x sqrt(bandwidth): ~0.0064 m/s^2 (0.001 m/s^2/sqrt(Hz)) and
     # ~0.045 deg/s (0.007 deg/s/sqrt(Hz)) after the 40 Hz filter, within 10 %, at either input rate
     n_runs, duration_s = 16, 25.0
     n = int(duration_s * fs_in)
@@ -53,7 +53,7 @@ def test_filtered_noise_level_is_rate_independent(suite, fs_in):
     acc_rms = np.sqrt(np.mean((measured["bogie1_lateral_acc_m_s2"] - true["bogie1_lateral_acc_m_s2"]
                                - (measured["bogie1_lateral_acc_m_s2"] - true["bogie1_lateral_acc_m_s2"])
                                .mean(axis=-1, keepdims=True)) ** 2))
-    assert acc_rms == pytest.approx(0.007, rel=0.15)  # DESIGN 3.7 "roughly 0.007 m/s^2"
+    assert acc_rms == pytest.approx(0.007, rel=0.15)  # configs/sensors.yaml "roughly 0.007 m/s^2"
 
 
 def test_bias_is_constant_per_run_with_configured_spread():

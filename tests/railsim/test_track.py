@@ -25,7 +25,7 @@ def _psd_band_rms(A_a, lo_m, hi_m):
 
 
 def test_psd_closed_form_values():
-    # S(0) = A_a / Omega_r^2; S(Omega_c) = A_a / (2 (Omega_c^2 + Omega_r^2))  (from the formula, DESIGN 3.6)
+    # S(0) = A_a / Omega_r^2; S(Omega_c) = A_a / (2 (Omega_c^2 + Omega_r^2))  (from the formula, ERRI B176)
     assert b176_alignment_psd(0.0, B176_LOW_A) == pytest.approx(B176_LOW_A / OMEGA_R**2, rel=1e-14)
     assert b176_alignment_psd(OMEGA_C, B176_HIGH_A) == pytest.approx(
         B176_HIGH_A / (2 * (OMEGA_C**2 + OMEGA_R**2)), rel=1e-14)
@@ -35,7 +35,7 @@ def test_psd_closed_form_values():
 
 
 def test_low_interference_band_rms_two_routes():
-    # DESIGN 3.6: low interference ~1.4 mm RMS over 3-70 m wavelengths.
+    # ERRI B176: low interference ~1.4 mm RMS over 3-70 m wavelengths.
     # route 1: integral of the PSD; route 2: periodogram of a long seeded realisation
     expected = _psd_band_rms(B176_LOW_A, 3.0, 70.0)
     assert expected == pytest.approx(1.4e-3, rel=0.03)
