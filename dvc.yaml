@@ -10,6 +10,7 @@ stages:
     deps:
       - railsim
       - pipeline/stages/simulate.py
+      - pipeline/sim_pool.py
       - pipeline/storage.py
       - pipeline/config.py
       - configs/vehicles/mk3.yaml

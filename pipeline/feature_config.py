@@ -34,7 +34,6 @@ class FeaturizeConfig:
     kbf_wheelsets: list[int] = field(default_factory=lambda: [1, 2])
     raw_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
     raw_decimate: int = 2
-    accelerometer_offset_m: float = 1.0
     kbf_q_diag: list[float] = field(default_factory=list)
     kbf_r_source: str = "paper"
     noise_density: dict[str, float] = field(default_factory=dict)

@@ -278,7 +278,7 @@ def estimator_model(vehicle: VehicleParams, cfg: FeaturizeConfig) -> kbf_model.E
         else:
             r_diag = None if cfg.kbf_sensor_set == "full" else kbf_model.REDUCED_R_DIAG
         model = kbf_model.build_model(vehicle, names, q_diag=q_diag, r_diag=r_diag,
-                                      accelerometer_offset_m=cfg.accelerometer_offset_m)
+                                      accelerometer_offset_m=vehicle.bogie_accelerometer_offset_m)
         _MODEL_CACHE[key] = model
     return model
 

@@ -1,6 +1,6 @@
 """Lateral track alignment: ERRI B176 spectrum, seeded realisations, degradation.
 
-Pure numerics (DESIGN.md 3.6). A track section is one realisation of the
+Pure numerics. A track section is one realisation of the
 spectrum (seed + spectrum + scale). :func:`generate_alignment` builds it as a
 sum of cosines with random phases, evaluated by an inverse real FFT on a
 uniform distance grid; :meth:`TrackAlignment.at` interpolates it at any
@@ -24,6 +24,7 @@ __all__ = [
     "OMEGA_R",
     "TrackAlignment",
     "TrackSpec",
+    "TrackStack",
     "b176_alignment_psd",
     "band_rms_m",
     "degrade_alignment",
@@ -31,7 +32,7 @@ __all__ = [
     "generate_alignment",
 ]
 
-# ERRI B176 ("German") lateral alignment spectrum constants (DESIGN.md 3.6).
+# ERRI B176 ("German") lateral alignment spectrum constants (ERRI B176/DT 290, 1993).
 B176_LOW_A = 2.119e-7   # [m rad] low interference
 B176_HIGH_A = 6.125e-7  # [m rad] high interference
 OMEGA_C = 0.8246        # [rad/m]
@@ -63,7 +64,7 @@ def b176_alignment_psd(omega_rad_m, A_a):
     References
     ----------
     ERRI B176/DT 290, "Bogies with steered or steering wheelsets", Utrecht
-    (1993); DESIGN.md 3.6.
+    (1993).
 
     Examples
     --------
@@ -154,11 +155,50 @@ class TrackAlignment:
                                  f"max {np.nanmax(x):.3f} m")
         elif outside != "clamp":
             raise ValueError(f"TrackAlignment.at: outside must be 'error' or 'clamp', got {outside!r}")
-        u = np.clip(u, 0.0, n - 1.0)
-        i = np.minimum(u.astype(np.intp), n - 2)
-        frac = u - i
-        y = self.alignment_m
-        return y[i] + frac * (y[i + 1] - y[i])
+        return _lerp(self.alignment_m, u, n, 0)
+
+
+def _lerp(y, u, n, base):
+    """Linear interpolation at grid coordinate u (clamped to [0, n - 1]) in y[base:base + n]."""
+    u = np.clip(u, 0.0, n - 1.0)
+    i = np.minimum(u.astype(np.intp), n - 2)
+    frac = u - i
+    i = i + base
+    return y[i] + frac * (y[i + 1] - y[i])
+
+
+class TrackStack:
+    """Several runs' alignments in one array, so one call interpolates a whole batch.
+
+    ``stack.at(x_m)`` with ``x_m`` of shape (..., n_runs) equals ``tracks[r].at(x_m[..., r])``
+    for every run r (the same arithmetic; a test compares them).
+
+    Parameters
+    ----------
+    tracks : sequence of TrackAlignment
+        Grids starting at 0 m (as :func:`generate_alignment` makes them).
+    """
+
+    def __init__(self, tracks):
+        if any(t.distance_m[0] != 0.0 for t in tracks):
+            raise ValueError("TrackStack: every track grid must start at 0 m")
+        self.n_pts = np.array([t.distance_m.size for t in tracks], dtype=np.intp)
+        self.base = np.concatenate([[0], np.cumsum(self.n_pts)[:-1]]).astype(np.intp)
+        self.inv_dx = np.array([1.0 / t.dx_m for t in tracks])
+        self.y = np.concatenate([t.alignment_m for t in tracks])
+        self.end_m = np.array([t.distance_m[-1] for t in tracks])
+
+    def at(self, x_m) -> np.ndarray:
+        """Alignment at distances ``x_m`` (..., n_runs) [m]; ``ValueError`` outside a run's track."""
+        x = np.asarray(x_m, dtype=float)
+        u = x * self.inv_dx
+        n = self.n_pts
+        if np.any(u < -1e-9) or np.any(u > n - 1 + 1e-9) or np.any(np.isnan(u)):
+            bad = int(np.flatnonzero(np.any((u < -1e-9) | (u > n - 1 + 1e-9) | np.isnan(u),
+                                            axis=tuple(range(u.ndim - 1))))[0])
+            raise ValueError(f"TrackStack.at: distance outside the track of run {bad} "
+                             f"[0, {self.end_m[bad]:.3f}] m")
+        return _lerp(self.y, u, n, self.base)
 
 
 @dataclass(frozen=True)
@@ -174,9 +214,8 @@ class TrackSpec:
     wavelength_min_m, wavelength_max_m : float
         Band of the realisation [m].
     amplitude_factor : float
-        Calibration factor of the irregularity amplitude (DESIGN.md 3.8) [-].
-    degradation_fraction : float
-        Default ``fraction`` of :func:`degrade_alignment` between passes [-].
+        The one calibration factor of the irregularity amplitude at scale 1.0, fitted on the dry
+        lateral creep force (docs/simulator.md, RMS table) [-].
     margin_m : float
         Extra length generated beyond the run and the wheelset offsets [m].
     """
@@ -186,7 +225,6 @@ class TrackSpec:
     wavelength_min_m: float = 2.0
     wavelength_max_m: float = 150.0
     amplitude_factor: float = 1.0
-    degradation_fraction: float = 0.05
     margin_m: float = 50.0
 
     def __post_init__(self) -> None:
@@ -197,8 +235,6 @@ class TrackSpec:
             raise ValueError(f"TrackSpec.dx_m must be in (0, wavelength_min_m/4], got {self.dx_m!r}")
         if not self.amplitude_factor >= 0:
             raise ValueError(f"TrackSpec.amplitude_factor must be non-negative, got {self.amplitude_factor!r}")
-        if not 0 <= self.degradation_fraction <= 1:
-            raise ValueError(f"TrackSpec.degradation_fraction must be in [0, 1], got {self.degradation_fraction!r}")
         if not self.margin_m >= 0:
             raise ValueError(f"TrackSpec.margin_m must be non-negative, got {self.margin_m!r}")
 
@@ -233,7 +269,7 @@ def generate_alignment(rng: np.random.Generator, length_m: float, *, dx_m: float
     scale : float
         Irregularity scale: 1.0 full, 0.5 half (the paper's "full"/"half") [-].
     amplitude_factor : float
-        The one calibration factor DESIGN.md 3.8 allows, from config [-].
+        The one calibration factor (configs/track.yaml, docs/simulator.md) [-].
     wavelength_min_m, wavelength_max_m : float
         Band limits of the realisation [m].
 
@@ -293,7 +329,7 @@ def band_rms_m(track: TrackAlignment, wavelength_min_m: float = 3.0, wavelength_
     ----------
     track : TrackAlignment
     wavelength_min_m, wavelength_max_m : float
-        Band limits [m] (DESIGN.md 3.6 quotes 3-70 m).
+        Band limits [m] (default 3-70 m, the band of the ~1.4 mm RMS figure).
 
     Returns
     -------

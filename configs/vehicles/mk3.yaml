@@ -17,6 +17,7 @@ bogie_semi_wheelbase_m: 1.3            # [assumed +-0.05] a, BT10 2.6 m wheelbas
 bogie_semi_spacing_m: 8.0              # [datasheet] L, 16.0 m bogie centres
 primary_lateral_arm_m: 1.0             # [assumed] b1, primary spring lateral semi-spacing
 yaw_damper_arm_m: 1.2                  # [assumed] secondary yaw damper lateral arm
+bogie_accelerometer_offset_m: 1.0          # [assumed] bogie-frame lateral accelerometer 1.0 m ahead of the bogie centre (towards its leading wheelset): the simulator places it there, the KBF measurement model reads it
 secondary_lateral_stiffness_N_m: 197000     # [paper] k_y2, per bogie
 secondary_lateral_damping_N_s_m: 40000      # [paper] f_y2, per bogie
 secondary_yaw_stiffness_Nm_rad: 175000      # [paper] k_psi2 (Table I gives "Nm"; read as N m/rad)

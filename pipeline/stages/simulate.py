@@ -15,10 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, ConfigError, load_adhesion_levels,
-                             load_config, load_vehicle)
+from tqdm.auto import tqdm
+
+from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, load_adhesion_levels, load_config,
+                             load_vehicle)
+from pipeline.sim_pool import available_cores, simulate_to_files
+from pipeline.storage import code_version
 from railsim.params import AdhesionLevel
+from railsim.scenarios import AdhesionProfile
+from railsim.sensors import SensorSuite
 from railsim.simulator import RunSpec, Simulator, SimulatorSettings
+from railsim.track import TrackSpec
 
 log = logging.getLogger(__name__)
 
@@ -85,8 +92,6 @@ def parse_scenario(name: str) -> dict:
 
 def make_profile(details: dict, step_at_s: float = 30.0, length_m: float = 5000.0, seed: int = 0):
     """The ``railsim.scenarios.AdhesionProfile`` of a scenario (``varying``: seeded by ``seed``)."""
-    from railsim.scenarios import AdhesionProfile
-
     kind = details["kind"]
     if kind == "constant":
         return AdhesionProfile.constant(details["level"])
@@ -182,39 +187,18 @@ def single_spec(speed_kmh: float, level: str, duration_s: float, seed: int, scal
                    pass_index=1, scenario=scenario, extra={"scenario_details": details})
 
 
-def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_progress: bool = True) -> list[Path]:
-    """Simulate ``specs`` batch by batch and write one Parquet file per run into ``out_dir``.
+def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_progress: bool = True,
+        workers: int = 1) -> list[Path]:
+    """Simulate ``specs`` on ``workers`` processes and write one Parquet file per run into ``out_dir``.
 
     Each file is written atomically as soon as its run is finished; an unstable run raises before
-    any file of its batch is written (the default grid is one batch).
+    any file of its batch is written. The files do not depend on ``workers`` (pipeline.sim_pool).
     """
-    from pipeline.storage import code_version, write_parquet_atomic
-
-    out_dir = Path(out_dir)
-    version = code_version()
-    paths: list[Path] = []
-    bs = simulator.settings.batch_size
-    batches = [specs[i:i + bs] for i in range(0, len(specs), bs)]
-    from tqdm.auto import tqdm
-
     bar = tqdm(total=len(specs), desc="simulate", unit="run", disable=None if show_progress else True, leave=False)
-    for batch in batches:
-        done = [0.0]
-
-        def tick(steps, total, n=len(batch), done=done):
-            frac = n * steps / total
-            bar.update(frac - done[0])
-            done[0] = frac
-
-        def write(res):
-            meta = dict(res.metadata, code_version=version)
-            path = out_dir / f"{res.spec.run_id}.parquet"
-            write_parquet_atomic(res.to_frame(), path, meta)
-            paths.append(path)
-
-        simulator.simulate_batch(batch, on_chunk=tick, on_result=write)
-    bar.close()
-    return paths
+    try:
+        return simulate_to_files(specs, simulator, out_dir, code_version(), workers, on_batch=bar.update)
+    finally:
+        bar.close()
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -234,29 +218,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--levels", type=Path, default=DEFAULT_LEVELS, help="Polach parameters (configs/adhesion_levels.yaml)")
     p.add_argument("--sensors", type=Path, default=DEFAULT_SENSORS, help="sensor noise (configs/sensors.yaml)")
     p.add_argument("--track", type=Path, default=DEFAULT_TRACK, help="irregularity band (configs/track.yaml)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: every core this process may use); the output does not depend on it")
 
 
 def build_simulator(vehicle_path=DEFAULT_VEHICLE, levels_path=DEFAULT_LEVELS,
                     simulator_path=DEFAULT_SIMULATOR, sensors_path=DEFAULT_SENSORS,
                     track_path=DEFAULT_TRACK) -> Simulator:
-    """Simulator from the config files (vehicle, adhesion levels, numerics, sensor noise, track band).
+    """Simulator from the config files (vehicle, adhesion levels, numerics, sensor noise, track).
 
-    The calibrated irregularity amplitude factor and the spectrum level live in configs/simulator.yaml;
-    configs/track.yaml gives the grid and band and must not set a second, different factor or level.
+    The spectrum level and the calibrated irregularity amplitude factor live in configs/track.yaml only.
     """
-    from railsim.sensors import SensorSuite
-    from railsim.track import TrackSpec
-
     settings = load_config(SimulatorSettings, simulator_path)
     suite = load_config(SensorSuite, sensors_path)
     track = load_config(TrackSpec, track_path)
-    if track.amplitude_factor != 1.0 and track.amplitude_factor != settings.irregularity_amplitude_factor:
-        raise ConfigError(f"{track_path}: amplitude_factor = {track.amplitude_factor} conflicts with "
-                          f"irregularity_amplitude_factor = {settings.irregularity_amplitude_factor} in "
-                          f"{simulator_path} (the calibrated factor lives there; leave 1.0 in {track_path})")
-    if track.interference != settings.interference:
-        raise ConfigError(f"{track_path}: interference = {track.interference!r} conflicts with "
-                          f"interference = {settings.interference!r} in {simulator_path}")
     return Simulator(load_vehicle(vehicle_path), load_adhesion_levels(levels_path), settings, suite, track)
 
 
@@ -269,7 +244,10 @@ def run_cli(args: argparse.Namespace) -> int:
             raise ValueError(f"--duration-s must be positive, got {args.duration_s!r}")
         specs = [single_spec(args.speed_kmh, args.level, args.duration_s, args.seed, args.irregularity_scale,
                              args.step_to, args.step_at_s)]
-    paths = run(specs, sim, args.out)
+    workers = available_cores() if args.workers is None else args.workers
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers!r}")
+    paths = run(specs, sim, args.out, workers=workers)
     log.info("wrote %d run files to %s", len(paths), args.out)
     print(f"adhesion simulate: wrote {len(paths)} run file(s) to {args.out}")
     return 0

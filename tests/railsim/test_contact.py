@@ -33,7 +33,9 @@ def test_hertz_satisfies_integral_form(A, B):
     k = 3 * N / (4 * np.pi * E_star)
 
     def curvature(p, q):
-        f = lambda u: 2.0 / ((p**2 + u * u) ** 1.5 * (q**2 + u * u) ** 0.5)  # w = u^2
+        def f(u):  # w = u^2
+            return 2.0 / ((p**2 + u * u) ** 1.5 * (q**2 + u * u) ** 0.5)
+
         return k * quad(f, 0, np.inf, epsabs=0, epsrel=1e-11, limit=200)[0]
 
     np.testing.assert_allclose(curvature(a, b), A, rtol=1e-7)
@@ -42,7 +44,7 @@ def test_hertz_satisfies_integral_form(A, B):
 
 
 def test_mk3_contact_patch_matches_design(vehicle):
-    # DESIGN.md 3.4: 0.457 m wheel on a 0.30 m crown at 42.4 kN, E = 210 GPa, nu = 0.3:
+    # configs/vehicles/mk3.yaml: 0.457 m wheel on a 0.30 m crown at 42.4 kN, E = 210 GPa, nu = 0.3:
     # a ~ 5.4 mm, b ~ 4.1 mm, f11 ~ 8.2 MN; quoted to 2 digits, so 2 % / 3 % tolerance.
     p = contact_patch(vehicle)
     assert p.wheel_load_N == pytest.approx(42.4e3, rel=2e-3)

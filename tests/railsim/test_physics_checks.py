@@ -1,4 +1,4 @@
-"""Physics checks of the nonlinear simulator (DESIGN 3.8), short runs."""
+"""Physics checks of the nonlinear simulator (docs/simulator.md), short runs."""
 
 import numpy as np
 import pytest
@@ -8,16 +8,17 @@ from railsim.sensors import SensorSuite, measure
 from railsim.simulator import SENSOR_CHANNELS, RunSpec, Simulator, SimulatorSettings
 
 
-@pytest.fixture(scope="module")
-def sim(vehicle, levels):
+@pytest.fixture(scope="module", params=["numba", "numpy"])
+def sim(vehicle, levels, request):
+    """The simulator on the compiled kernel and on the numpy reference path: both must pass."""
     from pipeline.config import CONFIG_DIR, load_config
 
     suite = load_config(SensorSuite, CONFIG_DIR / "sensors.yaml")
-    return Simulator(vehicle, levels, SimulatorSettings(settle_s=0.5, batch_size=8), suite)
+    return Simulator(vehicle, levels, SimulatorSettings(settle_s=0.5, batch_size=8, engine=request.param), suite)
 
 
 def test_stable_at_200_kmh_in_every_level_nonlinear(sim):
-    """DESIGN 3.8: a 200 km/h run in each level stays bounded (and a kicked vehicle on smooth track decays)."""
+    """docs/simulator.md: a 200 km/h run in each level stays bounded (and a kicked vehicle on smooth track decays)."""
     specs = [RunSpec(f"r{lev}", 200 / 3.6, 3.0, AdhesionProfile.constant(lev), irregularity_scale=1.0,
                      track_seed=11) for lev in range(4)]
     res = sim.simulate(specs)

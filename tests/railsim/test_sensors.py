@@ -7,9 +7,11 @@ from scipy import signal
 from railsim.sensors import (
     SensorSpec,
     SensorSuite,
+    StreamingAntiAlias,
     anti_alias_decimate,
     butterworth_sos,
     decimation_factor,
+    filtered_noise,
     kind_of_channel,
     measure,
 )
@@ -33,7 +35,7 @@ def _tone_amplitude(y, f_Hz, fs_Hz):
 
 @pytest.mark.parametrize("fs_in", [1000.0, 2000.0])
 def test_filtered_noise_level_is_rate_independent(suite, fs_in):
-    # DESIGN 3.7: density x sqrt(bandwidth): ~0.0064 m/s^2 (0.001 m/s^2/sqrt(Hz)) and
+    # configs/sensors.yaml: density x sqrt(bandwidth): ~0.0064 m/s^2 (0.001 m/s^2/sqrt(Hz)) and
     # ~0.045 deg/s (0.007 deg/s/sqrt(Hz)) after the 40 Hz filter, within 10 %, at either input rate
     n_runs, duration_s = 16, 25.0
     n = int(duration_s * fs_in)
@@ -51,7 +53,7 @@ def test_filtered_noise_level_is_rate_independent(suite, fs_in):
     acc_rms = np.sqrt(np.mean((measured["bogie1_lateral_acc_m_s2"] - true["bogie1_lateral_acc_m_s2"]
                                - (measured["bogie1_lateral_acc_m_s2"] - true["bogie1_lateral_acc_m_s2"])
                                .mean(axis=-1, keepdims=True)) ** 2))
-    assert acc_rms == pytest.approx(0.007, rel=0.15)  # DESIGN 3.7 "roughly 0.007 m/s^2"
+    assert acc_rms == pytest.approx(0.007, rel=0.15)  # configs/sensors.yaml "roughly 0.007 m/s^2"
 
 
 def test_bias_is_constant_per_run_with_configured_spread():
@@ -131,3 +133,32 @@ def test_kinds_and_bad_input(suite):
         SensorSpec(noise_density=-1.0)
     with pytest.raises(KeyError, match="unknown sensor kind"):
         suite["lidar"]
+
+
+@pytest.mark.parametrize("chunk", [1000, 337, 7])
+def test_streaming_filter_equals_one_shot(rng, chunk):
+    """Two routes: the filter fed chunk by chunk (any chunk length) against anti_alias_decimate on the whole record."""
+    x = rng.normal(size=(2503, 3, 2)).cumsum(axis=0)  # (time, channels, runs), not settled at the start
+    whole = anti_alias_decimate(x, 1000.0, 100.0, 40.0, axis=0)
+    stream = StreamingAntiAlias(1000.0, 100.0, 40.0)
+    out = np.full_like(whole, np.nan)
+    for c0 in range(0, len(x), chunk):
+        k0, picked = stream.push(x[c0:c0 + chunk])
+        out[k0:k0 + len(picked)] = picked
+    np.testing.assert_allclose(out, whole, rtol=1e-12, atol=1e-12 * np.abs(whole).max())
+
+
+def test_filtered_noise_is_measure_of_zero_truth(suite):
+    """Two routes: filtered_noise alone against measure() of an all-zero truth with the same seed."""
+    kinds = {"b_acc_m_s2": "acc", "a_rate_rad_s": "gyro", "c_disp_m": "disp"}
+    n_in = 1234
+    noise = filtered_noise(kinds, suite, 1000.0, np.random.default_rng(9), n_in)
+    unquantised = SensorSuite(*(SensorSpec(suite[k].noise_density, suite[k].bias_std) for k in
+                                ("acc", "gyro", "disp", "vel", "yaw")))
+    measured, _ = measure({k: np.zeros((1, n_in)) for k in kinds}, kinds, unquantised, 1000.0,
+                          np.random.default_rng(9))
+    for name in kinds:
+        assert noise[name].shape == (-(-n_in // 10),)
+        assert np.std(noise[name]) > 0
+        np.testing.assert_allclose(noise[name], measured[name][0], rtol=1e-12,
+                                   atol=1e-12 * np.abs(measured[name]).max())
