@@ -6,8 +6,9 @@ import scipy.signal as ssig
 from filterpy.kalman import KalmanFilter
 
 from features import kbf_model as km
-from features.kbf import (SteadyStateFilter, care_residual, discrete_steady_state_gain, discretize,
-                          estimate_creep_forces, scale_model, steady_state_gain, time_varying_filter)
+from features.kbf import (LinearRecursion, SteadyStateFilter, SteadyStateSmoother, care_residual,
+                          discrete_steady_state_gain, discretize, estimate_creep_forces, rts_smoother, scale_model,
+                          steady_state_gain, time_varying_filter)
 from features.sprague_geers import sprague_geers
 
 DT_S = 0.01  # 100 Hz sensors (paper sec. IV)
@@ -261,3 +262,117 @@ def test_reduced_defaults_match_the_sensor_config_and_leak_only_without_yaw_angl
     K, P = steady_state_gain(reduced.A, reduced.C, reduced.Q, reduced.R, return_covariance=True)
     assert care_residual(reduced.A, reduced.C, reduced.Q, reduced.R, P) < 1e-8
     assert np.all(np.linalg.eigvals(reduced.A - K @ reduced.C).real < 0)
+
+
+# ----------------------------------------------------------------------------- fixed-interval smoother
+def _scaled_paper(paper_model, paper_discrete):
+    """The paper model in the coordinates where it is well conditioned (x = D xs, z = E zs)."""
+    Ad, Qd, Rd, Kd, P = paper_discrete
+    D, E = np.sqrt(np.diag(P)), np.sqrt(np.diag(Rd))
+    return scale_model(Ad, paper_model.C, Qd, Rd, D, E)
+
+
+def test_smoother_variance_of_a_random_walk_in_white_noise_closed_form(rng):
+    # x[k+1] = x[k] + w (var q), z = x + v (var r) (the "local level" model). Closed form of the steady
+    # smoothed error variance, two derivations:
+    # (a) frequency domain: the fixed-interval smoother far from the ends is the non-causal Wiener filter
+    #     (Kailath, Sayed & Hassibi 2000, Linear Estimation), error variance (1/2pi) int S_x S_v / (S_x + S_v) dw
+    #     with S_x = q / |1 - e^{-iw}|^2, S_v = r: (1/2pi) int q r / (q + 2 r (1 - cos w)) dw
+    #     = q r / sqrt(q^2 + 4 q r), by int_0^2pi dw / (a - b cos w) = 2 pi / sqrt(a^2 - b^2) (a > |b|);
+    # (b) the RTS fixed point: DARE P- = (q + sqrt(q^2 + 4 q r)) / 2, P+ = P- - q, G = P+ / P-,
+    #     Ps = P+ + G^2 (Ps - P-) -> Ps = P+ / (1 + G) = P+ P- / (2 P- - q) = q r / sqrt(q^2 + 4 q r).
+    for q, r in [(0.3, 2.0), (1.0, 1.0), (1e-6, 1e4), (50.0, 1e-3)]:
+        Kd, Pm = discrete_steady_state_gain([[1.0]], [[1.0]], [[q]], [[r]], return_covariance=True)
+        sm = SteadyStateSmoother(np.eye(1), np.eye(1), Kd, Pm)
+        expected = q * r / np.sqrt(q * q + 4 * q * r)
+        assert sm.covariance()[0, 0] == pytest.approx(expected, rel=1e-8)  # measured 3e-10 worst (q/r = 1e-10)
+        assert sm.covariance()[0, 0] < sm.P_posterior[0, 0]  # the smoother beats the filter
+    # and on a simulated record (seeded): the empirical error variance of the smoothed estimate
+    q, r, n = 0.3, 2.0, 200_000
+    x = np.cumsum(rng.standard_normal(n) * np.sqrt(q))
+    z = x + rng.standard_normal(n) * np.sqrt(r)
+    Kd, Pm = discrete_steady_state_gain([[1.0]], [[1.0]], [[q]], [[r]], return_covariance=True)
+    sm = SteadyStateSmoother(np.eye(1), np.eye(1), Kd, Pm)
+    err = sm.run(z[:, None])[:, 0] - x
+    inner = slice(1000, n - 1000)  # away from the filter's start transient and the record's end
+    assert np.var(err[inner]) == pytest.approx(q * r / np.sqrt(q * q + 4 * q * r), rel=0.03)
+
+
+def test_steady_smoother_equals_the_time_varying_rts_smoother(paper_model, paper_discrete, rng):
+    As, Cs, Qs, Rs = _scaled_paper(paper_model, paper_discrete)
+    Ks, Pms = discrete_steady_state_gain(As, Cs, Qs, Rs, return_covariance=True)
+    sm = SteadyStateSmoother(As, Cs, Ks, Pms)
+    assert sm.modal
+    zs = rng.standard_normal((1500, 14))
+    fast = sm.run(zs)
+    # started at the steady covariance the time-varying smoother has the steady gains from the first sample
+    xs, Ps = rts_smoother(As, Cs, Qs, Rs, zs)
+    np.testing.assert_allclose(fast, xs, rtol=0, atol=1e-6 * np.abs(xs).max())   # measured 5e-8
+    np.testing.assert_allclose(Ps[750], sm.covariance(), rtol=0, atol=1e-7 * np.abs(Ps[750]).max())
+    assert np.all(np.diag(sm.covariance()) <= np.diag(sm.P_posterior) * (1 + 1e-12))
+    # started elsewhere (P0 = 10 I), they agree once the filter has converged
+    xs10, _ = rts_smoother(As, Cs, Qs, Rs, zs, P0=10.0 * np.eye(18))
+    scale = np.abs(xs).max()
+    late, early = np.abs(xs10[1000:] - fast[1000:]).max() / scale, np.abs(xs10[:50] - fast[:50]).max() / scale
+    assert late < 1e-6 and early > 1e-3, (late, early)  # the start transient is real: the check can fail
+    np.testing.assert_allclose(sm.run(zs, outputs=[km.M_FF]), fast[:, [km.M_FF]], rtol=0, atol=1e-12 * scale)
+
+
+def test_time_varying_rts_smoother_equals_filterpy(paper_model, paper_discrete, rng):
+    As, Cs, Qs, Rs = _scaled_paper(paper_model, paper_discrete)
+    zs = rng.standard_normal((300, 14))
+    P0 = np.eye(18)
+    ours, ours_P = rts_smoother(As, Cs, Qs, Rs, zs, P0=P0)
+    kf = KalmanFilter(dim_x=18, dim_z=14)
+    kf.F, kf.H, kf.Q, kf.R, kf.P = As, Cs, Qs, Rs, P0.copy()
+    kf.x = np.zeros(18)  # 1-D state (see test_time_varying_filter_equals_filterpy)
+    mu, cov, _, _ = kf.batch_filter(list(zs))
+    theirs, theirs_P, _, _ = kf.rts_smoother(mu, cov)  # filterpy 2.0.0
+    np.testing.assert_allclose(ours, np.asarray(theirs).reshape(ours.shape), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(ours_P, theirs_P, rtol=0, atol=1e-9)
+
+
+def test_steady_smoother_in_physical_units_equals_the_scaled_one(paper_model, paper_discrete, rng):
+    # two routes: the paper's model as it is (P spans ~30 decades) and in scaled coordinates, x = D xs
+    Ad, Qd, Rd, Kd, P = paper_discrete
+    D, E = np.sqrt(np.diag(P)), np.sqrt(np.diag(Rd))
+    As, Cs, Qs, Rs = _scaled_paper(paper_model, paper_discrete)
+    Ks, Pms = discrete_steady_state_gain(As, Cs, Qs, Rs, return_covariance=True)
+    zs = rng.standard_normal((800, 14))
+    scaled = SteadyStateSmoother(As, Cs, Ks, Pms).run(zs)
+    physical = SteadyStateSmoother(Ad, paper_model.C, Kd, P).run(zs * E)
+    np.testing.assert_allclose(physical / D, scaled, rtol=0, atol=1e-6 * np.abs(scaled).max())  # measured 1.6e-7
+
+
+def test_smoother_beats_the_filter_on_its_own_model_with_sensor_noise(vehicle):
+    # synthetic truth as in test_estimator_recovers_forces_on_its_own_model, plus white sensor noise of the
+    # intensity R the model assumes (configs/sensors.yaml densities, the configured Q)
+    from pipeline.config import CONFIG_DIR
+    from pipeline.feature_config import load_featurize_config, with_noise_densities
+
+    cfg = with_noise_densities(load_featurize_config(), CONFIG_DIR / "sensors.yaml")
+    model = km.build_model(vehicle, km.FULL_MEASUREMENTS, q_diag=cfg.kbf_q_diag,
+                           r_diag=km.r_diag_from_noise_density(km.FULL_MEASUREMENTS, cfg.noise_density))
+    t = np.arange(0, 20.0, DT_S)
+    rng = np.random.default_rng(11)
+    forces = np.zeros((t.size, 4))
+    for j, amp in enumerate([1300.0, 1300.0, 300.0, 300.0]):  # very-low-sized moments (~300 N m)
+        for f_hz in (0.7, 1.9, 4.1):
+            forces[:, j] += amp / 3 * np.sin(2 * np.pi * f_hz * t + rng.uniform(0, 2 * np.pi))
+    A = model.A
+    sys = ssig.StateSpace(A[:14, :14], A[:14, 14:], np.eye(14), np.zeros((14, 4)))
+    _, y, _ = ssig.lsim(sys, forces, t, interp=True)
+    y = y + rng.standard_normal(y.shape) * np.sqrt(np.diag(model.R) / DT_S)
+    filt = estimate_creep_forces(model, y, DT_S)
+    smooth = estimate_creep_forces(model, y, DT_S, smooth=True)
+    inner = slice(200, -200)
+    err_f = np.std(filt["ws1_M_Nm"][inner] - forces[inner, 2])
+    err_s = np.std(smooth["ws1_M_Nm"][inner] - forces[inner, 2])
+    assert err_s < 0.8 * err_f, (err_s, err_f)
+    with pytest.raises(ValueError, match="x0 applies to the filter only"):
+        estimate_creep_forces(model, y, DT_S, smooth=True, x0=np.zeros(18))
+
+
+def test_unstable_recursion_is_refused():
+    with pytest.raises(ValueError, match="smoother backward pass is unstable"):
+        LinearRecursion(np.eye(2) * 1.01, np.eye(2), what="smoother backward pass")
