@@ -20,6 +20,10 @@ stat_channels:
   - body_lateral_acc_m_s2
 band_halfwidth_Hz: 1.0   # band power around the bogie kinematic frequency V / Klingel wavelength
 kbf_sensor_set: full     # full (paper eq. 11) | reduced (features/kbf_model.py REDUCED_MEASUREMENTS)
+# filter (causal, the paper's real-time KBF) | smoother (fixed-interval RTS over the whole run: features are
+# built offline). Same Q and R. Smoother on the S11 200 km/h runs (docs/features.md Table IV): M_FF S&G
+# combined 0.093 dry / 3.14 very low against 0.116 / 4.13 with the filter.
+kbf_estimator: smoother
 # Process noise Q of the estimator, diagonal (18: y, dy, psi, dpsi of FF and FR; y, dy, psi, dpsi of the
 # bogie; y, dy of the body; F_FF, F_FR, M_FF, M_FR) [state unit^2/s]. Empty = the paper's eq. 14.
 # [assumed] tuned on measured (noisy) 200 km/h runs (docs/features.md): M_FF S&G combined 0.13 dry /

@@ -31,6 +31,7 @@ class FeaturizeConfig:
     stat_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
     band_halfwidth_Hz: float = 1.0
     kbf_sensor_set: str = "full"
+    kbf_estimator: str = "smoother"
     kbf_wheelsets: list[int] = field(default_factory=lambda: [1, 2])
     raw_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
     raw_decimate: int = 2
@@ -51,6 +52,9 @@ class FeaturizeConfig:
             raise ValueError(f"step_s ({self.step_s}) larger than window_s ({self.window_s}) leaves gaps")
         if self.kbf_sensor_set not in ("full", "reduced"):
             raise ValueError(f"kbf_sensor_set must be 'full' or 'reduced', got {self.kbf_sensor_set!r}")
+        if self.kbf_estimator not in ("filter", "smoother"):
+            raise ValueError(f"kbf_estimator must be 'filter' (causal, the paper's) or 'smoother' (fixed-interval RTS "
+                             f"over the whole run), got {self.kbf_estimator!r}")
         if any(k not in (1, 2) for k in self.kbf_wheelsets):
             raise ValueError("kbf_wheelsets: the half-vehicle estimator covers wheelsets 1 and 2 only")
         if self.raw_decimate < 1:

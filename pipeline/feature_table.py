@@ -232,13 +232,14 @@ def kbf_estimates(run_df: pd.DataFrame, vehicle: VehicleParams, cfg: FeaturizeCo
 
     Returns ``{"ws1_F_N": ..., "ws1_M_Nm": ..., ...}`` (:func:`features.kbf.forces_from_states`)
     for the configured sensor set, or None when the run lacks one of its measurement channels.
+    ``cfg.kbf_estimator``: the causal filter, or the fixed-interval smoother over the whole run.
     """
     model = estimator_model(vehicle, cfg)
     names = list(model.measurement_names)
     if any(n not in run_df.columns for n in names):
         return None
     Y = np.column_stack([run_df[n].to_numpy(float) for n in names])
-    return kbf.forces_from_states(steady_state_filter(model, 1.0 / cfg.sample_rate_Hz).run(Y))
+    return kbf.forces_from_states(steady_state_filter(model, 1.0 / cfg.sample_rate_Hz, cfg.kbf_estimator).run(Y))
 
 
 def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, vehicle: VehicleParams,
@@ -286,16 +287,18 @@ _MODEL_CACHE: dict = {}
 _FILTER_CACHE: dict = {}
 
 
-def steady_state_filter(model: kbf_model.EstimatorModel, dt_s: float) -> kbf.SampledFilter:
-    """The sampled steady-state KBF of ``model``, cached.
+def steady_state_filter(model: kbf_model.EstimatorModel, dt_s: float, estimator: str = "filter"
+                        ) -> kbf.SteadyStateFilter | kbf.SteadyStateSmoother:
+    """The sampled steady-state KBF of ``model`` (``estimator`` "filter" or "smoother"), cached.
 
     The estimator model does not depend on speed (creep forces are states), so the
     discretisation and the DARE (about 0.5 s) are done once per process, not per run.
     """
-    key = (id(model), dt_s)
+    key = (id(model), dt_s, estimator)
     filt = _FILTER_CACHE.get(key)
     if filt is None:
-        filt = _FILTER_CACHE[key] = kbf.sampled_filter(model, dt_s)
+        build = kbf.sampled_smoother if estimator == "smoother" else kbf.sampled_filter
+        filt = _FILTER_CACHE[key] = build(model, dt_s)
     return filt
 
 

@@ -69,3 +69,26 @@ def test_missing_channel_is_a_clear_error(runs, cfg):
     vlow, vmeta = runs["r_very_low"]
     with pytest.raises(ValueError, match="missing channel.*bogie1_lateral_acc_m_s2"):
         featurize_run(vlow.drop(columns=["bogie1_lateral_acc_m_s2"]), vmeta, None, None, cfg, load_vehicle())
+
+
+def test_kbf_estimator_smoother_or_filter(runs, cfg):
+    # configs/features.yaml kbf_estimator: both estimators selectable; each equals its features.kbf route
+    from features.kbf import estimate_creep_forces
+    from features.sprague_geers import sprague_geers
+    from pipeline.feature_table import estimator_model, kbf_estimates, remove_sensor_bias
+
+    vehicle = load_vehicle()
+    dry = remove_sensor_bias(runs["r_dry"][0])
+    model = estimator_model(vehicle, cfg)
+    Y = np.column_stack([dry[n].to_numpy(float) for n in model.measurement_names])
+    truth = runs["r_dry"][0]["ws1_creep_moment_Nm"].to_numpy()[200:]
+    combined = {}
+    for estimator in ("filter", "smoother"):
+        est = kbf_estimates(dry, vehicle, dataclasses.replace(cfg, kbf_estimator=estimator))["ws1_M_Nm"]
+        ref = estimate_creep_forces(model, Y, 1.0 / cfg.sample_rate_Hz, smooth=estimator == "smoother")["ws1_M_Nm"]
+        np.testing.assert_allclose(est, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+        combined[estimator] = sprague_geers(truth, est[200:]).combined
+    # the smoother uses the whole run: closer to the simulator's true moment (S&G combined, the Table IV metric)
+    assert combined["smoother"] < combined["filter"] < 0.3, combined
+    with pytest.raises(ValueError, match="kbf_estimator must be 'filter'.*got 'rts'"):
+        dataclasses.replace(cfg, kbf_estimator="rts")
