@@ -7,13 +7,15 @@
 Throughput: ``features.sprague_geers.windowed`` on 10^7 samples against a direct
 per-window numpy loop (measured on a slice, scaled per sample); the modal
 steady-state KBF (18 states, 14 measurements) against filterpy's
-``KalmanFilter`` predict/update loop on the same discrete model. Numbers are
+``KalmanFilter`` predict/update loop on the same discrete model; the steady-state
+RTS smoother against filterpy's ``batch_filter`` + ``rts_smoother``. Numbers are
 wall-clock on whatever else the machine is running: report the load with them.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import sys
 import time
@@ -23,7 +25,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from features import kbf_model as km  # noqa: E402
-from features.kbf import SteadyStateFilter, discrete_steady_state_gain, discretize, estimate_creep_forces  # noqa: E402
+from features.kbf import (SteadyStateFilter, SteadyStateSmoother, discrete_steady_state_gain, discretize,  # noqa: E402
+                          estimate_creep_forces)
 from features.sprague_geers import sprague_geers, windowed  # noqa: E402
 
 from pipeline.config import CONFIG_DIR  # noqa: E402
@@ -103,6 +106,41 @@ def bench_kbf(n: int, n_filterpy: int = 5000) -> None:
           f"ratio vs filterpy {t_fp / t_all:.0f}x (all) / {t_fp / t_fm:.0f}x (F, M); modal cond {f.modal_condition:.3g}")
 
 
+def bench_smoother(n: int, n_filterpy: int = 3000) -> None:
+    """Steady-state RTS smoother (forward filter + backward pass) against filterpy's ``rts_smoother``."""
+    from filterpy.kalman import KalmanFilter
+
+    from pipeline.config import load_vehicle
+
+    model = km.build_model(load_vehicle())
+    dt = 0.01
+    Ad, Qd = discretize(model.A, model.Q, dt)
+    Rd = model.R / dt
+    Kd, P = discrete_steady_state_gain(Ad, model.C, Qd, Rd, return_covariance=True)
+    sm = SteadyStateSmoother(Ad, model.C, Kd, P)
+    rng = np.random.default_rng(3)
+    z = rng.standard_normal((n, 14)) * np.sqrt(np.diag(Rd))
+    t_ours = _best(lambda: sm.run(z), repeat=2)
+    t_fwd = _best(lambda: sm.filter.run(z), repeat=2)
+    # filterpy 2.0.0: batch_filter (forward, covariances) then rts_smoother (backward), on the same model
+    kf = KalmanFilter(dim_x=18, dim_z=14)
+    kf.F, kf.H, kf.Q, kf.R, kf.P = Ad, model.C, Qd, Rd, (P - Kd @ model.C @ P)
+    kf.x = np.zeros(18)
+    zf = list(z[:n_filterpy])
+    t0 = time.perf_counter()
+    mu, cov, _, _ = kf.batch_filter(zf)
+    t_fp_fwd = time.perf_counter() - t0
+    t_fp_back = _best(lambda: kf.rts_smoother(mu, cov), repeat=1)
+    per = n / n_filterpy
+    t_fp = (t_fp_fwd + t_fp_back) * per
+    print(f"RTS smoother steady state (18 states, 14 meas), n={n:.0e}: {n / t_ours / 1e6:.2f} M samples/s "
+          f"(forward {n / t_fwd / 1e6:.2f} M/s, backward pass {n / max(t_ours - t_fwd, 1e-12) / 1e6:.2f} M/s); "
+          f"filterpy batch_filter + rts_smoother {n / t_fp / 1e3:.1f} k samples/s "
+          f"(rts_smoother alone {n / (t_fp_back * per) / 1e3:.1f} k/s); ratio vs filterpy {t_fp / t_ours:.0f}x "
+          f"(backward passes alone {t_fp_back * per / max(t_ours - t_fwd, 1e-12):.0f}x); backward modal cond "
+          f"{sm._back.modal_condition:.3g}")
+
+
 def report(paths) -> None:
     import pandas as pd
 
@@ -127,33 +165,33 @@ def report(paths) -> None:
             r_diag=km.r_diag_from_noise_density(REDUCED_PLUS_YAW, NOISE_DENSITY),
             accelerometer_offset_m=1.0, force_time_constant_s=1.0),
     }
-    print("| run | level | estimator | sensors | M_FF gain | phase | combined | F_FF combined | f11_eff median [MN] | f11_eff, no track alignment [MN] |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| run | level | estimator | pass | sensors | M_FF gain | phase | combined | F_FF combined | f11_eff median [MN] | f11_eff, no track alignment [MN] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for path in paths:
         df = pd.read_parquet(path)
         level = AdhesionLevel(int(np.bincount(df["adhesion_level"].to_numpy()).argmax()))
         skip = 200  # 2 s start transient of the filter
         M_true = df["ws1_creep_moment_Nm"].to_numpy()
         F_true = (df["ws1_lateral_creep_force_N"] + df["ws1_gravitational_force_N"]).to_numpy()
-        for label, model in sets.items():
-            for prefix in ("", "true_"):
-                z = np.column_stack([df[prefix + n].to_numpy() for n in model.measurement_names])
-                z = z - z.mean(axis=0)  # constant sensor biases (straight track: zero-mean signals)
-                est = estimate_creep_forces(model, z, 1.0 / 100.0)
-                rM = sprague_geers(M_true[skip:], est["ws1_M_Nm"][skip:])
-                rF = sprague_geers(F_true[skip:], est["ws1_F_N"][skip:])
-                f11 = creep_coefficient(est["ws1_M_Nm"], df[prefix + "ws1_lateral_disp_m"].to_numpy(),
-                                        df[prefix + "ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(), 500, 500,
-                                        conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
-                                        contact_semi_distance_m=vehicle.contact_semi_distance_m,
-                                        track_alignment_m=df["track_alignment_m"].to_numpy())
-                f11_na = creep_coefficient(est["ws1_M_Nm"], df[prefix + "ws1_lateral_disp_m"].to_numpy(),
-                                           df[prefix + "ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(),
-                                           500, 500, conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
-                                           contact_semi_distance_m=vehicle.contact_semi_distance_m)
-                print(f"| {os.path.basename(path)[:28]} | {level.label} | {label} | {'noise-free' if prefix else 'measured'} "
-                      f"| {rM.magnitude:+.3f} | {rM.phase:.3f} | {rM.combined:.3f} | {rF.combined:.3f} "
-                      f"| {np.nanmedian(f11[1:]) / 1e6:.3f} | {np.nanmedian(f11_na[1:]) / 1e6:.3f} |")
+        for (label, model), prefix, smooth in itertools.product(sets.items(), ("", "true_"), (False, True)):
+            z = np.column_stack([df[prefix + n].to_numpy() for n in model.measurement_names])
+            z = z - z.mean(axis=0)  # constant sensor biases (straight track: zero-mean signals)
+            est = estimate_creep_forces(model, z, 1.0 / 100.0, smooth=smooth)
+            rM = sprague_geers(M_true[skip:], est["ws1_M_Nm"][skip:])
+            rF = sprague_geers(F_true[skip:], est["ws1_F_N"][skip:])
+            f11 = creep_coefficient(est["ws1_M_Nm"], df[prefix + "ws1_lateral_disp_m"].to_numpy(),
+                                    df[prefix + "ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(), 500, 500,
+                                    conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
+                                    contact_semi_distance_m=vehicle.contact_semi_distance_m,
+                                    track_alignment_m=df["track_alignment_m"].to_numpy())
+            f11_na = creep_coefficient(est["ws1_M_Nm"], df[prefix + "ws1_lateral_disp_m"].to_numpy(),
+                                       df[prefix + "ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(),
+                                       500, 500, conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
+                                       contact_semi_distance_m=vehicle.contact_semi_distance_m)
+            print(f"| {os.path.basename(path)[:28]} | {level.label} | {label} | {'smoother' if smooth else 'filter'} "
+                  f"| {'noise-free' if prefix else 'measured'} "
+                  f"| {rM.magnitude:+.3f} | {rM.phase:.3f} | {rM.combined:.3f} | {rF.combined:.3f} "
+                  f"| {np.nanmedian(f11[1:]) / 1e6:.3f} | {np.nanmedian(f11_na[1:]) / 1e6:.3f} |")
         # the reference-free creep coefficient from the TRUE moment: what the regression can give at best
         f11_true = creep_coefficient(M_true, df["true_ws1_lateral_disp_m"].to_numpy(),
                                      df["true_ws1_yaw_rate_rad_s"].to_numpy(), df["speed_m_s"].to_numpy(), 500, 500,
@@ -178,6 +216,7 @@ def main(argv=None) -> int:
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (numbers are noisy under contention)")
     bench_windowed(int(args.n))
     bench_kbf(int(args.kbf_n))
+    bench_smoother(int(args.kbf_n))
     return 0
 
 
