@@ -602,7 +602,7 @@ class SteadyStateSmoother:
         if xf.shape[0] == 0:
             return xf if outputs is None else xf[:, np.asarray(outputs, dtype=int)]
         # backwards: s[k] = G s[k+1] + (I - G Ad) xf[k], with s[N] = Ad xf[N-1] so that s[N-1] = xf[N-1]
-        back = self._back.run(xf[::-1], x0=self.Ad @ xf[-1], outputs=outputs)
+        back = self._back.run(np.ascontiguousarray(xf[::-1]), x0=self.Ad @ xf[-1], outputs=outputs)
         return back[::-1]
 
     def covariance(self) -> np.ndarray:
