@@ -30,15 +30,15 @@ from features.kbf_model import F_FF, F_FR, M_FF, M_FR, EstimatorModel
 
 
 # ----------------------------------------------------------------------------- scaling
+def _covariance_scale(P: np.ndarray) -> np.ndarray:
+    """``sqrt(diag P)``, with 1 where that is zero or not finite."""
+    d = np.sqrt(np.abs(np.diag(P)))
+    return np.where(np.isfinite(d) & (d > 0), d, 1.0)
+
+
 def _scales(C: np.ndarray, Q: np.ndarray, R: np.ndarray, P_guess: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """State and measurement scale vectors D, E (x = D xs, y = E ys)."""
-    E = np.sqrt(np.diag(R))
-    if P_guess is not None:
-        d = np.sqrt(np.abs(np.diag(P_guess)))
-    else:
-        d = np.sqrt(np.abs(np.diag(Q)))
-    d = np.where(np.isfinite(d) & (d > 0), d, 1.0)
-    return d, E
+    return _covariance_scale(Q if P_guess is None else P_guess), np.sqrt(np.diag(R))
 
 
 def scale_model(A, C, Q, R, D, E):
@@ -511,12 +511,6 @@ class SteadyStateFilter:
         return self._rec._run_loop(z, x0)
 
 
-def _covariance_scale(P: np.ndarray) -> np.ndarray:
-    """``sqrt(diag P)``, with 1 where that is zero or not finite."""
-    d = np.sqrt(np.abs(np.diag(P)))
-    return np.where(np.isfinite(d) & (d > 0), d, 1.0)
-
-
 @dataclass
 class SteadyStateSmoother:
     """Fixed-interval Rauch-Tung-Striebel smoother with the steady-state gains.
@@ -525,8 +519,9 @@ class SteadyStateSmoother:
     :math:`\\hat x_{k|N} = \\hat x_{k|k} + G (\\hat x_{k+1|N} - A_d \\hat x_{k|k})`
     with the constant smoother gain :math:`G = P^+ A_d^T (P^-)^{-1}`, run as a
     :class:`LinearRecursion` backwards in time (same modal form as the filter).
-    :math:`G` has the eigenvalues of the filter's closed loop :math:`(I - K_d C) A_d`
-    (it is similar to its transpose), so the backward pass is as stable as the filter.
+    :math:`G` is similar to :math:`(A_d (I - K_d C))^T` (by :math:`P^-`, as
+    :math:`P^+ = (I - K_d C) P^-` is symmetric), so it has the eigenvalues of the filter's
+    closed loop :math:`(I - K_d C) A_d` and the backward pass is as stable as the filter.
 
     Parameters
     ----------

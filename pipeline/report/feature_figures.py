@@ -66,7 +66,7 @@ def fig5(runs_dir: Path, out_path: Path, args: argparse.Namespace) -> Path:
         ax.legend(fontsize=8, loc="upper right")
         ax.grid(alpha=0.3)
     axes[1].set_xlabel("time [s]")
-    fig.suptitle(f"KBF creep moment estimate, {cfg.kbf_sensor_set} sensor set, {args.speed_kmh:g} km/h "
+    fig.suptitle(f"KBF creep moment estimate ({cfg.kbf_estimator}), {cfg.kbf_sensor_set} sensor set, {args.speed_kmh:g} km/h "
                  "(cf. paper Fig. 5, Table IV)", fontsize=10)
     fig.tight_layout()
     return save_png(fig, out_path)

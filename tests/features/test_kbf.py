@@ -303,6 +303,9 @@ def test_steady_smoother_equals_the_time_varying_rts_smoother(paper_model, paper
     Ks, Pms = discrete_steady_state_gain(As, Cs, Qs, Rs, return_covariance=True)
     sm = SteadyStateSmoother(As, Cs, Ks, Pms)
     assert sm.modal
+    # G = P+ Ad' (P-)^-1 is similar to (Ad (I - K C))': the filter's closed-loop eigenvalues
+    lam_G, lam_Phi = np.linalg.eigvals(sm.G), np.linalg.eigvals(sm.filter.Phi)
+    np.testing.assert_allclose(np.sort(np.abs(lam_G)), np.sort(np.abs(lam_Phi)), rtol=0, atol=1e-6)  # measured 9e-8
     zs = rng.standard_normal((1500, 14))
     fast = sm.run(zs)
     # started at the steady covariance the time-varying smoother has the steady gains from the first sample
