@@ -78,6 +78,7 @@ class ModelInput:
     raw_channels: tuple[str, ...] | None = None     #: raw: run channels, each beside its reference
     raw_decimate: int | None = None                 #: raw: decimation of the window samples [-]
     sensor_set: str | None = None                   #: the KBF sensor set of the features config
+    kbf_estimator: str | None = None                #: features: the KBF filter or smoother behind kbf_* columns
 
     def __post_init__(self) -> None:
         if self.kind not in INPUT_KINDS:
@@ -129,7 +130,8 @@ def _featurizer_fields(kind: str, fc: Mapping[str, Any]) -> dict[str, Any]:
             "sample_rate_Hz": _opt(fc.get("sample_rate_Hz"), float),
             "raw_channels": tuple(fc["raw_channels"]) if raw and fc.get("raw_channels") is not None else None,
             "raw_decimate": _opt(fc.get("raw_decimate"), int) if raw else None,
-            "sensor_set": fc.get("kbf_sensor_set")}
+            "sensor_set": fc.get("kbf_sensor_set"),
+            "kbf_estimator": None if raw else fc.get("kbf_estimator")}
 
 
 def _opt(value, cast):

@@ -126,7 +126,7 @@ def test_missing_manifest_and_unfitted_model(tmp_path):
 
 
 FEATURES_CONFIG = {"window_s": 5.0, "step_s": 0.5, "sample_rate_Hz": 100.0, "kbf_sensor_set": "full",
-                   "raw_channels": ["bogie1_lateral_acc_m_s2"], "raw_decimate": 2}
+                   "kbf_estimator": "smoother", "raw_channels": ["bogie1_lateral_acc_m_s2"], "raw_decimate": 2}
 
 
 def test_manifest_records_the_input_contract_and_score_refuses_other_features(rng, tmp_path):
@@ -136,13 +136,14 @@ def test_manifest_records_the_input_contract_and_score_refuses_other_features(rn
     save_model(model, tmp_path / "m", input_spec=spec)
     rec = read_manifest(tmp_path / "m")["input"]
     assert rec == {"kind": "features", "n_inputs": None, "window_s": 5.0, "step_s": 0.5, "sample_rate_Hz": 100.0,
-                   "raw_channels": None, "raw_decimate": None, "sensor_set": "full"}
+                   "raw_channels": None, "raw_decimate": None, "sensor_set": "full", "kbf_estimator": "smoother"}
     assert read_manifest(tmp_path / "m")["feature_columns"] == [SG, M]  # recorded once, at the top level
     loaded = LoadedModel.load(tmp_path / "m")
     assert loaded.input == spec
     loaded.check_features(FEATURES_CONFIG)  # the same features: no error
-    other = {**FEATURES_CONFIG, "window_s": 4.0, "kbf_sensor_set": "reduced"}
-    with pytest.raises(ValueError, match=r"window_s: model 5, features 4; sensor_set: model full, features reduced"):
+    other = {**FEATURES_CONFIG, "window_s": 4.0, "kbf_sensor_set": "reduced", "kbf_estimator": "filter"}
+    with pytest.raises(ValueError, match=r"window_s: model 5, features 4; sensor_set: model full, features reduced; "
+                                         r"kbf_estimator: model smoother, features filter"):
         loaded.check_features(other, source="configs/features.yaml")
     # raw-channel settings do not concern a feature-table model
     loaded.check_features({**FEATURES_CONFIG, "raw_decimate": 5})
