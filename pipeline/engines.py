@@ -98,10 +98,12 @@ def die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def _init_worker(parent_pid: int) -> None:
-    """Pool initializer: die with the parent, one native thread per worker process."""
+def _init_worker(parent_pid: int, setup: Callable | None = None, setup_args: tuple = ()) -> None:
+    """Pool initializer: die with the parent, one native thread per worker process, then ``setup``."""
     die_with_parent(parent_pid)
     _limit_worker_threads()
+    if setup is not None:
+        setup(*setup_args)
 
 
 def _limit_worker_threads() -> None:
@@ -117,18 +119,20 @@ class LocalEngine(Engine):
 
     At most ``2 * n_workers`` tasks are in flight, so a long task list never
     piles up pickled tasks (or results) in memory. Each worker runs native code
-    (BLAS, OpenMP, torch) on one thread.
+    (BLAS, OpenMP, torch) on one thread, dies with its parent, and runs
+    ``setup(*setup_args)`` once when it starts (per-worker state, e.g. the simulator).
     """
 
     name = "local"
 
-    def __init__(self, n_workers: int | None = None, mp_context: str | None = None):
+    def __init__(self, n_workers: int | None = None, mp_context: str | None = None,
+                 setup: Callable | None = None, setup_args: tuple = ()):
         self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
         ctx = multiprocessing.get_context(mp_context) if mp_context else None
         # the death signal fires when the forking *thread* ends: map_unordered submits from the caller's
-        # thread, which outlives the pool in every caller (score, featurize)
-        self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx,
-                                         initializer=_init_worker, initargs=(os.getpid(),))
+        # thread, which outlives the pool in every caller (score, featurize, simulate)
+        self._pool = ProcessPoolExecutor(max_workers=self.n_workers, mp_context=ctx, initializer=_init_worker,
+                                         initargs=(os.getpid(), setup, tuple(setup_args)))
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)

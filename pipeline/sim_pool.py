@@ -1,4 +1,4 @@
-"""Run a list of RunSpecs on every core: batches of runs spread over a process pool.
+"""Run a list of RunSpecs on every core: batches of runs spread over a local engine's process pool.
 
 Each worker process gets the :class:`railsim.simulator.Simulator` once (forked, or pickled
 under other start methods), integrates whole batches and writes each finished run's Parquet
@@ -12,9 +12,9 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing as mp
 import os
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
+from pipeline.engines import LocalEngine
 from pipeline.storage import write_parquet_atomic
 
 _WORKER: dict = {}
@@ -103,21 +103,11 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
         # Compile the kernels here (or load them from numba's cache) before forking, so that the
         # workers inherit them instead of each compiling its own copy (~15 CPU-s on a fresh clone).
         simulator.simulate_batch([dataclasses.replace(specs[0], duration_s=10 * simulator.settings.dt_s)])
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=ctx,
-                                 initializer=_init_worker,
-                                 initargs=(simulator, str(out_dir), code_version)) as pool:
-            pending = {pool.submit(_run_batch, b): len(b) for b in batches}
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        n = pending.pop(fut)
-                        by_id.update((Path(p).stem, Path(p)) for p in fut.result())
-                        if on_batch is not None:
-                            on_batch(n)
-            except BaseException:
-                for fut in pending:
-                    fut.cancel()
-                raise
+        ctx = "fork" if "fork" in mp.get_all_start_methods() else None
+        with LocalEngine(min(workers, len(batches)), mp_context=ctx, setup=_init_worker,
+                         setup_args=(simulator, str(out_dir), code_version)) as engine:
+            for i, paths in engine.map_unordered(_run_batch, batches):
+                by_id.update((Path(p).stem, Path(p)) for p in paths)
+                if on_batch is not None:
+                    on_batch(len(batches[i]))
     return [by_id[s.run_id] for s in specs]
