@@ -11,6 +11,8 @@ stages:
       - railsim
       - pipeline/stages/simulate.py
       - pipeline/sim_pool.py
+      - pipeline/engines.py
+      - pipeline/dask_probe.py
       - pipeline/storage.py
       - pipeline/config.py
       - configs/vehicles/mk3.yaml
