@@ -6,6 +6,9 @@ normalise:
   anti_alias_cutoff_Hz: 40.0    # same 40 Hz as the simulator's sensor filter (DESIGN.md 3.7)
   taps_per_rate_ratio: 8.0      # FIR length ~ 8 x (input rate / 100 Hz) taps, odd
   rate_tolerance: 0.01          # an input within 1 % of 100 Hz is interpolated without filtering
+  min_input_rate_Hz: 40.0       # inputs from here up to 100 Hz are upsampled band-limited (below: SampleRateError)
+  bandwidth_fraction: 0.8       # usable bandwidth = min(anti_alias_cutoff_Hz, 0.8 x input Nyquist), catalogue bandwidth_Hz
+  upsample_lobes: 4             # Lanczos order of the band-limited interpolation (8 input samples per output)
   max_gap_s: 0.1                # *assumed*: gaps up to 0.1 s are interpolated (flag_interpolated), longer ones are NaN + flag_gap
   ranges:                       # *assumed* physical limits, generous: a value outside means a broken sensor or a unit error
     acceleration: {min: -100.0, max: 100.0}     # m/s2 (about +-10 g; the ETH MEMS is +-2 g)

@@ -26,6 +26,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 import pandas as pd
 
+from pipeline.bandwidth import refuse_unsupported
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle
 from railsim.params import AdhesionLevel, VehicleParams
 
@@ -504,7 +505,7 @@ def run(cfg: FeaturizeConfig, dataset: str | Path, vehicle: VehicleParams, worke
     tables = [r.table for r in results if len(r.table)]
     if not tables:
         raise ValueError(f"dataset {dataset}: no run is long enough for one {cfg.window_s} s window")
-    table = pd.concat(tables, ignore_index=True)
+    table = refuse_unsupported(pd.concat(tables, ignore_index=True), catalogue, cfg, vehicle.kinematic_wavelength_m)
     raw = np.concatenate([r.raw for r in results if len(r.table)], axis=0)
     return FeatureTable(table=table, raw=raw, window_run_ids=table["run_id"].to_numpy(str))
 

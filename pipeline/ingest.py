@@ -35,6 +35,7 @@ import pyarrow.parquet as pq
 from pipeline.adapters import ChannelMap, IngestError, SourceRun, load_channel_map, open_input
 from pipeline.adapters.base import SampleRateError, safe_id
 from pipeline.adapters.sim import open_parquet, sim_metadata
+from pipeline.bandwidth import channel_bandwidths, encode as encode_bandwidths
 from pipeline.config import CONFIG_DIR, load_config
 from pipeline.dataset import (
     CATALOGUE_COLUMNS, read_catalogue, read_rejects, run_relpath, write_catalogue, write_rejects,
@@ -188,6 +189,9 @@ def _vehicle_frames(run: SourceRun, cfg: IngestConfig, file: str, stats: dict):
             fs = run.sample_rate_Hz or estimate_rate_Hz(t[:RATE_ROWS])
             check_rate(fs, ncfg, file)
             stats["input_rate_Hz"] = fs
+            if slow is not None and len(slow) > 1:
+                slow_bw = ncfg.bandwidth_Hz(estimate_rate_Hz(slow["time_s"].to_numpy()))
+                stats["slow_bandwidth_Hz"] = {c: slow_bw for c in slow.columns if c != "time_s"}
             resampler = StreamResampler(fs, ncfg, t_origin=float(t[0]))
         ok = np.isfinite(chunk[fast].to_numpy(dtype=float)).all(axis=1)
         stats["n_incomplete_rows_dropped"] += int((~ok).sum())
@@ -259,6 +263,8 @@ def ingest_file(path: Path, cfg: IngestConfig, dataset_dir: Path, source: str | 
         "is_latest": True, "path": rel, "n_samples": stats["n_samples"],
         "duration_s": stats["t_last"] - stats["t_first"] + 1.0 / cfg.normalise.target_rate_Hz,
         "channels": stats["channels"], "input_rate_Hz": stats.get("input_rate_Hz"),
+        "bandwidth_Hz": encode_bandwidths(channel_bandwidths(
+            stats["channels"], cfg.normalise.bandwidth_Hz(stats["input_rate_Hz"]), stats.get("slow_bandwidth_Hz"))),
         "n_gap_samples": stats["n_gap_samples"], "n_interpolated_samples": stats["n_interpolated_samples"],
         "n_duplicate_rows_dropped": stats["n_duplicate_rows_dropped"] + int(meta.get("n_duplicate_rows_dropped", 0)),
         "vehicle": meta.get("vehicle"), "section": meta.get("section"), "date": meta.get("date"),

@@ -24,6 +24,7 @@ from scipy import signal
 from pipeline.adapters.base import (
     AllNaNChannelError, RangeError, SampleRateError, TimeOrderError, kind_of_name,
 )
+from pipeline.adapters.upsample import lanczos_at
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,9 @@ class NormaliseConfig:
     taps_per_rate_ratio: float = 8.0
     rate_tolerance: float = 0.01
     max_gap_s: float = 0.1
+    min_input_rate_Hz: float = 40.0
+    bandwidth_fraction: float = 0.8
+    upsample_lobes: int = 4
     ranges: dict[str, Range] = field(default_factory=dict)
     column_ranges: dict[str, Range] = field(default_factory=dict)
 
@@ -55,6 +59,25 @@ class NormaliseConfig:
             raise ValueError("anti_alias_cutoff_Hz must lie between 0 and half the target rate")
         if self.max_gap_s <= 0:
             raise ValueError("max_gap_s must be positive")
+        if not 0 < self.min_input_rate_Hz <= self.target_rate_Hz:
+            raise ValueError("min_input_rate_Hz must lie between 0 and target_rate_Hz")
+        if not 0 < self.bandwidth_fraction <= 1:
+            raise ValueError("bandwidth_fraction must lie in (0, 1]")
+        if self.upsample_lobes < 1:
+            raise ValueError("upsample_lobes must be at least 1")
+
+    def is_upsampling(self, fs_in_Hz: float) -> bool:
+        """True when ``fs_in_Hz`` lies below the target rate (beyond the tolerance)."""
+        return fs_in_Hz < self.target_rate_Hz * (1.0 - self.rate_tolerance)
+
+    def bandwidth_Hz(self, fs_in_Hz: float) -> float:
+        """Usable bandwidth of a channel sampled at ``fs_in_Hz`` once on the target grid [Hz].
+
+        ``min(anti_alias_cutoff_Hz, bandwidth_fraction * fs_in_Hz / 2)``: the output
+        filter's cut-off, or the part of the input's Nyquist band that the
+        band-limited interpolation passes (Lanczos kernels roll off near Nyquist).
+        """
+        return float(min(self.anti_alias_cutoff_Hz, self.bandwidth_fraction * fs_in_Hz / 2.0))
 
 
 # --------------------------------------------------------------------------- time order
@@ -101,7 +124,8 @@ def estimate_rate_Hz(t: np.ndarray) -> float:
 def design_antialias(fs_in_Hz: float, cfg: NormaliseConfig) -> np.ndarray | None:
     """Linear-phase low-pass FIR (Hamming window) for decimating ``fs_in_Hz`` to the target rate.
 
-    Returns ``None`` when the input is already at the target rate (within the tolerance).
+    Returns ``None`` when the input is at the target rate (within the tolerance) or
+    below it (then :func:`pipeline.upsample.lanczos_resample` interpolates, band-limited).
 
     Notes
     -----
@@ -110,8 +134,6 @@ def design_antialias(fs_in_Hz: float, cfg: NormaliseConfig) -> np.ndarray | None
     the group delay ``(N - 1) / 2`` samples is an integer and is removed exactly).
     """
     ratio = fs_in_Hz / cfg.target_rate_Hz
-    if ratio < 1.0 - cfg.rate_tolerance:
-        raise ValueError(f"input rate {fs_in_Hz:.3f} Hz is below the target {cfg.target_rate_Hz} Hz")
     if ratio <= 1.0 + cfg.rate_tolerance:
         return None
     n = 2 * math.ceil(cfg.taps_per_rate_ratio * ratio / 2) + 1
@@ -127,7 +149,7 @@ def output_grid(t_first: float, t_last: float, rate_Hz: float) -> np.ndarray:
 
 def resample_block(t: np.ndarray, X: np.ndarray, t_out: np.ndarray, fs_in_Hz: float,
                    h: np.ndarray | None, max_gap_s: float, t_origin: float = 0.0,
-                   H: np.ndarray | None = None):
+                   H: np.ndarray | None = None, lobes: int = 0):
     """Anti-alias filter and resample one block of samples onto ``t_out``.
 
     Parameters
@@ -139,6 +161,8 @@ def resample_block(t: np.ndarray, X: np.ndarray, t_out: np.ndarray, fs_in_Hz: fl
     h : FIR taps (odd length, symmetric) or ``None`` for plain interpolation [-]
     max_gap_s : input intervals longer than this split the record; output inside is NaN [s]
     H : (n, d) optional channels taken by zero-order hold (labels), not filtered
+    lobes : with ``h`` None, > 0 interpolates band-limited (Lanczos of this order on the
+        uniform input grid, :func:`pipeline.adapters.upsample.lanczos_at`) instead of linearly [-]
 
     Returns
     -------
@@ -165,7 +189,7 @@ def resample_block(t: np.ndarray, X: np.ndarray, t_out: np.ndarray, fs_in_Hz: fl
         if H is not None:
             idx = np.clip(np.searchsorted(ts, to + 1e-9, side="right") - 1, 0, len(ts) - 1)
             Yh[sel] = H[a:b + 1][idx]
-        if h is None:
+        if h is None and not lobes:
             for j in range(c):
                 Y[sel, j] = np.interp(to, ts, xs[:, j])
             continue
@@ -177,9 +201,12 @@ def resample_block(t: np.ndarray, X: np.ndarray, t_out: np.ndarray, fs_in_Hz: fl
             continue
         tu = t_origin + np.arange(j_lo, j_hi + 1) / fs_in_Hz
         xu = np.column_stack([np.interp(tu, ts, xs[:, j]) for j in range(c)])
+        pos = (to - t_origin) * fs_in_Hz - j_lo
+        if h is None:
+            Y[sel] = lanczos_at(xu, np.clip(pos, 0.0, len(tu) - 1.0), lobes)
+            continue
         half = len(h) // 2
         xp = np.pad(xu, ((half, half), (0, 0)), mode="edge")
-        pos = (to - t_origin) * fs_in_Hz - j_lo
         q0 = np.clip(np.floor(pos).astype(np.int64), 0, len(tu) - 2)
         frac = np.clip(pos - q0, 0.0, 1.0)[:, None]
         # direct (not FFT) convolution: each filtered sample is the same dot product whatever the
@@ -210,7 +237,8 @@ class StreamResampler:
         self.fs = fs_in_Hz
         self.cfg = cfg
         self.h = design_antialias(fs_in_Hz, cfg)
-        n_taps = 1 if self.h is None else len(self.h)
+        self.lobes = cfg.upsample_lobes if cfg.is_upsampling(fs_in_Hz) else 0
+        n_taps = 2 * self.lobes + 1 if self.h is None else len(self.h)
         self.halo_s = (n_taps // 2 + 3) / fs_in_Hz + 2.0 / cfg.target_rate_Hz + cfg.max_gap_s
         self.t0 = t_origin
         self.buf_t = np.empty(0)
@@ -229,7 +257,7 @@ class StreamResampler:
             return None
         t_out = np.arange(self.next_k, k_end + 1) / rate
         out = resample_block(self.buf_t, self.buf_X, t_out, self.fs, self.h, self.cfg.max_gap_s,
-                             self.t0, self.buf_H)
+                             self.t0, self.buf_H, self.lobes)
         self.next_k = k_end + 1
         keep = self.buf_t >= (self.next_k / rate - self.halo_s)
         # keep one sample before the cut so interpolation across the boundary matches
@@ -343,10 +371,15 @@ class FiniteCounter:
 
 
 def check_rate(fs_in_Hz: float, cfg: NormaliseConfig, file: str | None) -> None:
-    """Raise :class:`SampleRateError` if ``fs_in_Hz`` is unknown or below the target rate."""
+    """Raise :class:`SampleRateError` if ``fs_in_Hz`` is unknown or below ``min_input_rate_Hz``.
+
+    Rates between the minimum and the target are upsampled band-limited (see
+    :meth:`NormaliseConfig.bandwidth_Hz` for what bandwidth such a run keeps).
+    """
     if not np.isfinite(fs_in_Hz):
         raise SampleRateError(file, "cannot determine the sample rate (fewer than two distinct times)",
                               column="time_s")
-    if fs_in_Hz < cfg.target_rate_Hz * (1.0 - cfg.rate_tolerance):
-        raise SampleRateError(file, f"sample rate {fs_in_Hz:.3f} Hz is too low for the "
-                              f"{cfg.target_rate_Hz:g} Hz target", column="time_s")
+    if fs_in_Hz < cfg.min_input_rate_Hz * (1.0 - cfg.rate_tolerance):
+        raise SampleRateError(file, f"sample rate {fs_in_Hz:.3f} Hz is too low: the minimum is "
+                              f"min_input_rate_Hz = {cfg.min_input_rate_Hz:g} Hz (target "
+                              f"{cfg.target_rate_Hz:g} Hz)", column="time_s")

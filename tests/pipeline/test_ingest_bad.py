@@ -133,9 +133,10 @@ def test_unknown_key_in_channel_spec(tmp_path):
 
 def test_sample_rate_too_low(tmp_path, cmap):
     path = tmp_path / f"{NAME}.csv"
-    write_logger_csv(path, rate_Hz=50.0)
+    write_logger_csv(path, rate_Hz=30.0)  # below min_input_rate_Hz (40 Hz in configs/ingest.yaml)
     rec = _reject(tmp_path, path, cmap)
-    assert rec["error_class"] == "SampleRateError" and "50.000 Hz is too low" in rec["message"]
+    assert rec["error_class"] == "SampleRateError" and "30.000 Hz is too low" in rec["message"]
+    assert "min_input_rate_Hz = 40 Hz" in rec["message"]
 
 
 def test_mat_without_expected_variables(tmp_path, cmap):

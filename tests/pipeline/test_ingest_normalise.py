@@ -16,11 +16,10 @@ from pipeline.normalise import (
 CFG = NormaliseConfig()  # 100 Hz target, 40 Hz cut-off, 0.1 s max gap
 
 
-def test_no_filter_at_the_target_rate_and_error_below():
+def test_no_filter_at_or_below_the_target_rate():
     assert design_antialias(100.0, CFG) is None
     assert design_antialias(100.5, CFG) is None  # within the 1 % tolerance
-    with pytest.raises(ValueError, match="below the target"):
-        design_antialias(80.0, CFG)
+    assert design_antialias(80.0, CFG) is None   # below: band-limited interpolation, no FIR
 
 
 @pytest.mark.parametrize("fs", [200.0, 500.0, 1776.0])
