@@ -10,6 +10,7 @@ normalise:
   bandwidth_fraction: 0.8       # usable bandwidth = min(anti_alias_cutoff_Hz, 0.8 x input Nyquist), catalogue bandwidth_Hz
   upsample_lobes: 4             # Lanczos order of the band-limited interpolation (8 input samples per output)
   max_gap_s: 0.1                # *assumed*: gaps up to 0.1 s are interpolated (flag_interpolated), longer ones are NaN + flag_gap
+  max_record_gap_s: 600.0       # a clock jump longer than this rejects the file (TimeOrderError): memory stays bounded
   ranges:                       # *assumed* physical limits, generous: a value outside means a broken sensor or a unit error
     acceleration: {min: -100.0, max: 100.0}     # m/s2 (about +-10 g; the ETH MEMS is +-2 g)
     angular_rate: {min: -10.0, max: 10.0}       # rad/s (+-573 deg/s)

@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 
 from pipeline.adapters import ChannelMap, IngestError, SourceRun, load_channel_map, open_input
 from pipeline.adapters.base import SampleRateError, safe_id
+from pipeline.adapters.limits import check_record_gap
 from pipeline.adapters.sim import open_parquet, sim_metadata
 from pipeline.bandwidth import channel_bandwidths, encode as encode_bandwidths
 from pipeline.config import CONFIG_DIR, load_config
@@ -183,6 +184,7 @@ def _vehicle_frames(run: SourceRun, cfg: IngestConfig, file: str, stats: dict):
         chunk = chunk[~same]
         t = chunk["time_s"].to_numpy(dtype=float)
         check_time_order(t, prev_t, offset, file)
+        check_record_gap(t, prev_t, offset, ncfg, file)
         check_ranges(chunk, ncfg, file, offset)
         stats["counter"].add(chunk)
         if resampler is None:
@@ -231,7 +233,7 @@ def write_run(run: SourceRun, path: Path, meta: dict, cfg: IngestConfig, file: s
                 stats["speed_sum"] += float(np.nansum(v))
                 stats["speed_n"] += int(np.isfinite(v).sum())
             names = [c for c in stats["counter"].counts if c not in ("flag_interpolated", "flag_gap")]
-            stats["counter"].check(file, names)
+            stats["counter"].check(file, names, meta.get("channel_sources"))
             if writer is None:
                 raise IngestError(file, "no samples after normalising")
         finally:

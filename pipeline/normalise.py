@@ -48,6 +48,7 @@ class NormaliseConfig:
     taps_per_rate_ratio: float = 8.0
     rate_tolerance: float = 0.01
     max_gap_s: float = 0.1
+    max_record_gap_s: float = 600.0
     min_input_rate_Hz: float = 40.0
     bandwidth_fraction: float = 0.8
     upsample_lobes: int = 4
@@ -59,6 +60,8 @@ class NormaliseConfig:
             raise ValueError("anti_alias_cutoff_Hz must lie between 0 and half the target rate")
         if self.max_gap_s <= 0:
             raise ValueError("max_gap_s must be positive")
+        if self.max_record_gap_s < self.max_gap_s:
+            raise ValueError("max_record_gap_s must be at least max_gap_s")
         if not 0 < self.min_input_rate_Hz <= self.target_rate_Hz:
             raise ValueError("min_input_rate_Hz must lie between 0 and target_rate_Hz")
         if not 0 < self.bandwidth_fraction <= 1:
@@ -364,10 +367,18 @@ class FiniteCounter:
             if pd.api.types.is_numeric_dtype(df[name]):
                 self.counts[name] = self.counts.get(name, 0) + int(np.isfinite(df[name].to_numpy(float)).sum())
 
-    def check(self, file: str | None, names=None) -> None:
-        for name in (names or self.counts):
-            if self.counts.get(name, 0) == 0:
-                raise AllNaNChannelError(file, "channel has no finite value (all NaN or empty)", column=name)
+    def check(self, file: str | None, names=None, sources: dict[str, str] | None = None) -> None:
+        """Raise one :class:`AllNaNChannelError` naming every channel without a finite value.
+
+        ``sources`` maps canonical names to the file's columns; the error's ``column`` is the
+        first such source column (the canonical name where there is no source).
+        """
+        sources = sources or {}
+        empty = [name for name in (names or self.counts) if self.counts.get(name, 0) == 0]
+        if empty:
+            what = [f"{n} (column {sources[n]!r})" if n in sources else n for n in empty]
+            raise AllNaNChannelError(file, f"{len(empty)} channel(s) have no finite value (all NaN or empty): "
+                                     f"{', '.join(what)}", column=sources.get(empty[0], empty[0]))
 
 
 def check_rate(fs_in_Hz: float, cfg: NormaliseConfig, file: str | None) -> None:

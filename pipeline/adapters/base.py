@@ -16,6 +16,7 @@ from typing import Any, Callable, Iterator
 
 import pandas as pd
 
+from pipeline.adapters.textfields import META_FIELDS, VALUE_FORMATS, FieldPattern
 from pipeline.config import ConfigError, build_dataclass, read_yaml
 
 
@@ -87,7 +88,7 @@ class ChannelMapError(ConfigError):
 # --------------------------------------------------------------------------- units
 #: unit -> (quantity kind, factor to SI). Canonical names end in the SI suffix of their kind.
 UNITS: dict[str, tuple[str, float]] = {
-    "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6),
+    "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6), "ns": ("time", 1e-9),
     "m": ("length", 1.0), "mm": ("length", 1e-3), "km": ("length", 1e3),
     "m_s": ("velocity", 1.0), "mm_s": ("velocity", 1e-3), "km_h": ("velocity", 1.0 / 3.6),
     "m_s2": ("acceleration", 1.0), "g": ("acceleration", 9.80665), "mg": ("acceleration", 9.80665e-3),
@@ -143,23 +144,57 @@ def safe_id(text: str) -> str:
 
 
 # --------------------------------------------------------------------------- channel map
+def _check_format(fmt: str, allowed: tuple[str, ...], what: str) -> None:
+    if fmt not in VALUE_FORMATS:
+        raise ValueError(f"format {fmt!r} unknown; known: {', '.join(VALUE_FORMATS)}")
+    if fmt not in allowed:
+        raise ValueError(f"format {fmt!r} does not fit {what} (allowed: {', '.join(allowed)})")
+
+
 @dataclass(frozen=True)
 class ChannelSpec:
-    """One source column mapped to a canonical channel: ``value_SI = raw * scale * unit factor``."""
+    """One source column mapped to a canonical channel: ``value_SI = raw * scale * unit factor``.
+
+    ``format``: ``number`` (default), ``chainage`` (``km+m`` text, a ``_m`` channel) or
+    ``coordinate`` (``60.97612362° N`` text, a ``_deg`` channel).
+    """
 
     source: str
     name: str
     unit: str
     scale: float = 1.0
+    format: str = "number"
+
+    def __post_init__(self):
+        allowed = {"_m": ("number", "chainage"), "_deg": ("number", "coordinate")}
+        _check_format(self.format, next((v for k, v in allowed.items() if self.name.endswith(k)), ("number",)),
+                      self.name)
 
 
 @dataclass(frozen=True)
 class ColumnSpec:
-    """A time, speed or distance source column and its unit."""
+    """A time, speed or distance source column and its unit.
+
+    ``format``: ``number``; ``iso`` (ISO 8601 text, time only; naive times are in
+    ``timezone``); ``chainage`` (distance only). ``epoch: true`` marks numeric times
+    as Unix epoch in ``unit`` (``ns`` for phone exports). Epoch and ISO times are
+    counted from midnight UTC of the first sample, which also gives the run date.
+    """
 
     source: str
     unit: str
     scale: float = 1.0
+    format: str = "number"
+    epoch: bool = False
+    timezone: str = "UTC"
+
+    def __post_init__(self):
+        _check_format(self.format, ("number", "iso", "chainage"), "this column")
+
+    @property
+    def absolute(self) -> bool:
+        """True for epoch or ISO times (counted from midnight UTC of the first sample)."""
+        return self.epoch or self.format == "iso"
 
 
 @dataclass(frozen=True)
@@ -183,6 +218,12 @@ class ChannelMap:
     date: str | None = None
     date_regex: str = r"(\d{4})-?(\d{2})-?(\d{2})"
     csv_delimiter: str = ","
+    skip_rows: int = 0
+    header_regex: str | None = None
+    preamble: dict[str, FieldPattern] = field(default_factory=dict)
+    path_fields: dict[str, FieldPattern] = field(default_factory=dict)
+    value_strip: str = ""
+    max_line_bytes: int = 65536
     description: str = ""
     source_path: str = field(default="", compare=False)
 
@@ -203,6 +244,19 @@ class ChannelMap:
         if reserved:
             raise ValueError(f"channels: {', '.join(sorted(reserved))} come from time/speed/distance/label_column")
         safe_id(self.vehicle)
+        for key in ("preamble", "path_fields"):
+            bad = sorted(set(getattr(self, key)) - set(META_FIELDS))
+            if bad:
+                raise ValueError(f"{key}: unknown field(s) {', '.join(bad)}; known: {', '.join(META_FIELDS)}")
+        if self.skip_rows < 0 or self.max_line_bytes < 256:
+            raise ValueError("skip_rows must be >= 0 and max_line_bytes >= 256")
+        if self.time is not None and self.time.format == "chainage":
+            raise ValueError("time: format 'chainage' is for a distance column")
+        for spec, what in ((self.speed, "speed"), (self.distance, "distance")):
+            if spec is not None and (spec.format == "iso" or spec.epoch):
+                raise ValueError(f"{what}: format 'iso' and epoch are for the time column")
+        if self.speed is not None and self.speed.format == "chainage":
+            raise ValueError("speed: format 'chainage' is for a distance column")
 
     def source_columns(self) -> list[str]:
         """Every source column this map reads, in a stable order."""

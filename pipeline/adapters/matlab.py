@@ -15,7 +15,7 @@ import pandas as pd
 from pipeline.adapters.base import (
     ChannelMap, CorruptFileError, IngestError, MissingVariableError, SourceRun, check_kind, register, sniff,
 )
-from pipeline.adapters.tabular import map_chunk, vehicle_metadata
+from pipeline.adapters.tabular import map_chunk, metadata_fields, vehicle_metadata
 
 
 def _read_v5(path: Path, names: list[str]) -> dict[str, np.ndarray]:
@@ -64,5 +64,5 @@ def open_mat(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) -> SourceR
 
         raise EmptyFileError(path, "the .mat variables are empty")
     chunk = map_chunk(raw, cmap, cmap.factors(), path, 0)
-    return SourceRun(source="vehicle", metadata=vehicle_metadata(path, cmap), chunks=iter([chunk]),
-                     sample_rate_Hz=cmap.sample_rate_Hz)
+    meta = vehicle_metadata(path, cmap, fields=metadata_fields(path, cmap))
+    return SourceRun(source="vehicle", metadata=meta, chunks=iter([chunk]), sample_rate_Hz=cmap.sample_rate_Hz)

@@ -8,6 +8,7 @@ a ``label_column``, ``adhesion_level`` (float while resampling, -1 unknown).
 
 from __future__ import annotations
 
+import itertools
 import re
 from datetime import date as _date
 from pathlib import Path
@@ -20,14 +21,39 @@ from pipeline.adapters.base import (
     ChannelMap, CorruptFileError, EmptyFileError, IngestError, MissingColumnError, NonNumericError,
     SourceRun, check_kind, register, safe_id,
 )
+from pipeline.adapters.csvcheck import check_rows, read_head
 from pipeline.adapters.sim import open_parquet
+from pipeline.adapters.textfields import (
+    EpochAxis, fields_from, parse_chainage, parse_coordinate, parse_iso_ns, path_text, strip_values,
+)
 from railsim.params import AdhesionLevel
 
 
-def vehicle_metadata(path: Path, cmap: ChannelMap, date: str | None = None) -> dict:
-    """Run metadata of a logger file: vehicle, section, date (map, file name or ``date``)."""
+def metadata_fields(path: Path, cmap: ChannelMap, preamble: str = "", first_date: str | None = None) -> dict:
+    """Run metadata found in the input: ``path_fields`` on its path, overridden by ``preamble`` fields.
+
+    ``first_date`` (the UTC date of the first epoch/ISO sample) is the date when neither gives one.
+    """
+    where = cmap.source_path or "<channel map>"
+    out = {} if first_date is None else {"date": first_date}
+    for key, text in (("path_fields", path_text(path)), ("preamble", preamble)):
+        try:
+            out.update(fields_from(getattr(cmap, key), text))
+        except ValueError as exc:
+            raise IngestError(path, f"{key} of {where}: {exc}") from None
+    return out
+
+
+def vehicle_metadata(path: Path, cmap: ChannelMap, date: str | None = None, fields: dict | None = None) -> dict:
+    """Run metadata of a logger file: vehicle, section, date.
+
+    Date: ``date`` (the adapter's), else the map's ``date``, else ``fields`` (preamble, path
+    patterns, first epoch sample; :func:`metadata_fields`), else ``date_regex`` on the file name.
+    Vehicle and section: ``fields``, else the map's.
+    """
+    fields = fields or {}
     if date is None:
-        date = cmap.date
+        date = cmap.date or fields.get("date")
     if date is None:
         m = re.search(cmap.date_regex, path.name)
         if not m:
@@ -38,12 +64,31 @@ def vehicle_metadata(path: Path, cmap: ChannelMap, date: str | None = None) -> d
         date = _date.fromisoformat(date).isoformat()
     except ValueError:
         raise IngestError(path, f"bad date {date!r}: expected YYYY-MM-DD") from None
-    return {"source": "vehicle", "vehicle": safe_id(cmap.vehicle), "section": cmap.section, "date": date,
-            "channel_map": cmap.source_path, "base_run_id": safe_id(f"{cmap.vehicle}_{path.stem}")}
+    vehicle = fields.get("vehicle", cmap.vehicle)
+    try:
+        vehicle_id = safe_id(vehicle)
+    except ValueError as exc:
+        raise IngestError(path, f"bad vehicle: {exc}") from None
+    return {"source": "vehicle", "vehicle": vehicle_id, "section": fields.get("section", cmap.section),
+            "date": date, "channel_map": cmap.source_path, "base_run_id": safe_id(f"{vehicle}_{path.stem}"),
+            "channel_sources": channel_sources(cmap)}
+
+
+def channel_sources(cmap: ChannelMap) -> dict[str, str]:
+    """Canonical name -> source column, for messages that name the file's column."""
+    out = {"time_s": cmap.time.source} if cmap.time is not None else {}
+    for spec, name in ((cmap.speed, "speed_m_s"), (cmap.distance, "distance_m")):
+        if spec is not None:
+            out[name] = spec.source
+    out.update({c.name: c.source for c in cmap.channels})
+    return out
 
 
 def _numeric(col: pd.Series, path: Path, name: str, row_offset: int) -> np.ndarray:
-    if pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col):
+    if pd.api.types.is_bool_dtype(col):
+        raise NonNumericError(path, f"boolean values (True/False) from data row {row_offset + 1}: a channel "
+                              f"must be numeric (map a flag column through label_column or not at all)", column=name)
+    if pd.api.types.is_numeric_dtype(col):
         return col.to_numpy(dtype=float)
     num = pd.to_numeric(col, errors="coerce")
     bad = np.flatnonzero(col.notna().to_numpy() & num.isna().to_numpy())
@@ -66,19 +111,55 @@ def _labels(col: pd.Series, path: Path, name: str) -> np.ndarray:
     return out
 
 
+def _parsed(col: pd.Series, fmt: str, path: Path, name: str, row_offset: int, strip: str) -> np.ndarray:
+    """One source column as numbers by its map ``format`` (number, chainage, coordinate)."""
+    col = strip_values(col, strip)
+    if fmt == "number":
+        return _numeric(col, path, name, row_offset)
+    value, bad = (parse_chainage if fmt == "chainage" else parse_coordinate)(col)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise NonNumericError(path, f"value {col.iloc[i]!r} at data row {row_offset + i + 1} is not a {fmt} "
+                              f"({int(bad.sum())} such value(s) in this chunk)", column=name)
+    return value
+
+
+def _time(raw: pd.DataFrame, cmap: ChannelMap, factor: float, path: Path, row_offset: int,
+          axis: EpochAxis | None) -> np.ndarray:
+    spec = cmap.time
+    col = strip_values(raw[spec.source], cmap.value_strip)
+    if not spec.absolute:
+        return _numeric(col, path, spec.source, row_offset) * factor
+    axis = axis or EpochAxis(factor)
+    if spec.format == "iso":
+        ns, bad = parse_iso_ns(col, spec.timezone)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise NonNumericError(path, f"value {col.iloc[i]!r} at data row {row_offset + i + 1} is not an ISO "
+                                  f"8601 time ({int(bad.sum())} such value(s) in this chunk)", column=spec.source)
+        return axis.from_ns(ns)
+    if col.dtype.kind in "iu" and not col.isna().any():
+        return axis.from_numbers(col.to_numpy())  # integer epochs (ns) stay exact
+    return axis.from_numbers(_numeric(col, path, spec.source, row_offset))
+
+
 def map_chunk(raw: pd.DataFrame, cmap: ChannelMap, factors: dict[str, float], path: Path,
-              row_offset: int) -> pd.DataFrame:
-    """Rename, convert and scale one raw chunk to canonical SI columns."""
+              row_offset: int, axis: EpochAxis | None = None) -> pd.DataFrame:
+    """Rename, convert and scale one raw chunk to canonical SI columns.
+
+    ``axis`` carries the origin of epoch / ISO times from chunk to chunk.
+    """
     out = {}
+    strip = cmap.value_strip
     if cmap.time is not None:
-        out["time_s"] = _numeric(raw[cmap.time.source], path, cmap.time.source, row_offset) * factors["time_s"]
+        out["time_s"] = _time(raw, cmap, factors["time_s"], path, row_offset, axis)
     else:
         out["time_s"] = (row_offset + np.arange(len(raw))) / cmap.sample_rate_Hz
     for spec, name in ((cmap.speed, "speed_m_s"), (cmap.distance, "distance_m")):
         if spec is not None:
-            out[name] = _numeric(raw[spec.source], path, spec.source, row_offset) * factors[name]
+            out[name] = _parsed(raw[spec.source], spec.format, path, spec.source, row_offset, strip) * factors[name]
     for c in cmap.channels:
-        out[c.name] = _numeric(raw[c.source], path, c.source, row_offset) * factors[c.name]
+        out[c.name] = _parsed(raw[c.source], c.format, path, c.source, row_offset, strip) * factors[c.name]
     if cmap.label_column:
         out["adhesion_level"] = _labels(raw[cmap.label_column], path, cmap.label_column)
     return pd.DataFrame(out)
@@ -93,34 +174,46 @@ def require_columns(path: Path, present, cmap: ChannelMap, what: str = "column")
                                  column=missing[0])
 
 
+def _text_columns(cmap: ChannelMap) -> list[str]:
+    """Source columns read as text (ISO times, chainage, coordinates, values with stray characters)."""
+    specs = [c for c in (cmap.time, cmap.speed, cmap.distance) if c is not None] + list(cmap.channels)
+    if cmap.value_strip:
+        return [s.source for s in specs]
+    return [s.source for s in specs if s.format != "number"]
+
+
 @register("csv", (".csv", ".txt"))
 def open_csv(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) -> SourceRun:
-    """A channel-mapped CSV file, streamed in chunks of ``chunk_rows`` rows."""
+    """A channel-mapped CSV file, checked row by row (:mod:`pipeline.adapters.csvcheck`), then streamed
+    in chunks of ``chunk_rows`` rows."""
     check_kind(path, ("text",), "CSV")
-    try:
-        header = pd.read_csv(path, sep=cmap.csv_delimiter, nrows=0).columns.tolist()
-    except pd.errors.EmptyDataError:
-        raise EmptyFileError(path, "CSV has no header line") from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise CorruptFileError(path, f"cannot parse CSV header: {exc}") from None
-    require_columns(path, header, cmap)
+    head = read_head(path, cmap)
+    require_columns(path, head.header, cmap)
+    if check_rows(path, cmap, head) == 0:
+        raise EmptyFileError(path, "CSV has a header but no data rows")
     factors = cmap.factors()
     cols = cmap.source_columns()
+    axis = EpochAxis(factors["time_s"]) if cmap.time is not None and cmap.time.absolute else None
 
     def chunks() -> Iterator[pd.DataFrame]:
         offset = 0
         try:
-            reader = pd.read_csv(path, sep=cmap.csv_delimiter, usecols=cols, chunksize=chunk_rows,
-                                 engine="c")
+            reader = pd.read_csv(path, sep=cmap.csv_delimiter, usecols=cols, chunksize=chunk_rows, engine="c",
+                                 skiprows=head.header_index, encoding="utf-8-sig",
+                                 dtype={c: str for c in _text_columns(cmap)})
             for raw in reader:
-                yield map_chunk(raw, cmap, factors, path, offset)
+                yield map_chunk(raw, cmap, factors, path, offset, axis)
                 offset += len(raw)
-        except pd.errors.ParserError as exc:
+        except (pd.errors.ParserError, UnicodeDecodeError) as exc:
             raise CorruptFileError(path, f"malformed CSV after data row {offset}: {exc}") from None
-        if offset == 0:
-            raise EmptyFileError(path, "CSV has a header but no data rows")
 
-    return SourceRun(source="vehicle", metadata=vehicle_metadata(path, cmap), chunks=chunks(),
+    stream = chunks()
+    first = next(stream)  # the first epoch sample gives the date
+    fields = metadata_fields(path, cmap, head.preamble, axis.date if axis else None)
+    meta = vehicle_metadata(path, cmap, fields=fields)
+    if axis is not None:
+        meta["time_origin_utc"] = axis.origin_utc
+    return SourceRun(source="vehicle", metadata=meta, chunks=itertools.chain([first], stream),
                      sample_rate_Hz=cmap.sample_rate_Hz)
 
 
@@ -132,16 +225,17 @@ def open_table_parquet(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) 
     if pf.metadata.num_rows == 0:
         raise EmptyFileError(path, "Parquet file has no rows")
     factors = cmap.factors()
+    axis = EpochAxis(factors["time_s"]) if cmap.time is not None and cmap.time.absolute else None
 
     def chunks() -> Iterator[pd.DataFrame]:
         offset = 0
         try:
             for batch in pf.iter_batches(batch_size=chunk_rows, columns=cmap.source_columns()):
                 raw = batch.to_pandas()
-                yield map_chunk(raw, cmap, factors, path, offset)
+                yield map_chunk(raw, cmap, factors, path, offset, axis)
                 offset += len(raw)
         except OSError as exc:
             raise CorruptFileError(path, f"corrupt Parquet data after row {offset}: {exc}") from None
 
-    return SourceRun(source="vehicle", metadata=vehicle_metadata(path, cmap), chunks=chunks(),
-                     sample_rate_Hz=cmap.sample_rate_Hz)
+    return SourceRun(source="vehicle", metadata=vehicle_metadata(path, cmap, fields=metadata_fields(path, cmap)),
+                     chunks=chunks(), sample_rate_Hz=cmap.sample_rate_Hz)

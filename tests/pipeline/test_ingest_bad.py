@@ -76,7 +76,21 @@ def test_all_nan_channel(tmp_path, cmap):
     path = tmp_path / f"{NAME}.csv"
     write_logger_csv(path, df)
     rec = _reject(tmp_path, path, cmap)
-    assert rec["error_class"] == "AllNaNChannelError" and rec["column"] == "bogie1_yaw_rate_rad_s"
+    assert rec["error_class"] == "AllNaNChannelError" and rec["column"] == "gyro_bogie1_z"  # the file's column
+    assert "bogie1_yaw_rate_rad_s (column 'gyro_bogie1_z')" in rec["message"]
+
+
+def test_every_all_nan_channel_is_named_with_its_source_column(tmp_path, cmap):
+    df = logger_frame()
+    df["gyro_bogie1_z"] = np.nan
+    df["acc_bogie1_y"] = "NaN"  # the text NaN is a missing value too
+    path = tmp_path / f"{NAME}.csv"
+    write_logger_csv(path, df)
+    rec = _reject(tmp_path, path, cmap)
+    assert rec["error_class"] == "AllNaNChannelError" and rec["column"] == "acc_bogie1_y"
+    assert rec["message"].startswith("2 channel(s) have no finite value")
+    assert "bogie1_lateral_acc_m_s2 (column 'acc_bogie1_y')" in rec["message"]
+    assert "bogie1_yaw_rate_rad_s (column 'gyro_bogie1_z')" in rec["message"]
 
 
 @pytest.mark.parametrize("kind", ["backwards", "repeat"])

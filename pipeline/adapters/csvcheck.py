@@ -1,0 +1,122 @@
+"""Strict structure checks of a CSV file, in bounded memory, before pandas parses it.
+
+pandas fills a short row with NaN, silently shifts columns when a row has one
+field too many (with ``usecols``), renames a duplicated column to ``x.1`` and
+reads a line of any length into memory. :func:`read_head` finds the header
+(after ``skip_rows`` preamble lines or at the first line matching
+``header_regex``) and rejects duplicate names; :func:`check_rows` streams the
+file in 1 MiB blocks and rejects, naming the line, a NUL byte, a line longer
+than ``max_line_bytes``, undecodable bytes and a row whose field count is not
+the header's. Memory stays at one block plus one line whatever the input.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+from pipeline.adapters.base import ChannelMap, CorruptFileError, EmptyFileError
+
+BLOCK_BYTES = 1 << 20
+#: a header_regex is looked for in this many first lines
+MAX_PREAMBLE_LINES = 1000
+
+
+@dataclass(frozen=True)
+class CsvHead:
+    """Where the table starts: the 0-based line index of the header, its names, the preamble text."""
+
+    header_index: int
+    header: list[str]
+    preamble: str
+
+
+def iter_lines(path: Path, max_line_bytes: int) -> Iterator[tuple[int, bytes]]:
+    """``(1-based line number, line without its newline)``; a line over ``max_line_bytes`` is an error."""
+    lineno, pending = 0, b""
+    with open(path, "rb") as fh:
+        while True:
+            block = fh.read(BLOCK_BYTES)
+            if not block:
+                break
+            parts = (pending + block).split(b"\n")
+            pending = parts.pop()
+            for line in parts:
+                lineno += 1
+                if len(line) > max_line_bytes:
+                    raise CorruptFileError(path, f"line {lineno} is {len(line)} bytes long, over the "
+                                           f"max_line_bytes cap of {max_line_bytes}")
+                yield lineno, line
+            if len(pending) > max_line_bytes:
+                raise CorruptFileError(path, f"line {lineno + 1} is longer than the max_line_bytes cap of "
+                                       f"{max_line_bytes} bytes (a binary tail or a missing line end?)")
+    if pending:
+        yield lineno + 1, pending
+
+
+def _decode(path: Path, lineno: int, line: bytes) -> str:
+    if b"\x00" in line:
+        raise CorruptFileError(path, f"NUL byte in line {lineno} (binary data in a text file)")
+    try:
+        text = line.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CorruptFileError(path, f"line {lineno} is not UTF-8 ({exc.reason} at byte {exc.start})") from None
+    return text.lstrip("\ufeff") if lineno == 1 else text
+
+
+def _fields(text: str, delimiter: str) -> list[str]:
+    return next(csv.reader([text], delimiter=delimiter), [])
+
+
+def read_head(path: Path, cmap: ChannelMap) -> CsvHead:
+    """The header line (after the preamble) and the preamble text; duplicate names are an error."""
+    pattern = re.compile(cmap.header_regex) if cmap.header_regex else None
+    preamble: list[str] = []
+    for lineno, line in iter_lines(path, cmap.max_line_bytes):
+        text = _decode(path, lineno, line).rstrip("\r")
+        index = lineno - 1
+        found = (pattern.search(text) is not None) if pattern else index == cmap.skip_rows
+        if not found:
+            preamble.append(text)
+            if pattern and index >= MAX_PREAMBLE_LINES:
+                break
+            continue
+        header = [h.strip() for h in _fields(text, cmap.csv_delimiter)]
+        seen: dict[str, int] = {}
+        for i, name in enumerate(header):
+            if name in seen:
+                raise CorruptFileError(path, f"column name {name!r} appears twice in the header (line {lineno}, "
+                                       f"fields {seen[name] + 1} and {i + 1})", column=name)
+            seen[name] = i
+        return CsvHead(index, header, "\n".join(preamble))
+    if pattern:
+        raise CorruptFileError(path, f"no header line matches header_regex {cmap.header_regex!r} in the first "
+                               f"{min(len(preamble), MAX_PREAMBLE_LINES)} lines")
+    raise EmptyFileError(path, f"CSV has no header line (skip_rows {cmap.skip_rows}, {len(preamble)} line(s))")
+
+
+def check_rows(path: Path, cmap: ChannelMap, head: CsvHead) -> int:
+    """Check every data row below the header; return the number of data rows.
+
+    Raises :class:`CorruptFileError` naming the line and data row (1-based) of the first
+    NUL byte, over-long line, undecodable line or row with the wrong number of fields.
+    """
+    width = len(head.header)
+    n_rows = 0
+    lines = iter_lines(path, cmap.max_line_bytes)
+    text_lines = (_decode(path, n, b).rstrip("\r") + "\n" for n, b in lines if n > head.header_index + 1)
+    reader = csv.reader(text_lines, delimiter=cmap.csv_delimiter, strict=True)
+    try:
+        for row in reader:
+            if not row or row == [""]:
+                continue  # blank line (pandas skips them too)
+            n_rows += 1
+            if len(row) != width:
+                raise CorruptFileError(path, f"data row {n_rows} (line {head.header_index + 1 + reader.line_num}) "
+                                       f"has {len(row)} fields, the header has {width}")
+    except csv.Error as exc:
+        raise CorruptFileError(path, f"malformed CSV near data row {n_rows + 1}: {exc}") from None
+    return n_rows
