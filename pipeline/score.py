@@ -41,7 +41,9 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config import CONFIG_DIR, REPO_ROOT, load_config
+from pipeline.dataset import read_catalogue
 from pipeline.report import LEVEL_NAMES, PROBA_COLUMNS, SectionAccumulator, run_time_of
+from pipeline.score_checks import no_windows_message
 from railsim.params import AdhesionLevel
 
 log = logging.getLogger(__name__)
@@ -574,6 +576,9 @@ def run_cli(args: argparse.Namespace) -> int:
                                         file_digest(_repo_path(cfg.sensors_config)),
                                         file_digest(Path(args.references or args.dataset) / "catalogue.parquet")]),
                      restart=args.restart, report=not args.no_report)
+    problem = no_windows_message(result.summary, read_catalogue(args.dataset), fcfg.window_s)
+    if problem:
+        raise ValueError(problem)  # one line and exit 1 (pipeline.cli), never "0 windows" and exit 0
     print(format_summary(result.summary))
     print(f"-> {result.windows_path}, {result.sections_path}" + ("" if args.no_report else f", {result.report_path}"))
     return 0

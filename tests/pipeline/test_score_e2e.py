@@ -17,11 +17,11 @@ CHANNELS = ("bogie1_lateral_acc_m_s2", "bogie1_yaw_rate_rad_s", "ws1_yaw_rate_ra
             "body_lateral_acc_m_s2")
 
 
-def _write_run(path, run_id, section, scenario, level, pass_index, seed):
+def _write_run(path, run_id, section, scenario, level, pass_index, seed, duration_s=30.0):
     from pipeline.storage import write_parquet_atomic
 
     rng = np.random.default_rng(seed)
-    n = int(30 * FS)
+    n = int(duration_s * FS)
     t = np.arange(n) / FS
     df = pd.DataFrame({"time_s": t, "distance_m": SPEED * t, "speed_m_s": SPEED})
     track = np.random.default_rng(int(section[1:])).standard_normal(n)  # same track per section
@@ -30,7 +30,7 @@ def _write_run(path, run_id, section, scenario, level, pass_index, seed):
     df["adhesion_level"] = np.int8(level)
     meta = {"run_id": run_id, "source": "sim", "vehicle": "mk3", "section": section, "scenario": scenario,
             "pass_index": pass_index, "speed_m_s": SPEED, "speed_kmh": 200.0, "irregularity_scale": 1.0,
-            "duration_s": 30.0, "sample_rate_Hz": FS, "track_seed": 1, "noise_seed": seed}
+            "duration_s": duration_s, "sample_rate_Hz": FS, "track_seed": 1, "noise_seed": seed}
     write_parquet_atomic(df, path / f"{run_id}.parquet", metadata=meta)
 
 
@@ -106,3 +106,23 @@ def test_cli_schema_mismatch_and_missing_dataset_are_one_line_errors(fleet, caps
     assert rc == 1 and "sg_magnitude__not_a_channel" in err and len(err.strip().splitlines()) == 1
     rc = main(["score", "--dataset", str(tmp_path / "nope"), "--model", str(bad), "--out", str(tmp_path / "o2")])
     assert rc == 1 and "no catalogue.parquet" in capsys.readouterr().err
+
+
+def test_cli_runs_too_short_for_one_window_end_with_a_clear_error(fleet, capsys, tmp_path):
+    """Three 3 s runs and a 5 s window: not 'scored 3 runs, 0 windows' with exit 0."""
+    from pipeline import ingest
+    from pipeline.cli import main
+
+    if not (fleet / "model").exists():
+        _fit_model(fleet)
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    for i, rid in enumerate(("short_a", "short_b", "short_c")):
+        _write_run(raw, rid, "S01", "constant_dry", 0, i, seed=10 + i, duration_s=3.0)
+    ingest.run(ingest.load_ingest_config(), [raw], tmp_path / "ds")
+    rc = main(["score", "--dataset", str(tmp_path / "ds"), "--model", str(fleet / "model"), "--out",
+               str(tmp_path / "o"), "--workers", "1"])
+    captured = capsys.readouterr()
+    assert rc == 1 and "scored 3 runs" not in captured.out
+    assert "nothing scored: 3 run(s), 0 windows; every run is shorter than one 5 s feature window" in captured.err
+    assert "longest: short_" in captured.err and "3.00 s" in captured.err
