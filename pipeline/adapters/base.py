@@ -1,4 +1,4 @@
-"""Shared pieces of the input adapters: errors, units, the channel map, the registry.
+"""Shared pieces of the input adapters: errors (defined in :mod:`pipeline.adapters.errors`), units, the channel map, the registry.
 
 An adapter turns one raw input file into a :class:`SourceRun`: run metadata and
 an iterator of chunks (DataFrames with ``time_s`` and canonical SI channels).
@@ -16,69 +16,12 @@ from typing import Any, Callable, Iterator
 
 import pandas as pd
 
+from pipeline.adapters.errors import (  # noqa: F401  (re-exported: adapters import them from here)
+    AllNaNChannelError, CorruptFileError, EmptyFileError, FormatMismatchError, IngestError, MissingColumnError,
+    MissingVariableError, NonNumericError, RangeError, SampleRateError, SpeedDistanceError, TimeOrderError,
+)
 from pipeline.adapters.textfields import META_FIELDS, VALUE_FORMATS, FieldPattern
 from pipeline.config import ConfigError, build_dataclass, read_yaml
-
-
-# --------------------------------------------------------------------------- errors
-class IngestError(ValueError):
-    """An input file cannot be ingested; names the file, the column and the problem.
-
-    ``error_class`` (the subclass name) is what goes into ``rejects.jsonl``.
-    """
-
-    def __init__(self, file: str | Path | None, message: str, column: str | None = None):
-        self.file = str(file) if file is not None else None
-        self.column = column
-        self.problem = message
-        where = f"{self.file}" if self.file else "<input>"
-        if column:
-            where += f": column {column!r}"
-        super().__init__(f"{where}: {message}")
-
-    @property
-    def error_class(self) -> str:
-        return type(self).__name__
-
-
-class EmptyFileError(IngestError):
-    """The file has no bytes, or no data rows."""
-
-
-class CorruptFileError(IngestError):
-    """The file is truncated or cannot be decoded in its format."""
-
-
-class FormatMismatchError(IngestError):
-    """The file's content is not what its extension says."""
-
-
-class MissingColumnError(IngestError):
-    """A column (or MATLAB variable) the channel map or contract requires is absent."""
-
-
-class MissingVariableError(MissingColumnError):
-    """A MATLAB file lacks a variable the channel map names."""
-
-
-class NonNumericError(IngestError):
-    """A channel holds values that are not numbers."""
-
-
-class AllNaNChannelError(IngestError):
-    """A channel has no finite value at all."""
-
-
-class TimeOrderError(IngestError):
-    """Timestamps go backwards or repeat with different values."""
-
-
-class SampleRateError(IngestError):
-    """The input sample rate is too low for the target rate (or cannot be determined)."""
-
-
-class RangeError(IngestError):
-    """A channel has values outside its physical range."""
 
 
 class ChannelMapError(ConfigError):
@@ -198,6 +141,41 @@ class ColumnSpec:
 
 
 @dataclass(frozen=True)
+class SensorFile:
+    """One per-sensor file of a recording folder (``recording.files`` in a channel map).
+
+    ``file`` is a glob matched against the file names in the folder; ``slow`` marks a
+    low-rate stream (GNSS, ~1 Hz) that is interpolated onto the output grid instead of
+    being filtered with the fast sensors.
+    """
+
+    file: str
+    time: ColumnSpec
+    channels: list[ChannelSpec] = field(default_factory=list)
+    speed: ColumnSpec | None = None
+    slow: bool = False
+    optional: bool = False
+
+    def __post_init__(self):
+        if not self.channels and self.speed is None:
+            raise ValueError(f"{self.file}: map a channel or a speed column")
+
+
+@dataclass(frozen=True)
+class RecordingSpec:
+    """A recording folder: per-sensor files joined on their clocks; side files skipped by glob."""
+
+    files: list[SensorFile]
+    ignore: list[str] = field(default_factory=lambda: ["Metadata.csv", "Annotation.csv"])
+
+    def __post_init__(self):
+        if not self.files:
+            raise ValueError("recording.files: name at least one sensor file")
+        if not any(not f.slow for f in self.files):
+            raise ValueError("recording.files: at least one fast (not slow) sensor file")
+
+
+@dataclass(frozen=True)
 class ChannelMap:
     """How one logger's files map onto the run contract (``configs/channels/*.yaml``).
 
@@ -224,18 +202,62 @@ class ChannelMap:
     path_fields: dict[str, FieldPattern] = field(default_factory=dict)
     value_strip: str = ""
     max_line_bytes: int = 65536
+    distance_step_m: float | None = None
+    speed_from_positions: bool = False
+    speed_distance_tolerance: float = 0.10
+    run_id_from: str = "file"
+    recording: RecordingSpec | None = None
     description: str = ""
     source_path: str = field(default="", compare=False)
 
-    def __post_init__(self):
-        if (self.time is None) == (self.sample_rate_Hz is None):
-            raise ValueError("give exactly one of time (a column) and sample_rate_Hz")
+    @property
+    def distance_referenced(self) -> bool:
+        """True when rows are at fixed or given distances with no time column (time from speed)."""
+        return self.time is None and self.sample_rate_Hz is None
+
+    def _check_axes(self) -> None:
+        if self.time is not None and self.sample_rate_Hz is not None:
+            raise ValueError("give at most one of time (a column) and sample_rate_Hz")
         if self.sample_rate_Hz is not None and not self.sample_rate_Hz > 0:
             raise ValueError(f"sample_rate_Hz must be positive, got {self.sample_rate_Hz}")
-        if self.speed is None and self.distance is None:
-            raise ValueError("give a speed or a distance column")
+        if self.distance is not None and self.distance_step_m is not None:
+            raise ValueError("give at most one of distance (a column) and distance_step_m")
+        if self.distance_step_m is not None and not self.distance_step_m > 0:
+            raise ValueError(f"distance_step_m must be positive, got {self.distance_step_m}")
+        has_distance = self.distance is not None or self.distance_step_m is not None
+        if self.distance_referenced and not (has_distance and self.speed is not None):
+            raise ValueError("give a time column or sample_rate_Hz; or, for distance-referenced rows, a "
+                             "distance column (or distance_step_m) and a speed column")
+        if self.speed is None and not has_distance and not self.speed_from_positions:
+            raise ValueError("give a speed or a distance column (or speed_from_positions: true)")
         if not self.channels:
             raise ValueError("channels: map at least one channel")
+        if self.speed_from_positions and not {"gnss_lat_deg", "gnss_lon_deg"} <= {c.name for c in self.channels}:
+            raise ValueError("speed_from_positions needs channels gnss_lat_deg and gnss_lon_deg")
+        if self.run_id_from not in ("file", "folder"):
+            raise ValueError(f"run_id_from must be 'file' or 'folder', got {self.run_id_from!r}")
+        if not 0 < self.speed_distance_tolerance < 1:
+            raise ValueError("speed_distance_tolerance must lie in (0, 1)")
+
+    def _check_recording(self) -> None:
+        if self.format != "recording" or self.channels or self.time or self.sample_rate_Hz or self.distance:
+            raise ValueError("a recording map gives its time and channels per file under recording.files "
+                             "(format: recording, no top-level channels/time/sample_rate_Hz/distance)")
+        has_speed = self.speed_from_positions or any(f.speed is not None for f in self.recording.files)
+        if not has_speed:
+            raise ValueError("recording: no speed: give one file a speed column or set speed_from_positions")
+        names = [c.name for f in self.recording.files for c in f.channels]
+        if self.speed_from_positions and not {"gnss_lat_deg", "gnss_lon_deg"} <= set(names):
+            raise ValueError("speed_from_positions needs channels gnss_lat_deg and gnss_lon_deg")
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"recording: canonical name(s) mapped twice: {', '.join(dup)}")
+
+    def __post_init__(self):
+        if self.recording is not None:
+            self._check_recording()
+        else:
+            self._check_axes()
         names = [c.name for c in self.channels]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -293,6 +315,11 @@ def load_channel_map(path: str | Path) -> ChannelMap:
     if cmap.format not in ADAPTERS and cmap.format != "table":
         raise ChannelMapError(f"{path}: format: unknown format {cmap.format!r}; known: {', '.join(sorted(ADAPTERS))}")
     cmap.factors()  # unknown / mismatched units fail here, naming the channel
+    for f in (cmap.recording.files if cmap.recording is not None else []):
+        specs = [(f.time, "time_s"), (f.speed, "speed_m_s")] + [(c, c.name) for c in f.channels]
+        for spec, name in specs:
+            if spec is not None:
+                si_factor(spec.unit, name, f"{path}: recording.files {f.file} ({spec.source})")
     return cmap
 
 

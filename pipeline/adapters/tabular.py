@@ -19,9 +19,10 @@ import pandas as pd
 
 from pipeline.adapters.base import (
     ChannelMap, CorruptFileError, EmptyFileError, IngestError, MissingColumnError, NonNumericError,
-    SourceRun, check_kind, register, safe_id,
+    SourceRun, SpeedDistanceError, check_kind, register, safe_id,
 )
 from pipeline.adapters.csvcheck import check_rows, read_head
+from pipeline.adapters.kinematics import DistanceClock, SpeedDistanceCheck, speed_from_positions
 from pipeline.adapters.sim import open_parquet
 from pipeline.adapters.textfields import (
     EpochAxis, fields_from, parse_chainage, parse_coordinate, parse_iso_ns, path_text, strip_values,
@@ -70,8 +71,15 @@ def vehicle_metadata(path: Path, cmap: ChannelMap, date: str | None = None, fiel
     except ValueError as exc:
         raise IngestError(path, f"bad vehicle: {exc}") from None
     return {"source": "vehicle", "vehicle": vehicle_id, "section": fields.get("section", cmap.section),
-            "date": date, "channel_map": cmap.source_path, "base_run_id": safe_id(f"{vehicle}_{path.stem}"),
+            "date": date, "channel_map": cmap.source_path, "base_run_id": safe_id(f"{vehicle}_{run_name(path, cmap)}"),
             "channel_sources": channel_sources(cmap)}
+
+
+def run_name(path: Path, cmap: ChannelMap) -> str:
+    """The run's name: the file stem, or (``run_id_from: folder``, and for recordings) the folder name."""
+    if cmap.run_id_from == "folder" or cmap.recording is not None:
+        return path.name if path.is_dir() else path.parent.name
+    return path.stem
 
 
 def channel_sources(cmap: ChannelMap) -> dict[str, str]:
@@ -144,25 +152,54 @@ def _time(raw: pd.DataFrame, cmap: ChannelMap, factor: float, path: Path, row_of
 
 
 def map_chunk(raw: pd.DataFrame, cmap: ChannelMap, factors: dict[str, float], path: Path,
-              row_offset: int, axis: EpochAxis | None = None) -> pd.DataFrame:
+              row_offset: int, axis: EpochAxis | None = None, clock: DistanceClock | None = None) -> pd.DataFrame:
     """Rename, convert and scale one raw chunk to canonical SI columns.
 
-    ``axis`` carries the origin of epoch / ISO times from chunk to chunk.
+    ``axis`` carries the origin of epoch / ISO times from chunk to chunk, ``clock`` the time of
+    distance-referenced rows (no time column: time from distance and speed).
     """
     out = {}
     strip = cmap.value_strip
-    if cmap.time is not None:
-        out["time_s"] = _time(raw, cmap, factors["time_s"], path, row_offset, axis)
-    else:
-        out["time_s"] = (row_offset + np.arange(len(raw))) / cmap.sample_rate_Hz
     for spec, name in ((cmap.speed, "speed_m_s"), (cmap.distance, "distance_m")):
         if spec is not None:
             out[name] = _parsed(raw[spec.source], spec.format, path, spec.source, row_offset, strip) * factors[name]
+    if cmap.distance_step_m is not None:
+        out["distance_m"] = (row_offset + np.arange(len(raw))) * cmap.distance_step_m
+    if cmap.time is not None:
+        time_s = _time(raw, cmap, factors["time_s"], path, row_offset, axis)
+    elif cmap.sample_rate_Hz is not None:
+        time_s = (row_offset + np.arange(len(raw))) / cmap.sample_rate_Hz
+    else:
+        time_s = (clock or DistanceClock())(out["distance_m"], out["speed_m_s"])
+    out = {"time_s": time_s, **out}
     for c in cmap.channels:
         out[c.name] = _parsed(raw[c.source], c.format, path, c.source, row_offset, strip) * factors[c.name]
     if cmap.label_column:
         out["adhesion_level"] = _labels(raw[cmap.label_column], path, cmap.label_column)
     return pd.DataFrame(out)
+
+
+def derived(frames: Iterator[pd.DataFrame], cmap: ChannelMap, path: Path) -> Iterator[pd.DataFrame]:
+    """Speed from GNSS positions (``speed_from_positions``, each row a fix), and the check that a
+    speed column and a distance column agree (time-referenced maps with both)."""
+    both = cmap.speed is not None and (cmap.distance is not None or cmap.distance_step_m is not None)
+    check = SpeedDistanceCheck(cmap.speed_distance_tolerance) if both and not cmap.distance_referenced else None
+    prev = None
+    for f in frames:
+        if cmap.speed is None and cmap.speed_from_positions and len(f):
+            cols = [f["time_s"].to_numpy(float), f["gnss_lat_deg"].to_numpy(float), f["gnss_lon_deg"].to_numpy(float)]
+            full = [np.concatenate([[p], c]) for p, c in zip(prev, cols)] if prev is not None else cols
+            v = speed_from_positions(*full)
+            f.insert(1, "speed_m_s", v[1:] if prev is not None else v)
+            prev = [c[-1] for c in cols]
+        if check is not None:
+            check.add(f["time_s"].to_numpy(float), f["speed_m_s"].to_numpy(float), f["distance_m"].to_numpy(float))
+        yield f
+    if check is not None:
+        try:
+            check.check(str(path))
+        except IngestError as exc:
+            raise SpeedDistanceError(path, exc.problem, column=cmap.speed.source) from None
 
 
 def require_columns(path: Path, present, cmap: ChannelMap, what: str = "column") -> None:
@@ -194,6 +231,7 @@ def open_csv(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) -> SourceR
     factors = cmap.factors()
     cols = cmap.source_columns()
     axis = EpochAxis(factors["time_s"]) if cmap.time is not None and cmap.time.absolute else None
+    clock = DistanceClock() if cmap.distance_referenced else None
 
     def chunks() -> Iterator[pd.DataFrame]:
         offset = 0
@@ -202,12 +240,12 @@ def open_csv(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) -> SourceR
                                  skiprows=head.header_index, encoding="utf-8-sig",
                                  dtype={c: str for c in _text_columns(cmap)})
             for raw in reader:
-                yield map_chunk(raw, cmap, factors, path, offset, axis)
+                yield map_chunk(raw, cmap, factors, path, offset, axis, clock)
                 offset += len(raw)
         except (pd.errors.ParserError, UnicodeDecodeError) as exc:
             raise CorruptFileError(path, f"malformed CSV after data row {offset}: {exc}") from None
 
-    stream = chunks()
+    stream = derived(chunks(), cmap, path)
     first = next(stream)  # the first epoch sample gives the date
     fields = metadata_fields(path, cmap, head.preamble, axis.date if axis else None)
     meta = vehicle_metadata(path, cmap, fields=fields)
@@ -226,16 +264,17 @@ def open_table_parquet(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) 
         raise EmptyFileError(path, "Parquet file has no rows")
     factors = cmap.factors()
     axis = EpochAxis(factors["time_s"]) if cmap.time is not None and cmap.time.absolute else None
+    clock = DistanceClock() if cmap.distance_referenced else None
 
     def chunks() -> Iterator[pd.DataFrame]:
         offset = 0
         try:
             for batch in pf.iter_batches(batch_size=chunk_rows, columns=cmap.source_columns()):
                 raw = batch.to_pandas()
-                yield map_chunk(raw, cmap, factors, path, offset, axis)
+                yield map_chunk(raw, cmap, factors, path, offset, axis, clock)
                 offset += len(raw)
         except OSError as exc:
             raise CorruptFileError(path, f"corrupt Parquet data after row {offset}: {exc}") from None
 
     return SourceRun(source="vehicle", metadata=vehicle_metadata(path, cmap, fields=metadata_fields(path, cmap)),
-                     chunks=chunks(), sample_rate_Hz=cmap.sample_rate_Hz)
+                     chunks=derived(chunks(), cmap, path), sample_rate_Hz=cmap.sample_rate_Hz)
