@@ -35,6 +35,7 @@ import pyarrow.parquet as pq
 from pipeline.adapters import ChannelMap, IngestError, SourceRun, load_channel_map, open_input
 from pipeline.adapters.base import SampleRateError, safe_id
 from pipeline.adapters.limits import check_record_gap
+from pipeline.adapters.recording import group_recordings, recording_sha256
 from pipeline.adapters.sim import open_parquet, sim_metadata
 from pipeline.bandwidth import channel_bandwidths, encode as encode_bandwidths
 from pipeline.config import CONFIG_DIR, load_config
@@ -76,6 +77,7 @@ class IngestSummary:
     ingested: list[str] = field(default_factory=list)
     duplicates: list[str] = field(default_factory=list)
     rejected: list[dict] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # known side files of recordings (never rejected)
 
 
 def load_ingest_config(path: str | Path = DEFAULT_CONFIG) -> IngestConfig:
@@ -299,15 +301,18 @@ def run(cfg: IngestConfig, inputs: list[str | Path], dataset_dir: str | Path, so
         orphan.unlink()
     root = dataset_dir.resolve()
     files = [f for f in collect_inputs(inputs) if not f.resolve().is_relative_to(root)]  # never our own output
+    side_files: list[Path] = []
+    if channel_map is not None and channel_map.recording is not None:
+        files, side_files = group_recordings(files, channel_map)  # one input per recording folder
     cat = read_catalogue(dataset_dir)
     rejects = {(r["file"], r.get("content_sha256")): r for r in read_rejects(dataset_dir)}
     known = set(cat["content_sha256"]) if len(cat) else set()
-    summary = IngestSummary()
+    summary = IngestSummary(skipped=[str(f) for f in side_files])
     sleep_s = float(os.environ.get("ADHESION_INGEST_SLEEP_S", "0") or 0)
     for path in progress(files, desc="ingest", total=len(files), unit="file"):
         sha = None
         try:
-            sha = file_sha256(path)
+            sha = recording_sha256(path, channel_map) if path.is_dir() else file_sha256(path)
             if sha in known:
                 summary.duplicates.append(str(path))
                 continue
@@ -353,7 +358,9 @@ def run_cli(args: argparse.Namespace) -> int:
     cmap = load_channel_map(args.channel_map) if args.channel_map else None
     summary = run(cfg, args.inputs, args.dataset, source=args.source, channel_map=cmap)
     print(f"{len(summary.ingested)} ingested, {len(summary.duplicates)} skipped as duplicates, "
-          f"{len(summary.rejected)} rejected")
+          f"{len(summary.rejected)} rejected" + (f", {len(summary.skipped)} side file(s) skipped" if summary.skipped else ""))
+    for name in summary.skipped:
+        print(f"  skipped side file {name}")
     for rec in summary.rejected:
         col = f" [column {rec['column']}]" if rec.get("column") else ""
         print(f"  rejected {rec['file']}: {rec['error_class']}{col}: {rec['message']}", file=sys.stderr)

@@ -1,7 +1,8 @@
 """Input adapters: one module per raw format, registered by name.
 
 ``sim`` (simulator Parquet runs), ``csv`` and ``parquet`` (channel-mapped logger
-tables), ``mat`` (MATLAB v5 / v7.3), ``eth_imu_gnss`` (ETH-PBL IMU + GNSS logger).
+tables), ``mat`` (MATLAB v5 / v7.3), ``eth_imu_gnss`` (ETH-PBL IMU + GNSS logger),
+``recording`` (a folder of per-sensor CSV files, e.g. a phone sensor-logger export).
 A channel map with ``format: table`` picks ``csv``/``parquet``/``mat`` by the
 file's extension. To add a logger: write ``pipeline/adapters/<name>.py`` with a
 function decorated by ``@register("<name>", (".ext",))`` and import it below.
@@ -15,7 +16,7 @@ from pipeline.adapters.base import (  # noqa: F401
     ADAPTERS, ChannelMap, ChannelMapError, EmptyFileError, FormatMismatchError, IngestError, SourceRun, load_channel_map,
     register,
 )
-from pipeline.adapters import sim, tabular, matlab, eth_logger  # noqa: F401,E402  (registration)
+from pipeline.adapters import sim, tabular, matlab, eth_logger, recording  # noqa: F401,E402  (registration)
 
 TABLE_FORMAT = "table"
 ADAPTERS_BY_SUFFIX = {".csv": "csv", ".txt": "csv", ".parquet": "parquet", ".pq": "parquet", ".mat": "mat"}

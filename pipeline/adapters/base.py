@@ -186,7 +186,7 @@ class ChannelMap:
 
     format: str
     vehicle: str
-    channels: list[ChannelSpec]
+    channels: list[ChannelSpec] = field(default_factory=list)
     section: str = ""
     time: ColumnSpec | None = None
     sample_rate_Hz: float | None = None
