@@ -20,6 +20,7 @@ from pipeline.adapters.errors import (  # noqa: F401  (re-exported: adapters imp
     AllNaNChannelError, CorruptFileError, EmptyFileError, FormatMismatchError, IngestError, MissingColumnError,
     MissingVariableError, NonNumericError, RangeError, SampleRateError, SpeedDistanceError, TimeOrderError,
 )
+from pipeline.adapters.orientation import OrientationSpec
 from pipeline.adapters.textfields import META_FIELDS, VALUE_FORMATS, FieldPattern
 from pipeline.config import ConfigError, build_dataclass, read_yaml
 
@@ -206,6 +207,7 @@ class ChannelMap:
     speed_from_positions: bool = False
     speed_distance_tolerance: float = 0.10
     run_id_from: str = "file"
+    orientation: OrientationSpec | None = None
     recording: RecordingSpec | None = None
     description: str = ""
     source_path: str = field(default="", compare=False)
@@ -236,6 +238,8 @@ class ChannelMap:
             raise ValueError("speed_from_positions needs channels gnss_lat_deg and gnss_lon_deg")
         if self.run_id_from not in ("file", "folder"):
             raise ValueError(f"run_id_from must be 'file' or 'folder', got {self.run_id_from!r}")
+        if self.orientation is not None and self.orientation.auto:
+            raise ValueError("orientation: auto needs the whole record: use it in a recording map")
         if not 0 < self.speed_distance_tolerance < 1:
             raise ValueError("speed_distance_tolerance must lie in (0, 1)")
 

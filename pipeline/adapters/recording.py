@@ -27,6 +27,7 @@ from pipeline.adapters.base import (
 )
 from pipeline.adapters.csvcheck import check_rows, read_head
 from pipeline.adapters.kinematics import speed_from_positions
+from pipeline.adapters.orientation import apply_orientation
 from pipeline.adapters.tabular import map_chunk, metadata_fields, require_columns, vehicle_metadata
 from pipeline.adapters.textfields import EpochAxis
 from pipeline.normalise import sort_dedupe
@@ -158,12 +159,32 @@ def open_recording(path: Path, cmap: ChannelMap, chunk_rows: int = 200_000) -> S
     slow_frame = _join_slow(slow, cmap, path)
     if "speed_m_s" not in fast and slow_frame is None:
         raise IngestError(path, "no speed: no sensor file gives one and there are no GNSS positions", column="speed_m_s")
+    rotation = None
+    if cmap.orientation is not None:
+        fast, rotation = _orient(fast, slow_frame, cmap, path)
     fields = metadata_fields(path, cmap, "", axis.date if axis is not None else None)
     meta = vehicle_metadata(path, cmap, fields=fields)
     meta.update({"logger": "recording", "recording_files": read})
+    if rotation is not None:
+        meta["orientation_matrix"] = np.round(rotation, 6).tolist()  # rows: vehicle x, y, z in sensor axes
     if axis is not None:
         meta["time_origin_utc"] = axis.origin_utc
     return SourceRun(source="vehicle", metadata=meta, chunks=iter([fast]), slow=slow_frame, sorted_in_memory=True)
+
+
+def _orient(fast: pd.DataFrame, slow: pd.DataFrame | None, cmap: ChannelMap, path: Path
+            ) -> tuple[pd.DataFrame, np.ndarray]:
+    """Sensor axes -> vehicle axes (auto: with the speed from the fast or the slow stream)."""
+    t = fast["time_s"].to_numpy()
+    with_speed = fast
+    if "speed_m_s" not in fast and slow is not None:
+        with_speed = fast.assign(speed_m_s=np.interp(t, slow["time_s"].to_numpy(), slow["speed_m_s"].to_numpy()))
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    try:
+        out, R = apply_orientation(with_speed, cmap.orientation, dt)
+    except ValueError as exc:
+        raise IngestError(path, str(exc)) from None
+    return (out if "speed_m_s" in fast else out.drop(columns="speed_m_s")), R
 
 
 def _join_slow(frames: list[pd.DataFrame], cmap: ChannelMap, path: Path) -> pd.DataFrame | None:

@@ -22,6 +22,7 @@ from pipeline.adapters.base import (
     SourceRun, SpeedDistanceError, check_kind, register, safe_id,
 )
 from pipeline.adapters.csvcheck import check_rows, read_head
+from pipeline.adapters.orientation import apply_orientation
 from pipeline.adapters.kinematics import DistanceClock, SpeedDistanceCheck, speed_from_positions
 from pipeline.adapters.sim import open_parquet
 from pipeline.adapters.textfields import (
@@ -176,7 +177,13 @@ def map_chunk(raw: pd.DataFrame, cmap: ChannelMap, factors: dict[str, float], pa
         out[c.name] = _parsed(raw[c.source], c.format, path, c.source, row_offset, strip) * factors[c.name]
     if cmap.label_column:
         out["adhesion_level"] = _labels(raw[cmap.label_column], path, cmap.label_column)
-    return pd.DataFrame(out)
+    frame = pd.DataFrame(out)
+    if getattr(cmap, "orientation", None) is not None:
+        try:
+            frame, _ = apply_orientation(frame, cmap.orientation, 0.0)
+        except ValueError as exc:
+            raise IngestError(path, str(exc)) from None
+    return frame
 
 
 def derived(frames: Iterator[pd.DataFrame], cmap: ChannelMap, path: Path) -> Iterator[pd.DataFrame]:
