@@ -21,6 +21,7 @@ os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("pipeline.simulate", "simulate Mk.3 runs (one from flags, or a grid from --config)"),
     "ingest": ("pipeline.ingest", "ingest simulator and logger runs into the partitioned dataset"),
+    "inspect": ("pipeline.inspection", "show what ingest sees in an export and write a draft channel map"),
     "features": ("pipeline.featurize", "build the window feature table (S&G, KBF, statistics)"),
     "train": ("pipeline.train", "train a classifier on the feature table (tracked in MLflow)"),
     "evaluate": ("pipeline.evaluate", "evaluate trained models on leak-free splits"),
