@@ -23,6 +23,6 @@ def check_record_gap(t: np.ndarray, prev_t: float | None, row_offset: int, cfg,
     if big.size:
         i = big[0]
         row = row_offset + i + (0 if prev_t is None else -1) + 2
-        raise TimeOrderError(file, f"time jumps {full[i + 1] - full[i]:.6g} s at data row {row} ({full[i]!r} s -> "
-                             f"{full[i + 1]!r} s), over max_record_gap_s = {cfg.max_record_gap_s:g} s: split the "
+        raise TimeOrderError(file, f"time jumps {full[i + 1] - full[i]:.6g} s at data row {row} ({float(full[i])!r} s -> "
+                             f"{float(full[i + 1])!r} s), over max_record_gap_s = {cfg.max_record_gap_s:g} s: split the "
                              f"recording there or raise the cap", column="time_s")
