@@ -13,10 +13,13 @@ the header's. Memory stays at one block plus one line whatever the input.
 from __future__ import annotations
 
 import csv
+import itertools
 import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
+
+import numpy as np
 
 from pipeline.adapters.base import ChannelMap, CorruptFileError, EmptyFileError
 
@@ -34,8 +37,12 @@ class CsvHead:
     preamble: str
 
 
-def iter_lines(path: Path, max_line_bytes: int) -> Iterator[tuple[int, bytes]]:
-    """``(1-based line number, line without its newline)``; a line over ``max_line_bytes`` is an error."""
+def iter_blocks(path: Path, max_line_bytes: int) -> Iterator[tuple[int, list[bytes]]]:
+    """``(1-based number of the first line, lines)`` per 1 MiB block, newlines removed.
+
+    A line longer than ``max_line_bytes`` is a :class:`CorruptFileError`, raised before it is
+    held whole in memory.
+    """
     lineno, pending = 0, b""
     with open(path, "rb") as fh:
         while True:
@@ -44,17 +51,26 @@ def iter_lines(path: Path, max_line_bytes: int) -> Iterator[tuple[int, bytes]]:
                 break
             parts = (pending + block).split(b"\n")
             pending = parts.pop()
-            for line in parts:
-                lineno += 1
-                if len(line) > max_line_bytes:
-                    raise CorruptFileError(path, f"line {lineno} is {len(line)} bytes long, over the "
+            if parts:
+                longest = max(map(len, parts))
+                if longest > max_line_bytes:
+                    i = next(i for i, p in enumerate(parts) if len(p) > max_line_bytes)
+                    raise CorruptFileError(path, f"line {lineno + i + 1} is {len(parts[i])} bytes long, over the "
                                            f"max_line_bytes cap of {max_line_bytes}")
-                yield lineno, line
+                yield lineno + 1, parts
+                lineno += len(parts)
             if len(pending) > max_line_bytes:
                 raise CorruptFileError(path, f"line {lineno + 1} is longer than the max_line_bytes cap of "
                                        f"{max_line_bytes} bytes (a binary tail or a missing line end?)")
     if pending:
-        yield lineno + 1, pending
+        yield lineno + 1, [pending]
+
+
+def iter_lines(path: Path, max_line_bytes: int) -> Iterator[tuple[int, bytes]]:
+    """``(1-based line number, line without its newline)``; a line over ``max_line_bytes`` is an error."""
+    for first, lines in iter_blocks(path, max_line_bytes):
+        for i, line in enumerate(lines):
+            yield first + i, line
 
 
 def _decode(path: Path, lineno: int, line: bytes) -> str:
@@ -103,20 +119,70 @@ def check_rows(path: Path, cmap: ChannelMap, head: CsvHead) -> int:
 
     Raises :class:`CorruptFileError` naming the line and data row (1-based) of the first
     NUL byte, over-long line, undecodable line or row with the wrong number of fields.
+    Blocks without a quote character are checked by counting delimiters per line (fast);
+    from the first block with a quote on, rows are split by :mod:`csv` (quoted delimiters
+    and line breaks inside quotes).
     """
     width = len(head.header)
+    delim = cmap.csv_delimiter.encode()
+    start = head.header_index + 2  # line number of the first data line
     n_rows = 0
-    lines = iter_lines(path, cmap.max_line_bytes)
-    text_lines = (_decode(path, n, b).rstrip("\r") + "\n" for n, b in lines if n > head.header_index + 1)
-    reader = csv.reader(text_lines, delimiter=cmap.csv_delimiter, strict=True)
+    blocks = iter_blocks(path, cmap.max_line_bytes)
+    for first, lines in blocks:
+        if first + len(lines) <= start:
+            continue
+        if first < start:
+            lines, first = lines[start - first:], start
+        blob = b"\n".join(lines)
+        if b"\x00" in blob or not _is_utf8(blob):
+            for i, line in enumerate(lines):
+                _decode(path, first + i, line)  # raises, naming the line
+        if b'"' in blob:
+            rest = ((first + i, line) for i, line in enumerate(lines))
+            more = ((n, line) for f, ls in blocks for n, line in ((f + i, ln) for i, ln in enumerate(ls)))
+            return _check_quoted(path, cmap, width, itertools.chain(rest, more), n_rows)
+        n = len(lines)
+        counts = np.fromiter(map(bytes.count, lines, itertools.repeat(delim, n)), dtype=np.int64, count=n)
+        lens = np.fromiter(map(len, lines), dtype=np.int64, count=n)
+        blank = lens == 0
+        for j in np.flatnonzero(lens == 1):
+            blank[j] = lines[j] == b"\r"
+        rows = n_rows + np.cumsum(~blank)  # blank lines are skipped (as pandas does)
+        bad = np.flatnonzero(~blank & (counts != width - 1))
+        if bad.size:
+            i = int(bad[0])
+            fields = len(_fields(lines[i].decode("utf-8").rstrip("\r"), cmap.csv_delimiter))
+            raise CorruptFileError(path, f"data row {int(rows[i])} (line {first + i}) has {fields} fields, "
+                                   f"the header has {width}")
+        n_rows = int(rows[-1]) if n else n_rows
+    return n_rows
+
+
+def _is_utf8(blob: bytes) -> bool:
+    try:
+        blob.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
+def _check_quoted(path: Path, cmap: ChannelMap, width: int, lines, n_rows: int) -> int:
+    """The :mod:`csv` route of :func:`check_rows` from some line on (``n_rows`` rows already checked)."""
+    numbered = list()
+    def text_lines():
+        for n, line in lines:
+            numbered.append(n)
+            yield _decode(path, n, line).rstrip("\r") + "\n"
+
+    reader = csv.reader(text_lines(), delimiter=cmap.csv_delimiter, strict=True)
     try:
         for row in reader:
             if not row or row == [""]:
-                continue  # blank line (pandas skips them too)
+                continue
             n_rows += 1
             if len(row) != width:
-                raise CorruptFileError(path, f"data row {n_rows} (line {head.header_index + 1 + reader.line_num}) "
-                                       f"has {len(row)} fields, the header has {width}")
+                raise CorruptFileError(path, f"data row {n_rows} (line {numbered[-1]}) has {len(row)} fields, "
+                                       f"the header has {width}")
     except csv.Error as exc:
         raise CorruptFileError(path, f"malformed CSV near data row {n_rows + 1}: {exc}") from None
     return n_rows

@@ -140,3 +140,21 @@ def test_bom_quoted_header_and_nan_text_still_ingest(tmp_path, cmap):
     assert len(s.ingested) == 1, s.rejected
     row = read_catalogue(tmp_path / "ds").iloc[0]
     assert np.isclose(row["speed_m_s"], 20.0) and row["n_interpolated_samples"] > 0  # the NaN rows: a short gap
+
+
+def test_quoted_delimiters_and_blank_lines_are_not_width_errors(tmp_path, cmap):
+    """The csv route (a quote in the block) and the fast route (delimiter counts) agree on good files."""
+    path = tmp_path / f"{NAME}.csv"
+    df = logger_frame()
+    df["note"] = ""
+    df.loc[1500, "note"] = "stop, then go"  # a quoted comma from row 1501 on
+    text = df.to_csv(index=False)
+    lines = text.splitlines(keepends=True)
+    lines.insert(10, "\n")  # a blank line in the fast part
+    path.write_text("".join(lines))
+    s = ingest.run(small_config(), [path], tmp_path / "ds", channel_map=cmap)
+    assert len(s.ingested) == 1, s.rejected
+    lines[2000] = lines[2000].rstrip("\n") + ",9\n"  # now a width error after the quote: named by the csv route
+    path.write_text("".join(lines))
+    rec = _reject(tmp_path / "b", path, cmap)
+    assert "data row 1999 (line 2001) has 7 fields, the header has 6" in rec["message"]
