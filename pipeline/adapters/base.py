@@ -180,9 +180,11 @@ class RecordingSpec:
 class ChannelMap:
     """How one logger's files map onto the run contract (``configs/channels/*.yaml``).
 
-    Exactly one of ``time`` and ``sample_rate_Hz``; at least one of ``speed`` and
-    ``distance``. ``date`` fixes the partition date, otherwise ``date_regex``
-    (three groups: year, month, day) is matched against the file name.
+    At most one of ``time`` and ``sample_rate_Hz`` (neither: distance-referenced rows, time
+    from distance and speed); a speed, a distance or ``speed_from_positions``. Date: ``date``,
+    else ``preamble`` / ``path_fields`` / the first epoch sample, else ``date_regex`` (year,
+    month, day) on the file name. A ``recording`` map gives time and channels per sensor file.
+    Every key is described in docs/ingest.md, "Channel maps".
     """
 
     format: str

@@ -125,6 +125,8 @@ def check_rows(path: Path, cmap: ChannelMap, head: CsvHead) -> int:
     """
     width = len(head.header)
     delim = cmap.csv_delimiter.encode()
+    if len(delim) != 1:
+        raise CorruptFileError(path, f"csv_delimiter {cmap.csv_delimiter!r} of {cmap.source_path} must be one byte")
     start = head.header_index + 2  # line number of the first data line
     n_rows = 0
     blocks = iter_blocks(path, cmap.max_line_bytes)
@@ -142,11 +144,16 @@ def check_rows(path: Path, cmap: ChannelMap, head: CsvHead) -> int:
             more = ((n, line) for f, ls in blocks for n, line in ((f + i, ln) for i, ln in enumerate(ls)))
             return _check_quoted(path, cmap, width, itertools.chain(rest, more), n_rows)
         n = len(lines)
-        counts = np.fromiter(map(bytes.count, lines, itertools.repeat(delim, n)), dtype=np.int64, count=n)
-        lens = np.fromiter(map(len, lines), dtype=np.int64, count=n)
+        a = np.frombuffer(blob, dtype=np.uint8)
+        ends = np.append(np.flatnonzero(a == 10), len(a))        # one end per line (the joining newlines)
+        starts = np.concatenate([[0], ends[:-1] + 1])
+        cum = np.concatenate([[0], np.cumsum(a == delim[0])])
+        counts = cum[ends] - cum[starts]                          # delimiters per line
+        lens = ends - starts
         blank = lens == 0
-        for j in np.flatnonzero(lens == 1):
-            blank[j] = lines[j] == b"\r"
+        one = lens == 1
+        if one.any():
+            blank |= one & (a[np.where(one, starts, 0)] == 13)  # a line holding only '\r'
         rows = n_rows + np.cumsum(~blank)  # blank lines are skipped (as pandas does)
         bad = np.flatnonzero(~blank & (counts != width - 1))
         if bad.size:
