@@ -147,8 +147,8 @@ def check_rows(path: Path, cmap: ChannelMap, head: CsvHead) -> int:
         a = np.frombuffer(blob, dtype=np.uint8)
         ends = np.append(np.flatnonzero(a == 10), len(a))        # one end per line (the joining newlines)
         starts = np.concatenate([[0], ends[:-1] + 1])
-        cum = np.concatenate([[0], np.cumsum(a == delim[0])])
-        counts = cum[ends] - cum[starts]                          # delimiters per line
+        dpos = np.flatnonzero(a == delim[0])
+        counts = np.searchsorted(dpos, ends) - np.searchsorted(dpos, starts)  # delimiters per line
         lens = ends - starts
         blank = lens == 0
         one = lens == 1
