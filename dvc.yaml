@@ -30,6 +30,8 @@ stages:
       - data/sim
       - pipeline/stages/ingest.py
       - pipeline/ingestion.py
+      - pipeline/bandwidth.py
+      - features/kbf_model.py
       - pipeline/dataset.py
       - pipeline/run_identity.py
       - pipeline/locks.py
@@ -54,6 +56,7 @@ stages:
       - pipeline/stages/featurize.py
       - pipeline/feature_config.py
       - pipeline/feature_table.py
+      - pipeline/bandwidth.py
       - pipeline/references.py
       - pipeline/dataset.py
       - pipeline/engines.py

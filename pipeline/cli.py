@@ -22,6 +22,7 @@ os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("pipeline.stages.simulate", "simulate Mk.3 runs (one from flags, or a grid from --config)"),
     "ingest": ("pipeline.stages.ingest", "ingest simulator and logger runs into the partitioned dataset"),
+    "inspect": ("pipeline.stages.inspect", "show what ingest sees in an export and write a draft channel map"),
     "features": ("pipeline.stages.featurize", "build the window feature table (S&G, KBF, statistics)"),
     "train": ("pipeline.stages.train", "train a classifier on the feature table (tracked in MLflow)"),
     "evaluate": ("pipeline.stages.evaluate", "evaluate trained models on leak-free splits"),

@@ -55,7 +55,7 @@ PARTITIONING = {
 CATALOGUE_COLUMNS = [
     "run_id", "base_run_id", "version", "is_latest", "source_key", "source", "vehicle", "section", "date",
     "speed_m_s", "duration_s", "n_samples", "channels", "content_sha256", "input_file", "input_name",
-    "path", "ingest_time", "code_version", "input_rate_Hz", "n_gap_samples", "n_interpolated_samples",
+    "path", "ingest_time", "code_version", "input_rate_Hz", "bandwidth_Hz", "n_gap_samples", "n_interpolated_samples",
     "n_duplicate_rows_dropped", "irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed",
 ]
 
@@ -94,8 +94,8 @@ def latest_runs(catalogue: pd.DataFrame) -> pd.DataFrame:
 #: file-level Parquet key holding a run file's statistics (JSON; :func:`run_stats`)
 STATS_KEY = "adhesion_stats"
 SIM_EXTRA = ("irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed")
-_STATS = ("n_samples", "t_first", "t_last", "channels", "input_rate_Hz", "n_gap_samples", "n_interpolated_samples",
-          "n_duplicate_rows_dropped", "speed_sum", "speed_n")
+_STATS = ("n_samples", "t_first", "t_last", "channels", "input_rate_Hz", "bandwidth_Hz", "n_gap_samples",
+          "n_interpolated_samples", "n_duplicate_rows_dropped", "speed_sum", "speed_n")
 
 
 def run_stats(stats: dict[str, Any]) -> dict[str, Any]:
@@ -111,7 +111,7 @@ def catalogue_row(meta: dict[str, Any], stats: dict[str, Any], relpath: str) -> 
         "is_latest": True, "path": relpath, "n_samples": stats["n_samples"],
         "duration_s": stats["t_last"] - stats["t_first"] + 1.0 / rate,
         "channels": stats["channels"], "input_rate_Hz": stats.get("input_rate_Hz"),
-        "n_gap_samples": stats["n_gap_samples"], "n_interpolated_samples": stats["n_interpolated_samples"],
+        "bandwidth_Hz": stats.get("bandwidth_Hz"), "n_gap_samples": stats["n_gap_samples"], "n_interpolated_samples": stats["n_interpolated_samples"],
         "n_duplicate_rows_dropped": stats["n_duplicate_rows_dropped"] + int(meta.get("n_duplicate_rows_dropped", 0)),
         "vehicle": meta.get("vehicle"), "section": meta.get("section"), "date": meta.get("date"),
     })

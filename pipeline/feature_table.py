@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from features import align, kbf, kbf_model, sprague_geers, windows
+from pipeline.bandwidth import refuse_unsupported
 from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.engines import Engine, SerialEngine
 from pipeline.feature_config import FeaturizeConfig
@@ -364,6 +365,6 @@ def featurize_dataset(cfg: FeaturizeConfig, dataset: str | Path, vehicle: Vehicl
     tables = [r.table for r in results if len(r.table)]
     if not tables:
         raise ValueError(f"dataset {dataset}: no run is long enough for one {cfg.window_s} s window")
-    table = pd.concat(tables, ignore_index=True)
+    table = refuse_unsupported(pd.concat(tables, ignore_index=True), catalogue, cfg, vehicle.kinematic_wavelength_m)
     raw = np.concatenate([r.raw for r in results if len(r.table)], axis=0)
     return FeatureTable(table=table, raw=raw, window_run_ids=table["run_id"].to_numpy(str))

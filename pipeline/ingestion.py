@@ -31,11 +31,15 @@ import pyarrow.parquet as pq
 from pipeline import run_identity
 from pipeline.adapters import ChannelMap, IngestError, SourceRun, open_input
 from pipeline.adapters.base import ChangedWhileReadingError, SampleRateError, as_ingest_error
+from pipeline.adapters.limits import check_record_gap
 from pipeline.adapters.normalise import (
     DistanceIntegrator, FiniteCounter, NormaliseConfig, SpeedDifferentiator, StreamResampler,
     check_ranges, check_rate, check_time_order, estimate_rate_Hz,
 )
+from pipeline.adapters.recording import group_recordings, recording_sha256
 from pipeline.adapters.sim import open_parquet, sim_metadata
+from pipeline.bandwidth import channel_bandwidths
+from pipeline.bandwidth import encode as encode_bandwidths
 from pipeline.config import CONFIG_DIR, load_config
 from pipeline.dataset import (
     STATS_KEY, catalogue_row, read_catalogue, read_rejects, run_relpath, run_stats, write_catalogue, write_rejects,
@@ -76,6 +80,7 @@ class IngestSummary:
     ingested: list[str] = field(default_factory=list)
     duplicates: list[str] = field(default_factory=list)
     rejected: list[dict] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # known side files of recordings (never rejected)
 
 
 def load_ingest_config(path: str | Path = DEFAULT_CONFIG) -> IngestConfig:
@@ -186,12 +191,16 @@ def _vehicle_frames(run: SourceRun, cfg: IngestConfig, file: str, stats: dict):
         chunk = chunk[~same]
         t = chunk["time_s"].to_numpy(dtype=float)
         check_time_order(t, prev_t, offset, file)
+        check_record_gap(t, prev_t, offset, ncfg, file)
         check_ranges(chunk, ncfg, file, offset)
         stats["counter"].add(chunk)
         if resampler is None:
             fs = run.sample_rate_Hz or estimate_rate_Hz(t[:RATE_ROWS])
             check_rate(fs, ncfg, file)
             stats["input_rate_Hz"] = fs
+            if slow is not None and len(slow) > 1:
+                slow_bw = ncfg.bandwidth_Hz(estimate_rate_Hz(slow["time_s"].to_numpy()))
+                stats["slow_bandwidth_Hz"] = {c: slow_bw for c in slow.columns if c != "time_s"}
             resampler = StreamResampler(fs, ncfg, t_origin=float(t[0]))
         ok = np.isfinite(chunk[fast].to_numpy(dtype=float)).all(axis=1)
         stats["n_incomplete_rows_dropped"] += int((~ok).sum())
@@ -235,11 +244,13 @@ def write_run(run: SourceRun, path: Path, meta: dict, cfg: IngestConfig, file: s
                 stats["speed_sum"] += float(np.nansum(v))
                 stats["speed_n"] += int(np.isfinite(v).sum())
             names = [c for c in stats["counter"].counts if c not in ("flag_interpolated", "flag_gap")]
-            stats["counter"].check(file, names)
+            stats["counter"].check(file, names, meta.get("channel_sources"))
             if writer is None:
                 raise IngestError(file, "no samples after normalising")
             if verify is not None:
                 verify()
+            stats["bandwidth_Hz"] = encode_bandwidths(channel_bandwidths(
+                stats["channels"], cfg.normalise.bandwidth_Hz(stats["input_rate_Hz"]), stats.get("slow_bandwidth_Hz")))
             # the catalogue row can be rebuilt from the file alone (adhesion dataset repair)
             writer.add_key_value_metadata({STATS_KEY: json.dumps(run_stats(stats), sort_keys=True)})
         finally:
@@ -310,16 +321,19 @@ def _run_locked(cfg: IngestConfig, inputs, dataset_dir: Path, source, channel_ma
     root = dataset_dir.resolve()
     # never our own output; realpath, unlike Path.resolve, does not raise on a symlink loop
     files = [f for f in collect_inputs(inputs) if not Path(os.path.realpath(f)).is_relative_to(root)]
+    side_files: list[Path] = []
+    if channel_map is not None and channel_map.recording is not None:
+        files, side_files = group_recordings(files, channel_map)  # one input per recording folder
     cat = read_catalogue(dataset_dir)
     rejects = {(r["file"], r.get("content_sha256")): r for r in read_rejects(dataset_dir)}
     known = set(cat["content_sha256"]) if len(cat) else set()
-    summary = IngestSummary()
+    summary = IngestSummary(skipped=[str(f) for f in side_files])
     sleep_s = float(os.environ.get("ADHESION_INGEST_SLEEP_S", "0") or 0)
     for path in progress(files, desc="ingest", total=len(files), unit="file"):
         sha = None
         try:
             stamp = file_stamp(path)
-            sha = file_sha256(path)
+            sha = recording_sha256(path, channel_map) if path.is_dir() else file_sha256(path)
             if sha in known:
                 summary.duplicates.append(str(path))
                 continue

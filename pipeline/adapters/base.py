@@ -1,4 +1,4 @@
-"""Shared pieces of the input adapters: errors, units, the channel map, the registry.
+"""Shared pieces of the input adapters: errors (defined in :mod:`pipeline.adapters.errors`), units, the channel map, the registry.
 
 An adapter turns one raw input file into a :class:`SourceRun`: run metadata and
 an iterator of chunks (DataFrames with ``time_s`` and canonical SI channels).
@@ -16,115 +16,24 @@ from typing import Any, Callable, Iterator
 
 import pandas as pd
 
+from pipeline.adapters.errors import (  # noqa: F401  (re-exported: adapters import them from here)
+    AllNaNChannelError, ChangedWhileReadingError, CorruptFileError, EmptyFileError, FormatMismatchError, IngestError,
+    InternalError, InvalidValueError, MissingColumnError, MissingVariableError, NonNumericError, RangeError,
+    ResourceLimitError, SampleRateError, SpeedDistanceError, TimeOrderError, UnreadableFileError, as_ingest_error,
+)
+from pipeline.adapters.orientation import OrientationSpec
+from pipeline.adapters.textfields import META_FIELDS, VALUE_FORMATS, FieldPattern
 from pipeline.config import ConfigError, build_dataclass, read_yaml
-
-
-# --------------------------------------------------------------------------- errors
-class IngestError(ValueError):
-    """An input file cannot be ingested; names the file, the column and the problem.
-
-    ``error_class`` (the subclass name) is what goes into ``rejects.jsonl``.
-    """
-
-    def __init__(self, file: str | Path | None, message: str, column: str | None = None):
-        self.file = str(file) if file is not None else None
-        self.column = column
-        self.problem = message
-        where = f"{self.file}" if self.file else "<input>"
-        if column:
-            where += f": column {column!r}"
-        super().__init__(f"{where}: {message}")
-
-    @property
-    def error_class(self) -> str:
-        return type(self).__name__
-
-
-class EmptyFileError(IngestError):
-    """The file has no bytes, or no data rows."""
-
-
-class CorruptFileError(IngestError):
-    """The file is truncated or cannot be decoded in its format."""
-
-
-class FormatMismatchError(IngestError):
-    """The file's content is not what its extension says."""
-
-
-class MissingColumnError(IngestError):
-    """A column (or MATLAB variable) the channel map or contract requires is absent."""
-
-
-class MissingVariableError(MissingColumnError):
-    """A MATLAB file lacks a variable the channel map names."""
-
-
-class NonNumericError(IngestError):
-    """A channel holds values that are not numbers."""
-
-
-class AllNaNChannelError(IngestError):
-    """A channel has no finite value at all."""
-
-
-class TimeOrderError(IngestError):
-    """Timestamps go backwards or repeat with different values."""
-
-
-class SampleRateError(IngestError):
-    """The input sample rate is too low for the target rate (or cannot be determined)."""
-
-
-class RangeError(IngestError):
-    """A channel has values outside its physical range."""
-
-
-class ChangedWhileReadingError(IngestError):
-    """The file's size, mtime, ctime or inode changed between hashing and the end of reading it."""
-
-
-class UnreadableFileError(IngestError):
-    """The file cannot be opened or read (permissions, a symlink loop or dangling link, an I/O error)."""
-
-
-class InvalidValueError(IngestError):
-    """A value cannot be represented (overflow, an undecodable byte sequence, an id that cannot be made safe)."""
-
-
-class ResourceLimitError(IngestError):
-    """Reading the file would need more memory than is available."""
-
-
-class InternalError(IngestError):
-    """An unexpected failure inside the ingest code (a bug: the message names the exception)."""
 
 
 class ChannelMapError(ConfigError):
     """A channel map is invalid (unknown key, unknown unit, unit that does not fit the name)."""
 
 
-def as_ingest_error(file: str | Path | None, exc: BaseException) -> IngestError:
-    """``exc`` as a documented :class:`IngestError` subclass (docs/ingest.md, "Rejects")."""
-    if isinstance(exc, IngestError):
-        return exc
-    name = type(exc).__name__
-    detail = str(exc) or name
-    if isinstance(exc, UnicodeDecodeError):
-        return CorruptFileError(file, f"bytes that are not valid text ({detail})")
-    if isinstance(exc, MemoryError):
-        return ResourceLimitError(file, f"out of memory while reading ({detail})")
-    if isinstance(exc, OSError):
-        return UnreadableFileError(file, f"{exc.strerror or detail} ({name})")
-    if isinstance(exc, (ValueError, OverflowError, ArithmeticError)):
-        return InvalidValueError(file, f"{detail} ({name})")
-    return InternalError(file, f"{name}: {detail}")
-
-
 # --------------------------------------------------------------------------- units
 #: unit -> (quantity kind, factor to SI). Canonical names end in the SI suffix of their kind.
 UNITS: dict[str, tuple[str, float]] = {
-    "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6),
+    "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6), "ns": ("time", 1e-9),
     "m": ("length", 1.0), "mm": ("length", 1e-3), "km": ("length", 1e3),
     "m_s": ("velocity", 1.0), "mm_s": ("velocity", 1e-3), "km_h": ("velocity", 1.0 / 3.6),
     "m_s2": ("acceleration", 1.0), "g": ("acceleration", 9.80665), "mg": ("acceleration", 9.80665e-3),
@@ -180,37 +89,108 @@ def safe_id(text: str) -> str:
 
 
 # --------------------------------------------------------------------------- channel map
+def _check_format(fmt: str, allowed: tuple[str, ...], what: str) -> None:
+    if fmt not in VALUE_FORMATS:
+        raise ValueError(f"format {fmt!r} unknown; known: {', '.join(VALUE_FORMATS)}")
+    if fmt not in allowed:
+        raise ValueError(f"format {fmt!r} does not fit {what} (allowed: {', '.join(allowed)})")
+
+
 @dataclass(frozen=True)
 class ChannelSpec:
-    """One source column mapped to a canonical channel: ``value_SI = raw * scale * unit factor``."""
+    """One source column mapped to a canonical channel: ``value_SI = raw * scale * unit factor``.
+
+    ``format``: ``number`` (default), ``chainage`` (``km+m`` text, a ``_m`` channel) or
+    ``coordinate`` (``60.97612362° N`` text, a ``_deg`` channel).
+    """
 
     source: str
     name: str
     unit: str
     scale: float = 1.0
+    format: str = "number"
+
+    def __post_init__(self):
+        allowed = {"_m": ("number", "chainage"), "_deg": ("number", "coordinate")}
+        _check_format(self.format, next((v for k, v in allowed.items() if self.name.endswith(k)), ("number",)),
+                      self.name)
 
 
 @dataclass(frozen=True)
 class ColumnSpec:
-    """A time, speed or distance source column and its unit."""
+    """A time, speed or distance source column and its unit.
+
+    ``format``: ``number``; ``iso`` (ISO 8601 text, time only; naive times are in
+    ``timezone``); ``chainage`` (distance only). ``epoch: true`` marks numeric times
+    as Unix epoch in ``unit`` (``ns`` for phone exports). Epoch and ISO times are
+    counted from midnight UTC of the first sample, which also gives the run date.
+    """
 
     source: str
     unit: str
     scale: float = 1.0
+    format: str = "number"
+    epoch: bool = False
+    timezone: str = "UTC"
+
+    def __post_init__(self):
+        _check_format(self.format, ("number", "iso", "chainage"), "this column")
+
+    @property
+    def absolute(self) -> bool:
+        """True for epoch or ISO times (counted from midnight UTC of the first sample)."""
+        return self.epoch or self.format == "iso"
+
+
+@dataclass(frozen=True)
+class SensorFile:
+    """One per-sensor file of a recording folder (``recording.files`` in a channel map).
+
+    ``file`` is a glob matched against the file names in the folder; ``slow`` marks a
+    low-rate stream (GNSS, ~1 Hz) that is interpolated onto the output grid instead of
+    being filtered with the fast sensors.
+    """
+
+    file: str
+    time: ColumnSpec
+    channels: list[ChannelSpec] = field(default_factory=list)
+    speed: ColumnSpec | None = None
+    slow: bool = False
+    optional: bool = False
+
+    def __post_init__(self):
+        if not self.channels and self.speed is None:
+            raise ValueError(f"{self.file}: map a channel or a speed column")
+
+
+@dataclass(frozen=True)
+class RecordingSpec:
+    """A recording folder: per-sensor files joined on their clocks; side files skipped by glob."""
+
+    files: list[SensorFile]
+    ignore: list[str] = field(default_factory=lambda: ["Metadata.csv", "Annotation.csv"])
+
+    def __post_init__(self):
+        if not self.files:
+            raise ValueError("recording.files: name at least one sensor file")
+        if not any(not f.slow for f in self.files):
+            raise ValueError("recording.files: at least one fast (not slow) sensor file")
 
 
 @dataclass(frozen=True)
 class ChannelMap:
     """How one logger's files map onto the run contract (``configs/channels/*.yaml``).
 
-    Exactly one of ``time`` and ``sample_rate_Hz``; at least one of ``speed`` and
-    ``distance``. ``date`` fixes the partition date, otherwise ``date_regex``
-    (three groups: year, month, day) is matched against the file name.
+    At most one of ``time`` and ``sample_rate_Hz`` (neither: distance-referenced rows, time
+    from distance and speed); a speed, a distance or ``speed_from_positions``. Date: ``date``,
+    else ``preamble`` / ``path_fields`` / the first epoch sample, else ``date_regex`` (year,
+    month, day) on the file name. A ``recording`` map gives time and channels per sensor file.
+    Every key is described in docs/ingest.md, "Channel maps".
     """
 
     format: str
     vehicle: str
-    channels: list[ChannelSpec]
+    channels: list[ChannelSpec] = field(default_factory=list)
     section: str = ""
     time: ColumnSpec | None = None
     sample_rate_Hz: float | None = None
@@ -220,18 +200,71 @@ class ChannelMap:
     date: str | None = None
     date_regex: str = r"(\d{4})-?(\d{2})-?(\d{2})"
     csv_delimiter: str = ","
+    skip_rows: int = 0
+    header_regex: str | None = None
+    preamble: dict[str, FieldPattern] = field(default_factory=dict)
+    path_fields: dict[str, FieldPattern] = field(default_factory=dict)
+    value_strip: str = ""
+    max_line_bytes: int = 65536
+    distance_step_m: float | None = None
+    speed_from_positions: bool = False
+    speed_distance_tolerance: float = 0.10
+    run_id_from: str = "file"
+    orientation: OrientationSpec | None = None
+    recording: RecordingSpec | None = None
     description: str = ""
     source_path: str = field(default="", compare=False)
 
-    def __post_init__(self):
-        if (self.time is None) == (self.sample_rate_Hz is None):
-            raise ValueError("give exactly one of time (a column) and sample_rate_Hz")
+    @property
+    def distance_referenced(self) -> bool:
+        """True when rows are at fixed or given distances with no time column (time from speed)."""
+        return self.time is None and self.sample_rate_Hz is None
+
+    def _check_axes(self) -> None:
+        if self.time is not None and self.sample_rate_Hz is not None:
+            raise ValueError("give at most one of time (a column) and sample_rate_Hz")
         if self.sample_rate_Hz is not None and not self.sample_rate_Hz > 0:
             raise ValueError(f"sample_rate_Hz must be positive, got {self.sample_rate_Hz}")
-        if self.speed is None and self.distance is None:
-            raise ValueError("give a speed or a distance column")
+        if self.distance is not None and self.distance_step_m is not None:
+            raise ValueError("give at most one of distance (a column) and distance_step_m")
+        if self.distance_step_m is not None and not self.distance_step_m > 0:
+            raise ValueError(f"distance_step_m must be positive, got {self.distance_step_m}")
+        has_distance = self.distance is not None or self.distance_step_m is not None
+        if self.distance_referenced and not (has_distance and self.speed is not None):
+            raise ValueError("give a time column or sample_rate_Hz; or, for distance-referenced rows, a "
+                             "distance column (or distance_step_m) and a speed column")
+        if self.speed is None and not has_distance and not self.speed_from_positions:
+            raise ValueError("give a speed or a distance column (or speed_from_positions: true)")
         if not self.channels:
             raise ValueError("channels: map at least one channel")
+        if self.speed_from_positions and not {"gnss_lat_deg", "gnss_lon_deg"} <= {c.name for c in self.channels}:
+            raise ValueError("speed_from_positions needs channels gnss_lat_deg and gnss_lon_deg")
+        if self.run_id_from not in ("file", "folder"):
+            raise ValueError(f"run_id_from must be 'file' or 'folder', got {self.run_id_from!r}")
+        if self.orientation is not None and self.orientation.auto:
+            raise ValueError("orientation: auto needs the whole record: use it in a recording map")
+        if not 0 < self.speed_distance_tolerance < 1:
+            raise ValueError("speed_distance_tolerance must lie in (0, 1)")
+
+    def _check_recording(self) -> None:
+        if self.format != "recording" or self.channels or self.time or self.sample_rate_Hz or self.distance:
+            raise ValueError("a recording map gives its time and channels per file under recording.files "
+                             "(format: recording, no top-level channels/time/sample_rate_Hz/distance)")
+        has_speed = self.speed_from_positions or any(f.speed is not None for f in self.recording.files)
+        if not has_speed:
+            raise ValueError("recording: no speed: give one file a speed column or set speed_from_positions")
+        names = [c.name for f in self.recording.files for c in f.channels]
+        if self.speed_from_positions and not {"gnss_lat_deg", "gnss_lon_deg"} <= set(names):
+            raise ValueError("speed_from_positions needs channels gnss_lat_deg and gnss_lon_deg")
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"recording: canonical name(s) mapped twice: {', '.join(dup)}")
+
+    def __post_init__(self):
+        if self.recording is not None:
+            self._check_recording()
+        else:
+            self._check_axes()
         names = [c.name for c in self.channels]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -240,6 +273,19 @@ class ChannelMap:
         if reserved:
             raise ValueError(f"channels: {', '.join(sorted(reserved))} come from time/speed/distance/label_column")
         safe_id(self.vehicle)
+        for key in ("preamble", "path_fields"):
+            bad = sorted(set(getattr(self, key)) - set(META_FIELDS))
+            if bad:
+                raise ValueError(f"{key}: unknown field(s) {', '.join(bad)}; known: {', '.join(META_FIELDS)}")
+        if self.skip_rows < 0 or self.max_line_bytes < 256:
+            raise ValueError("skip_rows must be >= 0 and max_line_bytes >= 256")
+        if self.time is not None and self.time.format == "chainage":
+            raise ValueError("time: format 'chainage' is for a distance column")
+        for spec, what in ((self.speed, "speed"), (self.distance, "distance")):
+            if spec is not None and (spec.format == "iso" or spec.epoch):
+                raise ValueError(f"{what}: format 'iso' and epoch are for the time column")
+        if self.speed is not None and self.speed.format == "chainage":
+            raise ValueError("speed: format 'chainage' is for a distance column")
 
     def source_columns(self) -> list[str]:
         """Every source column this map reads, in a stable order."""
@@ -276,6 +322,11 @@ def load_channel_map(path: str | Path) -> ChannelMap:
     if cmap.format not in ADAPTERS and cmap.format != "table":
         raise ChannelMapError(f"{path}: format: unknown format {cmap.format!r}; known: {', '.join(sorted(ADAPTERS))}")
     cmap.factors()  # unknown / mismatched units fail here, naming the channel
+    for f in (cmap.recording.files if cmap.recording is not None else []):
+        specs = [(f.time, "time_s"), (f.speed, "speed_m_s")] + [(c, c.name) for c in f.channels]
+        for spec, name in specs:
+            if spec is not None:
+                si_factor(spec.unit, name, f"{path}: recording.files {f.file} ({spec.source})")
     return cmap
 
 

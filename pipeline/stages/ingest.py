@@ -46,7 +46,10 @@ def run_cli(args: argparse.Namespace) -> int:
         print(f"adhesion ingest: {exc}", file=sys.stderr)
         return EXIT_LOCKED
     print(f"{len(summary.ingested)} ingested, {len(summary.duplicates)} skipped as duplicates, "
-          f"{len(summary.rejected)} rejected")
+          f"{len(summary.rejected)} rejected"
+          + (f", {len(summary.skipped)} side file(s) skipped" if summary.skipped else ""))
+    for name in summary.skipped:
+        print(f"  skipped side file {name}")
     for rec in summary.rejected:
         col = f" [column {rec['column']}]" if rec.get("column") else ""
         print(f"  rejected {rec['file']}: {rec['error_class']}{col}: {rec['message']}", file=sys.stderr)

@@ -39,6 +39,7 @@ import features.kbf  # noqa: F401
 import features.windows  # noqa: F401
 from pipeline.adapters import load_channel_map
 from pipeline.config import repo_path
+from pipeline.dataset import read_catalogue
 from pipeline.engines import SerialEngine, make_engine
 from pipeline.ingestion import load_ingest_config
 from pipeline.ingestion import run as ingest_run
@@ -46,6 +47,7 @@ from pipeline.partitions import (ScoreResult, file_digest, fingerprint, finalize
                                  plan_partitions, prepare_work)
 from pipeline.progress import progress
 from pipeline.report.html import write_report
+from pipeline.score_checks import no_windows_message
 from pipeline.scoring import (DEFAULT_CONFIG, DatasetSource, ScoreConfig, ScoreTask, default_featurize_fn,
                               load_featurizer_configs, load_model_cached, load_score_config, score_task)
 from pipeline.storage import write_json_atomic
@@ -146,6 +148,9 @@ def run_cli(args: argparse.Namespace) -> int:
                                         file_digest(repo_path(cfg.sensors_config)),
                                         file_digest(Path(args.references or args.dataset) / "catalogue.parquet")]),
                      restart=args.restart, report=not args.no_report)
+    problem = no_windows_message(result.summary, read_catalogue(args.dataset), fcfg.window_s)
+    if problem:
+        raise ValueError(problem)  # one line and exit 1 (pipeline.cli), never "0 windows" and exit 0
     print(format_summary(result.summary))
     print(f"-> {result.windows_path}, {result.sections_path}" + ("" if args.no_report else f", {result.report_path}"))
     return 0

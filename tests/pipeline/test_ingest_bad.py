@@ -76,7 +76,21 @@ def test_all_nan_channel(tmp_path, cmap):
     path = tmp_path / f"{NAME}.csv"
     write_logger_csv(path, df)
     rec = _reject(tmp_path, path, cmap)
-    assert rec["error_class"] == "AllNaNChannelError" and rec["column"] == "bogie1_yaw_rate_rad_s"
+    assert rec["error_class"] == "AllNaNChannelError" and rec["column"] == "gyro_bogie1_z"  # the file's column
+    assert "bogie1_yaw_rate_rad_s (column 'gyro_bogie1_z')" in rec["message"]
+
+
+def test_every_all_nan_channel_is_named_with_its_source_column(tmp_path, cmap):
+    df = logger_frame()
+    df["gyro_bogie1_z"] = np.nan
+    df["acc_bogie1_y"] = "NaN"  # the text NaN is a missing value too
+    path = tmp_path / f"{NAME}.csv"
+    write_logger_csv(path, df)
+    rec = _reject(tmp_path, path, cmap)
+    assert rec["error_class"] == "AllNaNChannelError" and rec["column"] == "acc_bogie1_y"
+    assert rec["message"].startswith("2 channel(s) have no finite value")
+    assert "bogie1_lateral_acc_m_s2 (column 'acc_bogie1_y')" in rec["message"]
+    assert "bogie1_yaw_rate_rad_s (column 'gyro_bogie1_z')" in rec["message"]
 
 
 @pytest.mark.parametrize("kind", ["backwards", "repeat"])
@@ -133,9 +147,10 @@ def test_unknown_key_in_channel_spec(tmp_path):
 
 def test_sample_rate_too_low(tmp_path, cmap):
     path = tmp_path / f"{NAME}.csv"
-    write_logger_csv(path, rate_Hz=50.0)
+    write_logger_csv(path, rate_Hz=30.0)  # below min_input_rate_Hz (40 Hz in configs/ingest.yaml)
     rec = _reject(tmp_path, path, cmap)
-    assert rec["error_class"] == "SampleRateError" and "50.000 Hz is too low" in rec["message"]
+    assert rec["error_class"] == "SampleRateError" and "30.000 Hz is too low" in rec["message"]
+    assert "min_input_rate_Hz = 40 Hz" in rec["message"]
 
 
 def test_mat_without_expected_variables(tmp_path, cmap):
