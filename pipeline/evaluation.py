@@ -127,6 +127,38 @@ def to_metrics_json(evals: list[ModelEvaluation]) -> dict[str, Any]:
     return out
 
 
+#: the main splits of the DVC summary (``metrics/summary.json``), when present
+SUMMARY_SPLITS = ("repeat_track", "unseen_track", "misaligned_1s")
+#: the split whose detection and false alarms the summary reports
+DETECTION_SPLIT = "unseen_track"
+
+
+def summary_metrics(metrics_json: dict[str, Any]) -> dict[str, Any]:
+    """The short DVC metrics of ``metrics/summary.json`` from the detailed metrics.
+
+    Per model: ``macro_f1_worst`` (the lowest macro-F1 over every split,
+    sub-splits such as ``unseen_track@200kmh`` included) and ``worst_split`` (its
+    name), ``macro_f1`` on each split of :data:`SUMMARY_SPLITS`, the low-adhesion
+    ``detection_rate`` and ``false_alarm_rate`` on :data:`DETECTION_SPLIT` at the
+    threshold fixed by ``max_false_alarm_rate`` (configs/evaluate.yaml), and the
+    median ``step_delay_s`` [s]. About six numbers per model, so that
+    ``dvc metrics show`` and ``dvc exp show`` fit a terminal; the detail stays in
+    ``metrics/evaluate.json``.
+    """
+    out: dict[str, Any] = {}
+    for model, m in metrics_json.items():
+        f1 = {k: v["macro_f1"] for k, v in m.items() if isinstance(v, dict) and v.get("macro_f1") is not None}
+        worst = min(f1, key=lambda k: (f1[k], k)) if f1 else None
+        s: dict[str, Any] = {"macro_f1_worst": f1.get(worst), "worst_split": worst}
+        s["macro_f1"] = {k: f1[k] for k in SUMMARY_SPLITS if k in f1}
+        det = m.get(DETECTION_SPLIT, {}) if isinstance(m.get(DETECTION_SPLIT), dict) else {}
+        s["detection_rate"] = det.get("low_adhesion_detection_rate")
+        s["false_alarm_rate"] = det.get("low_adhesion_false_alarm_rate")
+        s["step_delay_s"] = m.get("step_detection_delay_s")
+        out[model] = _json_safe(s)
+    return out
+
+
 def _json_safe(obj):
     if isinstance(obj, dict):
         return {str(k): _json_safe(v) for k, v in obj.items()}
