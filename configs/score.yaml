@@ -1,6 +1,12 @@
 # Batch scoring (pipeline/stages/score.py, `adhesion score`). docs/scoring.md.
 # Operator settings, not physics: none of these is *assumed* from the paper.
 bin_length_m: 200.0          # length of a distance bin of sections.parquet along each section
+# The current state of a bin (sections.parquet, docs/scoring.md): passes at most state_window_h
+# old at --as-of (default: the latest dated run) count, each weighted 2**(-age_h / state_half_life_h);
+# null for both gives the plain mean over every pass. timeline.parquet: one row per bin and period.
+state_window_h: 6.0          # adhesion changes within hours (leaf fall, dew): the last 6 h are "now"
+state_half_life_h: 2.0       # a pass 2 h old counts half as much as one just now
+timeline_period_h: 24.0      # the per-day view (periods aligned to UTC midnight)
 runs_per_partition: 4        # runs per work unit; peak memory ~ one partition per worker
 engine: local                # local (process pool on this machine) | dask
 n_workers: 2                 # local processes, or LocalCluster workers for --engine dask

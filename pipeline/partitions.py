@@ -79,11 +79,15 @@ class ScoreResult:
     report_path: Path
     summary: dict[str, Any] = field(default_factory=dict)
     sections: pd.DataFrame | None = None
+    timeline: pd.DataFrame | None = None
 
 
-def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig) -> ScoreResult:
-    """Stream the partition files into windows.parquet and aggregate the sections."""
-    acc = SectionAccumulator(cfg.bin_length_m)
+def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any = None) -> ScoreResult:
+    """Stream the partition files into windows.parquet and aggregate the sections as of ``as_of``.
+
+    ``as_of``: the time of the current state (:mod:`pipeline.sections`; None: no ageing).
+    """
+    acc = SectionAccumulator(cfg.bin_length_m, as_of=as_of, **cfg.state_keywords())
     totals = {"runs": 0, "windows": 0, "track_m": 0.0}
     no_ref: list[str] = []
     level_counts = np.zeros(len(LEVEL_NAMES), dtype=np.int64)
@@ -110,16 +114,22 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig) -> ScoreRe
             if writer is not None:
                 writer.close()
     sections = acc.result()
-    sections_path = write_parquet_atomic(sections, out / "sections.parquet", metadata={"bin_length_m": cfg.bin_length_m})
+    meta = {"bin_length_m": cfg.bin_length_m, "as_of": str(acc.as_of), **cfg.state_keywords()}
+    sections_path = write_parquet_atomic(sections, out / "sections.parquet", metadata=meta)
+    timeline = acc.timeline()
+    write_parquet_atomic(timeline, out / "timeline.parquet", metadata=meta)
     summary = {
+        "as_of": "unknown" if acc.as_of is pd.NaT else acc.as_of.isoformat(),
         "runs": totals["runs"], "windows": totals["windows"], "track_km": totals["track_m"] / 1000.0,
         "sections": int(sections["section"].nunique()) if len(sections) else 0, "bins": int(len(sections)),
         "runs_without_reference": sorted(no_ref),
         "windows_by_level": {LEVEL_NAMES[i]: int(c) for i, c in enumerate(level_counts)},
         "bins_by_worst_level": {LEVEL_NAMES[i]: int((sections["worst_level"] == i).sum()) for i in range(len(LEVEL_NAMES))}
         if len(sections) else {},
+        "stale_bins": int(sections["stale"].sum()) if len(sections) else 0,
+        "state_window_h": cfg.state_window_h, "state_half_life_h": cfg.state_half_life_h,
     }
-    return ScoreResult(windows_path, sections_path, out / "report.html", summary, sections)
+    return ScoreResult(windows_path, sections_path, out / "report.html", summary, sections, timeline)
 
 
 def model_identity(model: Any) -> str:
@@ -147,6 +157,9 @@ def format_summary(s: Mapping[str, Any]) -> str:
         + ", ".join(f"{k} {v}" for k, v in s.get("bins_by_worst_level", {}).items()),
         "windows by predicted level: " + ", ".join(f"{k} {v}" for k, v in s["windows_by_level"].items()),
     ]
+    if "as_of" in s:
+        lines.append(f"current state as of {s['as_of']} (window {s.get('state_window_h')} h, half-life "
+                     f"{s.get('state_half_life_h')} h): {s.get('stale_bins', 0)} bin(s) without a recent pass")
     if s["runs_without_reference"]:
         nr = s["runs_without_reference"]
         lines.append(f"FLAG: {len(nr)} run(s) scored without a dry reference (reference-free features only): "

@@ -53,6 +53,9 @@ class ScoreConfig:
     features_config: str = "configs/features.yaml"
     vehicle_config: str = "configs/vehicles/mk3.yaml"
     sensors_config: str = "configs/sensors.yaml"
+    state_window_h: float | None = 6.0
+    state_half_life_h: float | None = 2.0
+    timeline_period_h: float = 24.0
 
     def __post_init__(self) -> None:
         if not self.bin_length_m > 0:
@@ -65,6 +68,20 @@ class ScoreConfig:
             raise ValueError(f"n_workers must be >= 1, got {self.n_workers!r}")
         if not self.scheduler_timeout_s > 0:
             raise ValueError("scheduler_timeout_s must be positive")
+        for name in ("state_window_h", "state_half_life_h"):
+            v = getattr(self, name)
+            if v is not None and not v > 0:
+                raise ValueError(f"{name} must be positive or null, got {v!r}")
+        if self.state_window_h is not None and self.state_half_life_h is not None \
+                and self.state_window_h / self.state_half_life_h > 1000:
+            raise ValueError("state_window_h / state_half_life_h must be <= 1000 (the weights would underflow)")
+        if not self.timeline_period_h > 0:
+            raise ValueError(f"timeline_period_h must be positive, got {self.timeline_period_h!r}")
+
+    def state_keywords(self) -> dict[str, float | None]:
+        """The :class:`pipeline.sections.SectionAccumulator` keywords of this config (without ``as_of``)."""
+        return {"state_window_h": self.state_window_h, "state_half_life_h": self.state_half_life_h,
+                "timeline_period_h": self.timeline_period_h}
 
 
 def load_score_config(path: str | Path = DEFAULT_CONFIG) -> ScoreConfig:

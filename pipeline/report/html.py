@@ -1,7 +1,9 @@
 """The HTML scoring report (``report.html``): one self-contained file.
 
 Matplotlib PNGs are embedded as base64 ``data:`` URIs and nothing is fetched
-from the network. The table it draws is :mod:`pipeline.sections`.
+from the network. Per section it draws the current state (``sections.parquet``)
+and, beside it, the timeline (``timeline.parquet``: level over distance and time, a
+heat map); both tables are :mod:`pipeline.sections`.
 """
 
 from __future__ import annotations
@@ -29,32 +31,68 @@ def _png_data_uri(fig) -> str:
 
 
 def section_figure(sec: pd.DataFrame, section: str):
-    """Adhesion level along the track of one section: most likely (bars, shade = confidence) and worst."""
+    """Current adhesion level along one section: most likely (bars, shade = confidence; hatched: stale) and worst."""
     plt = pyplot()
     sec = sec.sort_values("bin_start_m")
     km0, km1 = sec["bin_start_m"].to_numpy() / 1000.0, sec["bin_end_m"].to_numpy() / 1000.0
-    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(9, 3.6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    for a, b, lvl, conf in zip(km0, km1, sec["most_likely_level"], sec["confidence"]):
+    stale = sec["stale"].to_numpy(bool) if "stale" in sec else np.zeros(len(sec), dtype=bool)
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6.2, 3.6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    for a, b, lvl, conf, old in zip(km0, km1, sec["most_likely_level"], sec["confidence"], stale):
         ax.bar(a, int(lvl) + 0.8, width=b - a, bottom=-0.4, align="edge", color=LEVEL_COLOURS[int(lvl)],
-               alpha=0.25 + 0.75 * float(conf), linewidth=0)
+               alpha=0.25 + 0.75 * float(conf), linewidth=0, hatch="//" if old else None)
     edges = np.append(km0, km1[-1])
     worst = sec["worst_level"].to_numpy(float)
     ax.stairs(worst, edges, color="black", linewidth=1.2, label="worst level in bin", baseline=None)
     ax.set_yticks(range(len(LEVEL_NAMES)), [n.replace("_", " ") for n in LEVEL_NAMES])
     ax.set_ylim(-0.5, len(LEVEL_NAMES) - 0.5)
     ax.set_ylabel("adhesion level")
-    ax.set_title(f"section {section}: most likely level (bars; shade = confidence) and worst level (line)")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"section {section} now: most likely (bars; shade = confidence,\nhatched = no recent pass) "
+                 f"and worst (line)", fontsize=9)
+    ax.legend(loc="upper right", fontsize=7)
     ax2.stairs(sec["passes"].to_numpy(float), edges, fill=True, color="#868e96")
-    ax2.set_ylabel("passes")
+    ax2.set_ylim(0, max(1.0, float(sec["passes"].max())))
+    ax2.set_ylabel("recent\npasses")
     ax2.set_xlabel("distance along section [km]")
     fig.tight_layout()
     return fig
 
 
-def build_report(sections: pd.DataFrame, summary: Mapping[str, Any], max_sections: int = 100) -> str:
-    """The report as one self-contained HTML string (no external URLs)."""
+def timeline_figure(tl: pd.DataFrame, section: str):
+    """Heat map of one section's timeline: most likely level per distance bin (x) and period (y); blank: no pass."""
     plt = pyplot()
+    from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: PLC0415 (matplotlib is lazy: pyplot())
+
+    bins = np.sort(tl["bin_index"].unique())
+    periods = np.sort(tl["period_start"].unique())
+    grid = np.full((len(periods), len(bins)), np.nan)
+    grid[np.searchsorted(periods, tl["period_start"].to_numpy()), np.searchsorted(bins, tl["bin_index"].to_numpy())] = \
+        tl["most_likely_level"].to_numpy(float)
+    length_km = float((tl["bin_end_m"] - tl["bin_start_m"]).iloc[0]) / 1000.0
+    x = np.append(bins, bins[-1] + 1) * length_km
+    fig, ax = plt.subplots(figsize=(5.4, 3.6))
+    cmap = ListedColormap(LEVEL_COLOURS)
+    mesh = ax.pcolormesh(x, np.arange(len(periods) + 1), np.ma.masked_invalid(grid), cmap=cmap,
+                         norm=BoundaryNorm(np.arange(-0.5, len(LEVEL_NAMES)), cmap.N))
+    step = max(1, len(periods) // 8)
+    ax.set_yticks(np.arange(len(periods))[::step] + 0.5,
+                  [pd.Timestamp(p).strftime("%Y-%m-%d %H:%M") for p in periods[::step]], fontsize=7)
+    ax.set_xlabel("distance along section [km]")
+    ax.set_title(f"section {section}: timeline (most likely level per period)", fontsize=9)
+    bar = fig.colorbar(mesh, ax=ax, ticks=range(len(LEVEL_NAMES)))
+    bar.ax.set_yticklabels([n.replace("_", " ") for n in LEVEL_NAMES], fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def _img(fig, alt: str) -> str:
+    uri = _png_data_uri(fig)
+    pyplot().close(fig)
+    return f"<img alt='{html.escape(alt)}' src='{uri}'>"
+
+
+def build_report(sections: pd.DataFrame, summary: Mapping[str, Any], max_sections: int = 100,
+                 timeline: pd.DataFrame | None = None) -> str:
+    """The report as one self-contained HTML string (no external URLs); ``timeline`` adds the heat maps."""
     e = html.escape
     rows = "".join(f"<tr><th>{e(str(k))}</th><td>{e(_fmt(v))}</td></tr>" for k, v in summary.items())
     parts = [
@@ -62,6 +100,7 @@ def build_report(sections: pd.DataFrame, summary: Mapping[str, Any], max_section
         "<title>Adhesion scoring report</title><style>",
         "body{font-family:sans-serif;margin:2em;max-width:70em} table{border-collapse:collapse}",
         "td,th{border:1px solid #ccc;padding:2px 8px;text-align:left;font-size:90%} .flag{color:#c92a2a}",
+        ".pair{display:flex;flex-wrap:wrap;gap:1em;align-items:flex-start} .pair img{max-width:100%}",
         "</style></head><body><h1>Low-adhesion scoring report</h1>",
         f"<h2>Summary</h2><table>{rows}</table>",
     ]
@@ -75,22 +114,26 @@ def build_report(sections: pd.DataFrame, summary: Mapping[str, Any], max_section
             parts.append(f"<p>{len(sections_list) - max_sections} more section(s) not drawn.</p>")
             break
         sec = sections[sections["section"] == name]
-        fig = section_figure(sec, name)
-        uri = _png_data_uri(fig)
-        plt.close(fig)
-        worst = sec.sort_values(["worst_level", "confidence"], ascending=False).head(5)
+        imgs = [_img(section_figure(sec, name), f"current adhesion level along section {name}")]
+        tl = timeline[timeline["section"] == name] if timeline is not None and len(timeline) else None
+        if tl is not None and len(tl):
+            imgs.append(_img(timeline_figure(tl, name), f"timeline of section {name}"))
+        worst = sec.sort_values(["most_likely_level", "worst_level", "confidence"], ascending=False).head(5)
         trs = "".join(
-            f"<tr><td>{r.bin_start_m / 1000:.2f}-{r.bin_end_m / 1000:.2f}</td><td>{e(r.most_likely_label)}</td>"
+            f"<tr><td>{r.bin_start_m / 1000:.2f}-{r.bin_end_m / 1000:.2f}</td><td>{e(r.most_likely_label)}"
+            f"{' (stale)' if getattr(r, 'stale', False) else ''}</td>"
             f"<td>{r.confidence:.2f}</td><td>{e(r.worst_label)}</td><td>{r.passes}</td>"
-            f"<td>{e(_fmt(r.last_seen))}</td><td>{r.reference_free_fraction:.0%}</td></tr>"
+            f"<td>{getattr(r, 'vehicles', '')}</td><td>{e(_fmt(r.last_seen))}</td>"
+            f"<td>{e(str(getattr(r, 'last_label', '')))}</td><td>{r.reference_free_fraction:.0%}</td></tr>"
             for r in worst.itertuples())
         ref_free = float((sec["reference_free_fraction"] * sec["n_windows"]).sum() / max(sec["n_windows"].sum(), 1))
         note = (f"<p class='flag'>{ref_free:.0%} of this section's windows were scored without a dry reference."
                 f"</p>" if ref_free > 0 else "")
         parts.append(
-            f"<h2>Section {e(str(name))}</h2>{note}<img alt='adhesion level along section {e(str(name))}' "
-            f"src='{uri}'><table><tr><th>km</th><th>most likely</th><th>confidence</th><th>worst</th>"
-            f"<th>passes</th><th>last seen</th><th>without reference</th></tr>{trs}</table>")
+            f"<h2>Section {e(str(name))}</h2>{note}<div class='pair'>{''.join(imgs)}</div>"
+            f"<table><tr><th>km</th><th>now: most likely</th><th>confidence</th><th>worst</th>"
+            f"<th>recent passes</th><th>vehicles</th><th>last pass</th><th>its level</th>"
+            f"<th>without reference</th></tr>{trs}</table>")
     parts.append("</body></html>")
     return "\n".join(parts)
 
@@ -107,6 +150,7 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def write_report(sections: pd.DataFrame, summary: Mapping[str, Any], path: str | Path) -> Path:
+def write_report(sections: pd.DataFrame, summary: Mapping[str, Any], path: str | Path,
+                 timeline: pd.DataFrame | None = None) -> Path:
     """Write :func:`build_report` atomically to ``path``."""
-    return write_text_atomic(build_report(sections, summary), path)
+    return write_text_atomic(build_report(sections, summary, timeline=timeline), path)

@@ -11,8 +11,10 @@ Outputs under ``--out DIR``:
 - ``windows.parquet``: one row per run and window (run_id, section, window start
   and end in time and distance, predicted level, per-class probabilities,
   ``has_reference``);
-- ``sections.parquet``: one row per section and distance bin (most likely and
-  worst level, confidence, passes, last seen; definitions in :mod:`pipeline.sections`);
+- ``sections.parquet``: the current state at ``--as-of`` (default: the latest dated
+  run) per section and distance bin (most likely and worst level, confidence, recent
+  passes and vehicles, last pass and its level; definitions in :mod:`pipeline.sections`);
+- ``timeline.parquet``: the same per bin and period (``timeline_period_h``, e.g. per day);
 - ``report.html``: self-contained (PNG plots embedded), :mod:`pipeline.report.html`;
 - ``summary.json`` and the same summary printed at the end;
 - ``work/``: one Parquet file per finished partition, written atomically. A
@@ -33,6 +35,8 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, Callable
 
+import pandas as pd
+
 # The featurizer's numerics, imported here so that forked workers inherit them.
 import features.align  # noqa: F401
 import features.kbf  # noqa: F401
@@ -48,6 +52,7 @@ from pipeline.progress import progress
 from pipeline.report.html import write_report
 from pipeline.scoring import (DEFAULT_CONFIG, DatasetSource, ScoreConfig, ScoreTask, default_featurize_fn,
                               load_featurizer_configs, load_model_cached, load_score_config, score_task)
+from pipeline.sections import latest_run_time, run_time_of
 from pipeline.storage import write_json_atomic
 from pipeline.tracking import resolve_model
 
@@ -55,14 +60,17 @@ log = logging.getLogger(__name__)
 
 
 def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn: Callable,
-        engine: Any = None, model_id: str = "", restart: bool = False, report: bool = True) -> ScoreResult:
+        engine: Any = None, model_id: str = "", restart: bool = False, report: bool = True,
+        as_of: Any = None) -> ScoreResult:
     """Score every run of ``source`` into ``out`` (resumable; see the module docstring).
 
-    ``engine`` is an :class:`pipeline.engines.Engine` (default: serial).
+    ``engine`` is an :class:`pipeline.engines.Engine` (default: serial). ``as_of``: the
+    time of the current state (default: the latest dated run of the catalogue).
     """
     t0 = time.perf_counter()
     out = Path(out)
-    parts = plan_partitions(source.catalogue(), cfg.runs_per_partition)
+    catalogue = source.catalogue()
+    parts = plan_partitions(catalogue, cfg.runs_per_partition)
     if not parts:
         raise ValueError("nothing to score: the dataset's catalogue is empty")
     fp = fingerprint(parts, cfg, model_id or model_identity(model))
@@ -76,15 +84,27 @@ def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn
     for _ in progress(engine.map_unordered(score_task, todo), "score", total=len(todo), unit="partition"):
         pass
 
-    result = finalize(out, paths, cfg)
+    if as_of is None:
+        as_of = latest_run_time(catalogue.to_dict("records"))
+    result = finalize(out, paths, cfg, as_of=as_of)
     if report:
-        write_report(result.sections, result.summary, result.report_path)
+        write_report(result.sections, result.summary, result.report_path, timeline=result.timeline)
     s = result.summary
     s.update({"partitions": len(parts), "partitions_resumed": skipped, "engine": getattr(engine, "name", "?"),
               "elapsed_s": time.perf_counter() - t0})
     s["track_km_per_min"] = (s["track_km"] / (s["elapsed_s"] / 60.0)) if s["elapsed_s"] > 0 else float("nan")
     write_json_atomic(s, out / "summary.json")
     return result
+
+
+def _as_of(text: str | None):
+    """``--as-of`` as a UTC tz-naive Timestamp (None when not given); a bad time is a one-line error."""
+    if text is None:
+        return None
+    ts = run_time_of({"start_time": text})
+    if ts is pd.NaT:
+        raise ValueError(f"--as-of {text!r}: not a time (expected ISO 8601, e.g. 2026-12-13T06:00Z)")
+    return ts
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -104,6 +124,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="override the config's n_workers")
     p.add_argument("--restart", action="store_true", help="discard a work folder left by a different scoring run")
     p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument("--as-of", default=None, metavar="TIME",
+                   help="time of the current state, ISO 8601 (default: the latest dated run; later runs left out)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -134,7 +156,7 @@ def run_cli(args: argparse.Namespace) -> int:
     # them again (~1.5 s per worker, the bulk of the fixed start-up).
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference)
     featurize_fn = default_featurize_fn(fcfg_path, repo_path(cfg.vehicle_config), repo_path(cfg.sensors_config),
-                                        tabular=loaded.input_kind != "raw")
+                                        tabular=loaded.input.kind != "raw")
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
                      timeout_s=cfg.scheduler_timeout_s) as engine:
         result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,
@@ -142,7 +164,7 @@ def run_cli(args: argparse.Namespace) -> int:
                                         file_digest(repo_path(cfg.vehicle_config)),
                                         file_digest(repo_path(cfg.sensors_config)),
                                         file_digest(Path(args.references or args.dataset) / "catalogue.parquet")]),
-                     restart=args.restart, report=not args.no_report)
+                     restart=args.restart, report=not args.no_report, as_of=_as_of(args.as_of))
     print(format_summary(result.summary))
     print(f"-> {result.windows_path}, {result.sections_path}" + ("" if args.no_report else f", {result.report_path}"))
     return 0

@@ -40,10 +40,14 @@ def test_local_engine_and_dask_localcluster_give_identical_outputs(tmp_path):
     dask = score_fake(tmp_path / "dask", "dask", n_runs=6, report=False)
     ref_w = pd.read_parquet(serial.windows_path)
     ref_s = pd.read_parquet(serial.sections_path)
+    ref_t = pd.read_parquet(serial.sections_path.parent / "timeline.parquet")
+    assert len(ref_t) and ref_s["as_of"].notna().all()  # the fake fleet's runs are dated
     assert len(ref_w) == 48 and len(ref_s) > 0
     for res in (local, dask):
         pd.testing.assert_frame_equal(pd.read_parquet(res.windows_path), ref_w, check_exact=True)
         pd.testing.assert_frame_equal(pd.read_parquet(res.sections_path), ref_s, check_exact=True)
+        pd.testing.assert_frame_equal(pd.read_parquet(res.sections_path.parent / "timeline.parquet"), ref_t,
+                                      check_exact=True)
     assert local.summary["engine"] == "local" and dask.summary["engine"] == "dask"
 
 

@@ -15,7 +15,9 @@ def test_report_self_contained_with_one_plot_per_section(tmp_path):
     images = re.findall(r"src='data:image/png;base64,([A-Za-z0-9+/=]+)'", text)
     markup = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", text)
     assert not re.search(r"(https?:|//[a-z]|<script|<link|url\()", markup, flags=re.I)
-    assert len(images) == 3  # sections S01, S02, S03 of the fake fleet
+    assert len(images) == 6  # sections S01, S02, S03 of the fake fleet: current state and timeline each
+    assert text.count("alt='current adhesion level along section") == 3
+    assert text.count("alt='timeline of section") == 3
     for b64 in images:
         png = base64.b64decode(b64, validate=True)
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000

@@ -43,6 +43,6 @@ def test_sigkill_then_restart_matches_uninterrupted(tmp_path):
     assert proc.returncode == 0, stderr.decode()[-2000:]
 
     clean = score_fake(tmp_path / "clean", "serial", n_runs=8, report=False)
-    for name in ("windows.parquet", "sections.parquet"):
+    for name in ("windows.parquet", "sections.parquet", "timeline.parquet"):
         pd.testing.assert_frame_equal(pd.read_parquet(out / name), pd.read_parquet(clean.windows_path.parent / name),
                                       check_exact=True)
