@@ -14,3 +14,4 @@ scheduler_timeout_s: 10.0    # give up on an unreachable --scheduler after this 
 features_config: configs/features.yaml      # relative to the repository root
 vehicle_config: configs/vehicles/mk3.yaml   # relative to the repository root
 sensors_config: configs/sensors.yaml        # sensor noise densities for the KBF's R (as `adhesion features --sensors`)
+sections_table: null         # configs/sections.yaml: map-match runs with GNSS fixes and no section id (docs/scoring.md)

@@ -25,7 +25,8 @@ from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.feature_config import load_featurize_config, with_noise_densities
 from pipeline.feature_table import featurize_run
 from pipeline.model_io import LoadedModel, model_input
-from pipeline.references import ReferencePolicy, select_reference
+from pipeline.positions import SectionTable, apply_positions
+from pipeline.references import ReferencePolicy, reference_mask, select_reference
 from pipeline.sections import PROBA_COLUMNS, run_time_of
 from pipeline.storage import write_parquet_atomic
 from railsim.params import AdhesionLevel
@@ -56,6 +57,7 @@ class ScoreConfig:
     state_window_h: float | None = 6.0
     state_half_life_h: float | None = 2.0
     timeline_period_h: float = 24.0
+    sections_table: str | None = None   #: configs/sections.yaml: map-match runs that carry GNSS, not a section
 
     def __post_init__(self) -> None:
         if not self.bin_length_m > 0:
@@ -141,6 +143,11 @@ def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
     })
     for c in ("window_start_s", "window_end_s", "window_start_m", "window_end_m"):
         out[c] = features[c].to_numpy(float) if n else np.zeros(0)
+    if "matched_section" in run_df and n:  # a map-matched run (pipeline.positions): the section of each window
+        centre_s = 0.5 * (out["window_start_s"].to_numpy(float) + out["window_end_s"].to_numpy(float))
+        t = run_df["time_s"].to_numpy(float)
+        sec = run_df["matched_section"].to_numpy(object)[np.clip(np.searchsorted(t, centre_s), 0, len(t) - 1)]
+        out["section"] = np.where(sec != "", sec, out["section"].to_numpy(object))
     has_ref = features["has_reference"].to_numpy(bool) if "has_reference" in features else np.full(n, ref is not None)
     out["has_reference"] = has_ref
     out["reference_run_id"] = (features["reference_run_id"].astype(str).to_numpy() if "reference_run_id" in features
@@ -176,13 +183,19 @@ def _int_or(value: Any, default: int) -> int:
 class DatasetSource:
     """Runs and references from ingested datasets (``pipeline.dataset``), for workers.
 
-    Picklable (paths only); the catalogues are read lazily once per process.
+    Picklable (paths only); the catalogues are read lazily once per process. With a
+    section table (:mod:`pipeline.positions`), a run or reference that carries GNSS
+    fixes but no section id gets its matched section and its chainage as
+    ``distance_m``, so the reference is the dry run of the same stretch, whichever run
+    it came from; runs with a section id are read exactly as without a table.
     """
 
-    def __init__(self, dataset: str | Path, references: str | Path | None = None, reference_policy: Any = None):
+    def __init__(self, dataset: str | Path, references: str | Path | None = None, reference_policy: Any = None,
+                 positions: SectionTable | None = None):
         self.dataset = str(dataset)
         self.references = str(references or dataset)
         self.reference_policy = reference_policy
+        self.positions = positions
 
     def catalogue(self) -> pd.DataFrame:
         """The runs to score: the latest version of every run in the dataset."""
@@ -190,11 +203,20 @@ class DatasetSource:
 
     @functools.cached_property
     def _ref_catalogue(self) -> pd.DataFrame:
-        return _latest(self.references)
+        cat = _latest(self.references)
+        if self.positions is None or cat.empty:
+            return cat
+        cat = cat.copy()
+        section = cat["section"].astype(object) if "section" in cat else pd.Series(None, index=cat.index, dtype=object)
+        todo = reference_mask(cat) & ~section.map(lambda v: isinstance(v, str) and v != "").to_numpy(bool)
+        for i in map(int, todo.nonzero()[0]):  # dry runs without a section id: their matched section
+            section.iloc[i] = self.read_reference(str(cat["run_id"].iloc[i]))[1].get("section")
+        cat["section"] = section
+        return cat
 
     def read_run(self, run_id: str) -> tuple[pd.DataFrame, dict]:
         df, meta = read_run(self.dataset, run_id)
-        return df, {**meta, "run_id": run_id}
+        return apply_positions(df, {**meta, "run_id": run_id}, self.positions)
 
     def reference_id(self, run_meta: Mapping[str, Any]) -> str | None:
         policy = self.reference_policy or ReferencePolicy()
@@ -202,7 +224,7 @@ class DatasetSource:
 
     def read_reference(self, ref_id: str) -> tuple[pd.DataFrame, dict]:
         df, meta = read_run(self.references, ref_id)
-        return df, {**meta, "run_id": ref_id}
+        return apply_positions(df, {**meta, "run_id": ref_id}, self.positions)
 
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items() if k != "_ref_catalogue"}

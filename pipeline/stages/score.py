@@ -48,6 +48,7 @@ from pipeline.ingestion import load_ingest_config
 from pipeline.ingestion import run as ingest_run
 from pipeline.partitions import (ScoreResult, file_digest, fingerprint, finalize, format_summary, model_identity,
                                  plan_partitions, prepare_work)
+from pipeline.positions import load_section_table
 from pipeline.progress import progress
 from pipeline.report.html import write_report
 from pipeline.scoring import (DEFAULT_CONFIG, DatasetSource, ScoreConfig, ScoreTask, default_featurize_fn,
@@ -154,7 +155,8 @@ def run_cli(args: argparse.Namespace) -> int:
     # The featurizer's numerics (features.align, .kbf, .windows, scipy.signal) are module-level
     # imports of this stage, so forked local workers inherit them instead of each importing
     # them again (~1.5 s per worker, the bulk of the fixed start-up).
-    source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference)
+    positions = load_section_table(repo_path(cfg.sections_table)) if cfg.sections_table else None
+    source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference, positions=positions)
     featurize_fn = default_featurize_fn(fcfg_path, repo_path(cfg.vehicle_config), repo_path(cfg.sensors_config),
                                         tabular=loaded.input.kind != "raw")
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
@@ -163,7 +165,8 @@ def run_cli(args: argparse.Namespace) -> int:
                      model_id=":".join([model_identity(str(model_dir)), file_digest(fcfg_path),
                                         file_digest(repo_path(cfg.vehicle_config)),
                                         file_digest(repo_path(cfg.sensors_config)),
-                                        file_digest(Path(args.references or args.dataset) / "catalogue.parquet")]),
+                                        file_digest(Path(args.references or args.dataset) / "catalogue.parquet"),
+                                        file_digest(repo_path(cfg.sections_table)) if positions else "-"]),
                      restart=args.restart, report=not args.no_report, as_of=_as_of(args.as_of))
     print(format_summary(result.summary))
     print(f"-> {result.windows_path}, {result.sections_path}" + ("" if args.no_report else f", {result.report_path}"))
