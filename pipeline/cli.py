@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "promote": ("pipeline.stages.promote", "move the MLflow 'champion' alias to a model version"),
     "score": ("pipeline.stages.score", "score track sections in batch (local processes or Dask)"),
     "retrain": ("pipeline.stages.retrain", "scheduled retraining with guarded champion/challenger promotion"),
+    "wsp-events": ("pipeline.stages.wsp_events", "turn WSP braking telemetry into an events file (labels for retrain)"),
     "figures": ("pipeline.stages.figures", "make the paper-style figures (Figs. 3, 4, 5, 7) as PNG"),
 }
 
