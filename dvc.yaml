@@ -96,7 +96,7 @@ stages:
   evaluate:
     cmd: >-
       adhesion evaluate --features data/features/features.parquet --raw data/features/raw_windows.npz
-      --models artifacts/models --metrics metrics/evaluate.json --summary metrics/summary.json --plots plots
+      --models artifacts/models --metrics metrics/evaluate.json --summary metrics/summary --plots plots
     deps:
       - data/features
       - artifacts/models/threshold
@@ -116,10 +116,14 @@ stages:
     params:
       - configs/splits.yaml:
       - configs/evaluate.yaml:
-    # The DVC metrics are the short summary (a few numbers per model, readable in
-    # `dvc metrics show` / `dvc exp show`); the detail is a plain out that DVC does not flatten.
+    # The DVC metrics are the short summary, one file (one row of `dvc metrics show`) per
+    # model with a few numbers; the detail is a plain out that DVC does not flatten.
     metrics:
-      - metrics/summary.json:
+      - metrics/summary/threshold.json:
+          cache: false
+      - metrics/summary/gradient_boosting.json:
+          cache: false
+      - metrics/summary/cnn.json:
           cache: false
     outs:
       - metrics/evaluate.json:

@@ -134,7 +134,7 @@ DETECTION_SPLIT = "unseen_track"
 
 
 def summary_metrics(metrics_json: dict[str, Any]) -> dict[str, Any]:
-    """The short DVC metrics of ``metrics/summary.json`` from the detailed metrics.
+    """The short DVC metrics (``metrics/summary/<model>.json``) from the detailed metrics.
 
     Per model: ``macro_f1_worst`` (the lowest macro-F1 over every split,
     sub-splits such as ``unseen_track@200kmh`` included) and ``worst_split`` (its

@@ -5,9 +5,9 @@ family, as written by ``adhesion train``), ``configs/evaluate.yaml`` and
 ``configs/splits.yaml``. Outputs: ``--metrics FILE`` (the detail, JSON: for each
 model a dict per split with ``accuracy``, ``macro_f1``, per-class recall, the
 confusion matrix, low-adhesion detection at <= 2 % false alarms, plus
-``step_detection_delay_s`` / ``_m`` medians), ``--summary FILE`` (the DVC metrics:
-a few numbers per model, :func:`pipeline.evaluation.summary_metrics`) and PNG
-plots under ``--plots DIR``.
+``step_detection_delay_s`` / ``_m`` medians), ``--summary DIR`` (the DVC metrics:
+``DIR/<model>.json``, a few numbers per model, :func:`pipeline.evaluation.summary_metrics`,
+so that ``dvc metrics show`` prints one row per model) and PNG plots under ``--plots DIR``.
 The same numbers and plots go to MLflow. The metrics are :mod:`pipeline.evaluation`,
 the plots :mod:`pipeline.report.evaluation_plots`.
 """
@@ -34,8 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--raw", type=Path, default=None, help="raw windows (.npz; for the cnn)")
     p.add_argument("--models", required=True, type=Path, help="folder with one trained model folder per family")
     p.add_argument("--metrics", required=True, type=Path, help="detailed metrics JSON to write")
-    p.add_argument("--summary", type=Path, default=None,
-                   help="short metrics JSON to write (the DVC metrics: a few numbers per model)")
+    p.add_argument("--summary", type=Path, default=None, metavar="DIR",
+                   help="folder for the short metrics, one DIR/<model>.json each (the DVC metrics)")
     p.add_argument("--plots", required=True, type=Path, help="folder for the PNG plots")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="evaluate config (default: %(default)s)")
     p.add_argument("--splits", type=Path, default=DEFAULT_SPLITS, help="splits config (default: %(default)s)")
@@ -50,7 +50,8 @@ def run_cli(args: argparse.Namespace) -> int:
     metrics_json = to_metrics_json(evals)
     write_json_atomic(metrics_json, args.metrics)
     if args.summary is not None:
-        write_json_atomic(summary_metrics(metrics_json), args.summary)
+        for model, summary in summary_metrics(metrics_json).items():
+            write_json_atomic(summary, args.summary / f"{model}.json")
     plots = []
     for ev in evals:
         split = "unseen_track" if "unseen_track" in ev.metrics else next(iter(ev.metrics))
