@@ -41,9 +41,14 @@ def plan_partitions(catalogue: pd.DataFrame, runs_per_partition: int) -> list[tu
     return [tuple(ids[i:i + runs_per_partition]) for i in range(0, len(ids), runs_per_partition)]
 
 
+#: settings that only the final reduction reads: changing them re-reduces the finished partitions
+FINALIZE_ONLY = ("state_window_h", "state_half_life_h", "timeline_period_h")
+
+
 def fingerprint(parts: Sequence[tuple[str, ...]], cfg: ScoreConfig, model_id: str, extra: Mapping | None = None) -> str:
-    """Hash of what determines the outputs: partitions, config, model identity."""
-    payload = json.dumps({"parts": [list(p) for p in parts], "cfg": asdict(cfg), "model": model_id,
+    """Hash of what determines the partition files: partitions, config (less :data:`FINALIZE_ONLY`), model."""
+    settings = {k: v for k, v in asdict(cfg).items() if k not in FINALIZE_ONLY}
+    payload = json.dumps({"parts": [list(p) for p in parts], "cfg": settings, "model": model_id,
                           "extra": dict(extra or {})}, sort_keys=True, default=str)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 

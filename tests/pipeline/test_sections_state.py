@@ -145,3 +145,31 @@ def test_bad_state_settings_rejected():
         ScoreConfig(state_window_h=-1.0)
     with pytest.raises(ValueError, match="underflow"):
         ScoreConfig(state_window_h=5000.0, state_half_life_h=1.0)
+
+
+def test_other_state_settings_and_as_of_reuse_the_finished_partitions(tmp_path):
+    # The partition files do not depend on the state settings or --as-of: a second call with
+    # others resumes every partition and only re-reduces (two routes to one sections table).
+    from dataclasses import replace
+
+    from pipeline.engines import SerialEngine
+    from pipeline.scoring import ScoreConfig
+    from pipeline.stages.score import run
+    from test_score_fakes import FakeModel, FakeSource, featurizer
+
+    cfg = ScoreConfig(bin_length_m=400.0, runs_per_partition=2)
+    first = run(cfg, FakeSource(n_runs=6), FakeModel(), tmp_path / "o", featurizer(), engine=SerialEngine(),
+                model_id="fake", report=False)
+    plain = replace(cfg, state_window_h=None, state_half_life_h=None)
+    again = run(plain, FakeSource(n_runs=6), FakeModel(), tmp_path / "o", featurizer(), engine=SerialEngine(),
+                model_id="fake", report=False, as_of=pd.Timestamp("2026-11-04T06:00"))
+    assert again.summary["partitions_resumed"] == again.summary["partitions"] == 3
+    assert first.summary["as_of"] == "2026-11-06T06:00:00" and again.summary["as_of"] == "2026-11-04T06:00:00"
+    windows = pd.read_parquet(tmp_path / "o" / "windows.parquet")
+    direct = aggregate_sections(windows, 400.0, as_of=pd.Timestamp("2026-11-04T06:00"), state_window_h=None,
+                                state_half_life_h=None)
+    pd.testing.assert_frame_equal(again.sections, direct)
+    # r000 (S01, Nov 1) .. r005 (S03, Nov 6): r004 (S02) and r005 (S03) are after as_of
+    total = again.sections.groupby("section")["passes_total"].max().to_dict()
+    assert total == {"S01": 2, "S02": 1, "S03": 1}
+    assert first.sections.groupby("section")["passes_total"].max().to_dict() == {"S01": 2, "S02": 2, "S03": 2}
