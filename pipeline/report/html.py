@@ -58,12 +58,17 @@ def section_figure(sec: pd.DataFrame, section: str):
 
 
 def timeline_figure(tl: pd.DataFrame, section: str):
-    """Heat map of one section's timeline: most likely level per distance bin (x) and period (y); blank: no pass."""
+    """Heat map of one section's timeline: most likely level per distance bin (x) and period (y); blank: no pass.
+
+    Periods run evenly from the first to the last with a pass (at most 400 rows; beyond
+    that only the periods with a pass are drawn)."""
     plt = pyplot()
     from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: PLC0415 (matplotlib is lazy: pyplot())
 
     bins = np.sort(tl["bin_index"].unique())
-    periods = np.sort(tl["period_start"].unique())
+    step_ns = (tl["period_end"] - tl["period_start"]).iloc[0]
+    periods = pd.date_range(tl["period_start"].min(), tl["period_start"].max(), freq=step_ns).to_numpy()
+    periods = periods if len(periods) <= 400 else np.sort(tl["period_start"].unique())  # a long gap: periods seen only
     grid = np.full((len(periods), len(bins)), np.nan)
     grid[np.searchsorted(periods, tl["period_start"].to_numpy()), np.searchsorted(bins, tl["bin_index"].to_numpy())] = \
         tl["most_likely_level"].to_numpy(float)
