@@ -187,12 +187,14 @@ def save_model(model, directory: str | Path, input_spec: ModelInput | None = Non
         with atomic_path(directory / "model.skops") as tmp:
             sio.dump(model, tmp)
         files = ["model.skops"]
+    # The columns the fitted model reads (the threshold baseline reads one of the columns it was given);
+    # recorded once, at the top level, and used as the contract's feature columns when loading.
     columns = feature_columns_of(model)
     if input_spec is None:
         input_spec = ModelInput.for_family(family, columns, n_inputs=model.n_features_in_)
-    elif input_spec.kind == "features" and input_spec.feature_columns != tuple(columns or ()):
-        raise ValueError(f"save_model: the input contract names columns {input_spec.feature_columns} but the "
-                         f"model was fitted on {columns}")
+    elif input_spec.kind == "features" and not set(columns or ()) <= set(input_spec.feature_columns or ()):
+        raise ValueError(f"save_model: the model reads columns {columns} outside its input contract's "
+                         f"{input_spec.feature_columns}")
     manifest = {
         "format_version": FORMAT_VERSION,
         "family": family,

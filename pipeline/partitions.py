@@ -95,6 +95,7 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
     acc = SectionAccumulator(cfg.bin_length_m, as_of=as_of, **cfg.state_keywords())
     totals = {"runs": 0, "windows": 0, "track_m": 0.0}
     no_ref: list[str] = []
+    missing: dict[str, list[str]] = {}
     level_counts = np.zeros(len(LEVEL_NAMES), dtype=np.int64)
     windows_path = out / "windows.parquet"
     writer = None
@@ -105,6 +106,7 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
                 totals["runs"] += int(meta.get("runs", 0))
                 totals["track_m"] += float(meta.get("track_m", 0.0))
                 no_ref.extend(meta.get("runs_without_reference", []))
+                missing.update(meta.get("runs_with_missing_inputs", {}))
                 table = pq.read_table(p)
                 table = table.replace_schema_metadata({k: v for k, v in (table.schema.metadata or {}).items()
                                                        if k != b"adhesion"})
@@ -128,6 +130,7 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
         "runs": totals["runs"], "windows": totals["windows"], "track_km": totals["track_m"] / 1000.0,
         "sections": int(sections["section"].nunique()) if len(sections) else 0, "bins": int(len(sections)),
         "runs_without_reference": sorted(no_ref),
+        "runs_with_missing_inputs": dict(sorted(missing.items())),
         "windows_by_level": {LEVEL_NAMES[i]: int(c) for i, c in enumerate(level_counts)},
         "bins_by_worst_level": {LEVEL_NAMES[i]: int((sections["worst_level"] == i).sum()) for i in range(len(LEVEL_NAMES))}
         if len(sections) else {},
@@ -169,4 +172,10 @@ def format_summary(s: Mapping[str, Any]) -> str:
         nr = s["runs_without_reference"]
         lines.append(f"FLAG: {len(nr)} run(s) scored without a dry reference (reference-free features only): "
                      + ", ".join(nr[:5]) + (" ..." if len(nr) > 5 else ""))
+    gaps = s.get("runs_with_missing_inputs") or {}
+    if gaps:
+        cols = sorted({c for v in gaps.values() for c in v})
+        lines.append(f"FLAG: {len(gaps)} run(s) lack the sensors for some model inputs (NaN in every window, the model "
+                     f"scored without them): " + ", ".join(cols[:6]) + (" ..." if len(cols) > 6 else "")
+                     + "; runs " + ", ".join(list(gaps)[:5]) + (" ..." if len(gaps) > 5 else ""))
     return "\n".join(lines)

@@ -100,7 +100,7 @@ def _split_features(result: Any) -> tuple[pd.DataFrame, np.ndarray | None]:
 
 def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
                     ref: tuple[pd.DataFrame, Mapping[str, Any]] | None, model: Any, cfg: ScoreConfig,
-                    featurize_fn: Callable) -> pd.DataFrame:
+                    featurize_fn: Callable, report: dict | None = None) -> pd.DataFrame:
     """Window scores of one run: featurize against its reference, predict, tabulate.
 
     Parameters
@@ -120,6 +120,10 @@ def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
         ``featurize_fn(run_df, run_meta, ref_df, ref_meta)`` returning the
         feature table and raw windows (``pipeline.feature_table.featurize_run`` with
         its config and vehicle bound).
+    report : dict, optional
+        Filled with ``missing_inputs``: the model's input columns that are NaN in every window
+        of the run for a reason other than a missing reference (e.g. the KBF columns of a run
+        whose logger lacks the wheelset sensors), so the summary can flag them.
 
     Returns
     -------
@@ -155,6 +159,8 @@ def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
     proba = np.zeros((n, len(LEVEL_NAMES)))
     if n:
         X = model_input(model.input, features, raw)
+        if report is not None:
+            report["missing_inputs"] = missing_inputs(X, has_reference=bool(has_ref.any()))
         p = np.asarray(model.predict_proba(X), dtype=float)
         classes = [int(c) for c in getattr(model, "classes_", range(p.shape[1]))]
         for j, c in enumerate(classes):
@@ -170,6 +176,19 @@ def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
     label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
     out["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
     return out[WINDOW_COLUMNS]
+
+
+#: feature columns that are NaN by design when a run has no dry reference (flagged as reference-free instead)
+_REFERENCE_COLUMNS = ("sg_", "speed_ratio_to_reference")
+
+
+def missing_inputs(X: Any, has_reference: bool) -> list[str]:
+    """Columns of a feature-table input that hold no finite value at all (reference columns aside when
+    the run has no reference); raw-window inputs have none."""
+    if not isinstance(X, pd.DataFrame):
+        return []
+    empty = [str(c) for c in X.columns if not np.isfinite(pd.to_numeric(X[c], errors="coerce")).any()]
+    return empty if has_reference else [c for c in empty if not c.startswith(_REFERENCE_COLUMNS)]
 
 
 def _int_or(value: Any, default: int) -> int:
@@ -260,7 +279,7 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
     the partition file's metadata, so a resumed run can count skipped partitions.
     """
     model = load_model_cached(task.model) if isinstance(task.model, (str, Path)) else task.model
-    frames, track_m, no_ref = [], 0.0, []
+    frames, track_m, no_ref, missing = [], 0.0, [], {}
     ref_cache: dict[str, tuple] = {}
     for run_id in task.run_ids:
         run_df, meta = task.source.read_run(run_id)
@@ -273,13 +292,16 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
             ref = ref_cache[ref_id]
         else:
             no_ref.append(run_id)
-        frames.append(score_partition(run_df, meta, ref, model, task.cfg, task.featurize_fn))
+        report: dict = {}
+        frames.append(score_partition(run_df, meta, ref, model, task.cfg, task.featurize_fn, report=report))
+        if report.get("missing_inputs"):
+            missing[run_id] = report["missing_inputs"]
         if "distance_m" in run_df and len(run_df):
             d = run_df["distance_m"].to_numpy(float)
             track_m += float(np.nanmax(d) - np.nanmin(d))
     windows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=WINDOW_COLUMNS)
     summary = {"index": task.index, "runs": len(task.run_ids), "windows": int(len(windows)),
-               "track_m": track_m, "runs_without_reference": no_ref}
+               "track_m": track_m, "runs_without_reference": no_ref, "runs_with_missing_inputs": missing}
     write_parquet_atomic(windows, task.out_path, metadata={"partition": summary})
     return summary
 

@@ -113,6 +113,12 @@ def build_report(sections: pd.DataFrame, summary: Mapping[str, Any], max_section
     if noref:
         parts.append(f"<p class='flag'>{len(noref)} run(s) had no dry reference for their section and were "
                      f"scored with reference-free features only.</p>")
+    gaps = summary.get("runs_with_missing_inputs") or {}
+    if gaps:
+        cols = sorted({c for v in gaps.values() for c in v})
+        parts.append(f"<p class='flag'>{len(gaps)} run(s) lack the sensors for some of the model's inputs "
+                     f"({e(', '.join(cols[:6]))}{' ...' if len(cols) > 6 else ''}): NaN in every window, the model "
+                     f"scored them without those inputs.</p>")
     sections_list = sorted(sections["section"].unique()) if len(sections) else []
     for i, name in enumerate(sections_list):
         if i >= max_sections:

@@ -191,3 +191,28 @@ def test_a_new_version_of_a_run_is_not_resumed_from_the_old_ones_partitions(tmp_
             model_id="fake", report=False)
     # the same data resumes
     run(cfg, _VersionedSource(n_runs=4), FakeModel(), tmp_path / "out", featurizer(), model_id="fake", report=False)
+
+
+def test_a_run_without_the_sensors_of_some_inputs_is_flagged():
+    """A logger without the wheelset sensors leaves the KBF columns NaN: the model scores, the summary says so."""
+    from pipeline.partitions import format_summary
+    from pipeline.scoring import missing_inputs
+
+    def featurize_without_kbf(run_df, run_meta, ref_df, ref_meta):
+        table, raw = featurizer()(run_df, run_meta, ref_df, ref_meta)
+        return table.assign(kbf_M_rms__ws1_Nm=np.nan), raw
+
+    source = FakeSource()
+    df, meta = source.read_run("r002")  # section S03: no reference, so sg_ratio__acc is NaN by design
+    model = FakeModel(feature_columns=("rms__acc_m_s2", "kbf_M_rms__ws1_Nm", "sg_ratio__acc"))
+    report = {}
+    w = score_partition(df, meta, None, model, CFG, featurize_without_kbf, report=report)
+    assert len(w) == 8 and report["missing_inputs"] == ["kbf_M_rms__ws1_Nm"]  # the reference column is not counted
+    X = pd.DataFrame({"a": [1.0, np.nan], "b": [np.nan, np.nan], "sg_x": [np.nan, np.nan]})
+    assert missing_inputs(X, has_reference=True) == ["b", "sg_x"]
+    assert missing_inputs(X, has_reference=False) == ["b"]
+    assert missing_inputs(np.zeros((2, 3)), has_reference=True) == []  # raw windows
+    summary = {"runs": 1, "windows": 8, "track_km": 2.2, "sections": 1, "bins": 6, "windows_by_level": {},
+               "runs_without_reference": ["r002"], "runs_with_missing_inputs": {"r002": report["missing_inputs"]}}
+    text = format_summary(summary)
+    assert "FLAG: 1 run(s) lack the sensors for some model inputs" in text and "kbf_M_rms__ws1_Nm" in text
