@@ -98,9 +98,8 @@ def test_cli_schema_mismatch_and_missing_dataset_are_one_line_errors(fleet, caps
     import shutil
 
     shutil.copytree(fleet / "model", bad)
+    # the manifest records the columns once, at the top level; the input contract reads them from there
     manifest["feature_columns"] = manifest["feature_columns"] + ["sg_magnitude__not_a_channel"]
-    if "input" in manifest:  # the model-input contract (pipeline.model_io.ModelInput) is what scoring reads
-        manifest["input"]["feature_columns"] = manifest["feature_columns"]
     (bad / "manifest.json").write_text(json.dumps(manifest))
     rc = main(["score", "--dataset", str(fleet / "ds"), "--model", str(bad), "--out", str(tmp_path / "o"),
                "--workers", "1"])
