@@ -30,7 +30,7 @@ from pipeline.adapters.kinematics import speed_from_positions
 from pipeline.adapters.orientation import apply_orientation
 from pipeline.adapters.tabular import map_chunk, metadata_fields, require_columns, vehicle_metadata
 from pipeline.adapters.textfields import EpochAxis
-from pipeline.normalise import sort_dedupe
+from pipeline.adapters.normalise import sort_dedupe
 from pipeline.storage import file_sha256
 
 
