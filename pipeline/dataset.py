@@ -203,7 +203,7 @@ def _row(cat: pd.DataFrame, run_id: str, dataset_dir, version: int | None = None
 
 
 def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = None,
-             version: int | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+             version: int | None = None, catalogue: pd.DataFrame | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
     """One run version's samples and metadata (file metadata merged with its catalogue row).
 
     Parameters
@@ -212,9 +212,12 @@ def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = N
     run_id : the run
     columns : optional subset of columns to read
     version : which version (default: the latest)
+    catalogue : the dataset's catalogue when the caller holds it already (a reader of many runs),
+        instead of reading it again for every run
     """
     dataset_dir = Path(dataset_dir)
-    row = _row(read_catalogue(dataset_dir), run_id, dataset_dir, version)
+    cat = read_catalogue(dataset_dir) if catalogue is None else catalogue
+    row = _row(cat, run_id, dataset_dir, version)
     path = dataset_dir / row["path"]
     table = pq.read_table(path, columns=columns, filters=[("run_id", "=", run_id)]
                           if columns is None or "run_id" in columns else None)

@@ -233,8 +233,16 @@ class DatasetSource:
         cat["section"] = section
         return cat
 
+    @functools.cached_property
+    def _run_rows(self) -> pd.DataFrame:
+        return read_catalogue(self.dataset)
+
+    @functools.cached_property
+    def _reference_rows(self) -> pd.DataFrame:
+        return read_catalogue(self.references)
+
     def read_run(self, run_id: str) -> tuple[pd.DataFrame, dict]:
-        df, meta = read_run(self.dataset, run_id)
+        df, meta = read_run(self.dataset, run_id, catalogue=self._run_rows)
         return apply_positions(df, {**meta, "run_id": run_id}, self.positions)
 
     def reference_id(self, run_meta: Mapping[str, Any]) -> str | None:
@@ -242,11 +250,15 @@ class DatasetSource:
         return select_reference(self._ref_catalogue, run_meta, exclude_run_id=run_meta.get("run_id"), policy=policy)
 
     def read_reference(self, ref_id: str) -> tuple[pd.DataFrame, dict]:
-        df, meta = read_run(self.references, ref_id)
+        df, meta = read_run(self.references, ref_id, catalogue=self._reference_rows)
         return apply_positions(df, {**meta, "run_id": ref_id}, self.positions)
 
-    def __getstate__(self):
-        return {k: v for k, v in self.__dict__.items() if k != "_ref_catalogue"}
+    def __getstate__(self):  # paths only: each worker reads the catalogues once itself
+        return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
+
+
+_CACHED = ("_ref_catalogue", "_run_rows", "_reference_rows")
+_REFERENCES_KEPT = 4  #: references a worker keeps in memory (a 60 s reference is ~6,000 rows)
 
 
 def _latest(dataset: str) -> pd.DataFrame:
@@ -287,7 +299,9 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
         ref = None
         if ref_id is not None:
             if ref_id not in ref_cache:
-                ref_cache.clear()  # runs are sorted by section: keep only the current reference
+                # runs are sorted by section; a section has one reference per speed band: keep a few
+                if len(ref_cache) >= _REFERENCES_KEPT:
+                    ref_cache.pop(next(iter(ref_cache)))
                 ref_cache[ref_id] = task.source.read_reference(ref_id)
             ref = ref_cache[ref_id]
         else:

@@ -171,7 +171,7 @@ def test_dataset_source_matches_runs_and_picks_the_reference_of_the_same_stretch
                         "scenario": ["constant_dry", "constant_dry", "wet", "wet"],
                         "speed_m_s": [30.0, 30.0, 31.0, 30.0], "pass_index": [0, 0, 1, 1]})
     monkeypatch.setattr(scoring, "_latest", lambda dataset: cat)
-    monkeypatch.setattr(scoring, "read_run", lambda dataset, run_id: (runs[run_id], cat.set_index("run_id").loc[run_id]
+    monkeypatch.setattr(scoring, "read_run", lambda dataset, run_id, **_: (runs[run_id], cat.set_index("run_id").loc[run_id]
                                                                      .to_dict()))
     source = scoring.DatasetSource("ds", positions=_table(net))
     df, meta = source.read_run("wet_s02")
