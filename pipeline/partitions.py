@@ -29,6 +29,8 @@ from pipeline.storage import (atomic_path, file_sha256, read_parquet_metadata, w
                               write_parquet_atomic)
 
 WORK_STATE = "state.json"
+#: windows folded into the section accumulator at a time: its group-bys cost ~0.2 s a call whatever the size
+_ADD_ROWS = 20_000
 
 
 def plan_partitions(catalogue: pd.DataFrame, runs_per_partition: int) -> list[tuple[str, ...]]:
@@ -99,6 +101,7 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
     level_counts = np.zeros(len(LEVEL_NAMES), dtype=np.int64)
     windows_path = out / "windows.parquet"
     writer = None
+    pending: list[pd.DataFrame] = []  # partitions not yet folded into the accumulator
     with atomic_path(windows_path) as tmp:
         try:
             for p in part_paths:  # partition order = (section, run_id) order: deterministic
@@ -112,7 +115,10 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
                                                        if k != b"adhesion"})
                 df = table.to_pandas()
                 totals["windows"] += len(df)
-                acc.add(df)
+                pending.append(df)
+                if sum(map(len, pending)) >= _ADD_ROWS:  # whole partitions, so a run never spans two adds
+                    acc.add(pd.concat(pending, ignore_index=True))
+                    pending = []
                 level_counts += np.bincount(df["predicted_level"].to_numpy(int), minlength=len(LEVEL_NAMES))
                 if writer is None:
                     writer = pq.ParquetWriter(tmp, table.schema, compression="zstd")
@@ -120,6 +126,8 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
         finally:
             if writer is not None:
                 writer.close()
+    if pending:
+        acc.add(pd.concat(pending, ignore_index=True))
     sections = acc.result()
     meta = {"bin_length_m": cfg.bin_length_m, "as_of": str(acc.as_of), **cfg.state_keywords()}
     sections_path = write_parquet_atomic(sections, out / "sections.parquet", metadata=meta)
