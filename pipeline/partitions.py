@@ -1,7 +1,7 @@
 """Scoring's bookkeeping: partitions, the resumable work folder, and the final merge.
 
 - :func:`plan_partitions`: runs grouped into partitions, sorted by (section, run_id);
-- :func:`fingerprint` and :func:`prepare_work`: ``OUT/work/`` holds one Parquet file
+- :func:`fingerprint` and :func:`prepare_work`: the work folder ``OUT/work`` holds one Parquet file
   per finished partition and the fingerprint of what determines the outputs, so a
   killed run restarted with the same arguments skips the finished partitions;
 - :func:`finalize`: the partition files streamed into ``windows.parquet`` and the
