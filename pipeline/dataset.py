@@ -219,8 +219,9 @@ def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = N
     cat = read_catalogue(dataset_dir) if catalogue is None else catalogue
     row = _row(cat, run_id, dataset_dir, version)
     path = dataset_dir / row["path"]
-    table = pq.read_table(path, columns=columns, filters=[("run_id", "=", run_id)]
-                          if columns is None or "run_id" in columns else None)
+    # one file holds one run version (run_relpath): no row filter, which would make pyarrow build a
+    # dataset over the file and double the read time
+    table = pq.read_table(path, columns=columns)
     meta = _file_metadata(path)
     meta.update({k: _plain(v) for k, v in row.items() if k not in meta or k in
                  ("duration_s", "n_samples", "version", "is_latest", "path", "channels")})
