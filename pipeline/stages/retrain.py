@@ -245,12 +245,15 @@ def _read_features(paths: RetrainPaths) -> tuple[pd.DataFrame | None, np.ndarray
     return table, raw
 
 
-def _keys(df: pd.DataFrame | None) -> set[tuple[str, int]]:
-    """(run_id, version) of every row; a table or catalogue without versions is version 1 throughout."""
-    if df is None or not len(df):
-        return set()
+def _row_keys(df: pd.DataFrame) -> list[tuple[str, int]]:
+    """(run_id, version) of each row; a table or catalogue without versions is version 1 throughout."""
     versions = df["version"].fillna(1).astype(int) if "version" in df else pd.Series(1, index=df.index)
-    return set(zip(df["run_id"].astype(str), versions))
+    return list(zip(df["run_id"].astype(str), versions))
+
+
+def _keys(df: pd.DataFrame | None) -> set[tuple[str, int]]:
+    """The set of :func:`_row_keys` (empty for no table)."""
+    return set() if df is None or not len(df) else set(_row_keys(df))
 
 
 def _missing_runs(steps: Steps, dataset: Path, table: pd.DataFrame | None) -> list[str]:
@@ -335,8 +338,7 @@ def _drop_superseded(steps: Steps, paths: RetrainPaths, table: pd.DataFrame | No
     if table is None:
         return table, raw
     latest = _keys(steps.latest_runs(paths.dataset))
-    versions = table["version"].fillna(1).astype(int) if "version" in table else pd.Series(1, index=table.index)
-    keep = np.array([k in latest for k in zip(table["run_id"].astype(str), versions)], dtype=bool)
+    keep = np.array([k in latest for k in _row_keys(table)], dtype=bool)
     if keep.all():
         return table, raw
     log.info("dropping %d window(s) of superseded run versions", int((~keep).sum()))
