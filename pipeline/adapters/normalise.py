@@ -347,17 +347,17 @@ def range_for(name: str, cfg: NormaliseConfig) -> Range | None:
 
 
 def check_ranges(df: pd.DataFrame, cfg: NormaliseConfig, file: str | None, row_offset: int = 0) -> None:
-    """Raise :class:`RangeError` naming the column, the first bad row and value."""
-    for name in df.columns:
-        rng = range_for(name, cfg)
-        if rng is None or not pd.api.types.is_numeric_dtype(df[name]):
-            continue
-        v = df[name].to_numpy(dtype=float)
-        bad = np.flatnonzero((v < rng.min) | (v > rng.max))
-        if bad.size:
-            i = bad[0]
-            raise RangeError(file, f"{bad.size} value(s) outside the physical range [{rng.min}, {rng.max}], "
-                             f"first {float(v[i])!r} at data row {row_offset + i + 1}", column=name)
+    """Raise :class:`RangeError` naming the (first such) column, the first bad row and value."""
+    limits = [(n, r) for n, d in df.dtypes.items()
+              if pd.api.types.is_numeric_dtype(d) and (r := range_for(n, cfg)) is not None]
+    if not limits:
+        return
+    v = df[[n for n, _ in limits]].to_numpy(dtype=float)  # one block: per-column access cost 10x more
+    bad = (v < np.array([r.min for _, r in limits])) | (v > np.array([r.max for _, r in limits]))
+    for j in np.flatnonzero(bad.any(axis=0))[:1]:
+        (name, rng), rows = limits[j], np.flatnonzero(bad[:, j])
+        raise RangeError(file, f"{rows.size} value(s) outside the physical range [{rng.min}, {rng.max}], "
+                         f"first {float(v[rows[0], j])!r} at data row {row_offset + rows[0] + 1}", column=name)
 
 
 class FiniteCounter:
@@ -367,9 +367,9 @@ class FiniteCounter:
         self.counts: dict[str, int] = {}
 
     def add(self, df: pd.DataFrame) -> None:
-        for name in df.columns:
-            if pd.api.types.is_numeric_dtype(df[name]):
-                self.counts[name] = self.counts.get(name, 0) + int(np.isfinite(df[name].to_numpy(float)).sum())
+        names = [n for n, d in df.dtypes.items() if pd.api.types.is_numeric_dtype(d)]
+        for name, n in zip(names, np.isfinite(df[names].to_numpy(dtype=float)).sum(axis=0)):
+            self.counts[name] = self.counts.get(name, 0) + int(n)
 
     def check(self, file: str | None, names=None, sources: dict[str, str] | None = None) -> None:
         """Raise one :class:`AllNaNChannelError` naming every channel without a finite value.
