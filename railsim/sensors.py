@@ -21,7 +21,6 @@ from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
-from scipy import signal
 
 __all__ = [
     "SENSOR_KINDS",
@@ -32,6 +31,7 @@ __all__ = [
     "butterworth_sos",
     "decimation_factor",
     "filtered_noise",
+    "sosfilt_zi",
     "kind_of_channel",
     "measure",
 ]
@@ -115,11 +115,63 @@ def decimation_factor(fs_in_Hz: float, fs_out_Hz: float) -> int:
     return q
 
 
-def butterworth_sos(fs_in_Hz: float, cutoff_Hz: float = 40.0) -> np.ndarray:
-    """Second-order sections of the 4th-order Butterworth low-pass at ``cutoff_Hz`` [Hz]."""
+def butterworth_sos(fs_in_Hz: float, cutoff_Hz: float = 40.0, order: int = FILTER_ORDER) -> np.ndarray:
+    """Second-order sections of the Butterworth low-pass at ``cutoff_Hz`` [Hz], shape (order / 2, 6).
+
+    Notes
+    -----
+    Computed from the formula instead of importing ``scipy.signal`` (1.8 s of start-up on this
+    machine, issue 11), with the layout of ``scipy.signal.butter(order, cutoff_Hz, fs=fs_in_Hz,
+    output="sos")`` (a test compares the two to 1e-12): analog prototype poles
+    p_k = exp(j pi (2 k + N - 1) / (2 N)), k = 1..N, pre-warped corner
+    Omega_c = 2 fs tan(pi f_c / fs), bilinear transform z = (2 fs + s) / (2 fs - s); N zeros at
+    z = -1; overall gain Omega_c^N / prod(2 fs - Omega_c p_k), put on the first section; sections
+    ordered as scipy's ``zpk2sos`` orders them, the pole pair nearest the unit circle last.
+
+    References
+    ----------
+    A.V. Oppenheim and R.W. Schafer, Discrete-time signal processing (2010), sec. 7.2 (bilinear
+    transform, pre-warping) and 7.3 (Butterworth poles).
+    """
     if not 0 < cutoff_Hz < fs_in_Hz / 2:
         raise ValueError(f"cutoff_Hz = {cutoff_Hz} must be in (0, fs_in/2 = {fs_in_Hz / 2})")
-    return signal.butter(FILTER_ORDER, cutoff_Hz, btype="low", fs=fs_in_Hz, output="sos")
+    if order < 2 or order % 2:
+        raise ValueError(f"butterworth_sos: order must be even and >= 2, got {order!r}")
+    # scipy designs at fs = 2 with the normalised corner Wn = 2 f_c / fs_in: the same numbers
+    fs2 = 4.0
+    warped = fs2 * math.tan(math.pi * (2.0 * cutoff_Hz / fs_in_Hz) / 2.0)
+    k = np.arange(1, order + 1)
+    p_analog = warped * np.exp(1j * np.pi * (2 * k + order - 1) / (2 * order))
+    p = (fs2 + p_analog) / (fs2 - p_analog)
+    gain = float(np.real(warped ** order / np.prod(fs2 - p_analog)))
+    upper = p[np.imag(p) > 0]
+    upper = upper[np.argsort(-np.abs(1.0 - np.abs(upper)), kind="stable")]  # furthest from |z| = 1 first
+    sos = np.zeros((order // 2, 6))
+    sos[:, 0:3] = (1.0, 2.0, 1.0)
+    sos[:, 3] = 1.0
+    sos[:, 4] = -2.0 * np.real(upper)
+    sos[:, 5] = np.abs(upper) ** 2
+    sos[0, 0:3] *= gain
+    return sos
+
+
+def sosfilt_zi(sos: np.ndarray) -> np.ndarray:
+    """Steady-state filter state of cascaded sections for a unit step input, shape (n_sections, 2).
+
+    As ``scipy.signal.sosfilt_zi`` (a test compares them): in the transposed direct form II
+    y = b0 x + z0, z0' = b1 x - a1 y + z1, z1' = b2 x - a2 y, a section at rest on x = 1 has
+    y = G = (b0 + b1 + b2) / (1 + a1 + a2), z1 = b2 - a2 G, z0 = b1 + b2 - (a1 + a2) G; each
+    section's state is scaled by the DC gain of the sections before it.
+    """
+    sos = np.asarray(sos, dtype=float)
+    zi = np.empty((sos.shape[0], 2))
+    scale = 1.0
+    for i, (b0, b1, b2, a0, a1, a2) in enumerate(sos):
+        b0, b1, b2, a1, a2 = b0 / a0, b1 / a0, b2 / a0, a1 / a0, a2 / a0
+        g = (b0 + b1 + b2) / (1.0 + a1 + a2)
+        zi[i] = scale * (b1 + b2 - (a1 + a2) * g), scale * (b2 - a2 * g)
+        scale *= g
+    return zi
 
 
 def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0,
@@ -152,8 +204,8 @@ def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz:
     -----
     H(s) = 1 / B4(s / omega_c), B4 the 4th-order Butterworth polynomial,
     |H(j omega)|^2 = 1 / (1 + (f / f_c)^8), discretised by the bilinear
-    transform with pre-warping (``scipy.signal.butter``) and run as cascaded
-    second-order sections (``scipy.signal.sosfilt``). Causal, like a real
+    transform with pre-warping (:func:`butterworth_sos`) and run as cascaded
+    second-order sections (the loop of ``scipy.signal.sosfilt``). Causal, like a real
     logger's filter: it delays the signal (group delay at low
     frequency, 2.613 / (2 pi f_c) = 10.4 ms at 40 Hz). Its equivalent noise bandwidth is
     f_c (pi/8) / sin(pi/8) = 1.026 f_c.
@@ -171,10 +223,13 @@ def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz:
     if x.shape[-1] == 0:
         raise ValueError("anti_alias_decimate: empty time axis")
     x0 = x[..., 0] if initial is None else np.broadcast_to(np.asarray(initial, dtype=float), x.shape[:-1])
-    zi = signal.sosfilt_zi(sos)  # (n_sections, 2), steady state for a unit step
-    zi = zi.reshape(zi.shape[0], *([1] * (x.ndim - 1)), 2) * x0[None, ..., None]
-    y, _ = signal.sosfilt(sos, x, axis=-1, zi=zi)
-    return np.moveaxis(y[..., ::q], -1, axis)
+    batch = x.shape[:-1]
+    rows = np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T)           # (n_time, n_series)
+    zi = sosfilt_zi(sos)[:, :, None] * np.reshape(x0, -1)[None, None, :]  # steady state on x0
+    y = np.empty_like(rows)
+    _sosfilt_rows(sos, rows, zi, y)
+    y = y[::q].T.reshape(*batch, -1)
+    return np.moveaxis(y, -1, axis)
 
 
 def measure(truth: dict, kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.random.Generator,
@@ -301,7 +356,7 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
             raw[i] = noise
     raw += bias[:, None]
     sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
-    zi = signal.sosfilt_zi(sos)[:, :, None] * bias[None, None, :]
+    zi = sosfilt_zi(sos)[:, :, None] * bias[None, None, :]
     y = np.empty((n_in, len(names)))
     _sosfilt_rows(sos, np.ascontiguousarray(raw.T), zi, y)
     y = y[::q]
@@ -336,7 +391,7 @@ class StreamingAntiAlias:
         """Filter the next ``chunk`` (time along axis 0); return (first output index, decimated samples)."""
         x = np.ascontiguousarray(chunk, dtype=float).reshape(len(chunk), -1)
         if self._zi is None:
-            self._zi = signal.sosfilt_zi(self.sos)[:, :, None] * x[0][None, None]
+            self._zi = sosfilt_zi(self.sos)[:, :, None] * x[0][None, None]
         y = np.empty_like(x)
         _sosfilt_rows(self.sos, x, self._zi, y)
         y = y.reshape(chunk.shape)

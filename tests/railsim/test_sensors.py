@@ -14,6 +14,7 @@ from railsim.sensors import (
     filtered_noise,
     kind_of_channel,
     measure,
+    sosfilt_zi,
 )
 
 ENBW_BUTTER4 = (np.pi / 8) / np.sin(np.pi / 8)  # equivalent noise bandwidth / f_c of a 4th-order Butterworth
@@ -162,3 +163,30 @@ def test_filtered_noise_is_measure_of_zero_truth(suite):
         assert np.std(noise[name]) > 0
         np.testing.assert_allclose(noise[name], measured[name][0], rtol=1e-12,
                                    atol=1e-12 * np.abs(measured[name]).max())
+
+
+@pytest.mark.parametrize("fs_in, cutoff, order", [(1000.0, 40.0, 4), (500.0, 40.0, 4), (1000.0, 10.0, 6),
+                                                  (200.0, 90.0, 8), (1000.0, 40.0, 2)])
+def test_butterworth_sos_formula_equals_scipy_butter(fs_in, cutoff, order):
+    """Two routes: the hand-computed design (no scipy.signal import on the CLI path, issue 11) and scipy's."""
+    ours = butterworth_sos(fs_in, cutoff, order)
+    ref = signal.butter(order, cutoff, btype="low", fs=fs_in, output="sos")
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-12)  # same sections, same order, same gain split
+    np.testing.assert_allclose(sosfilt_zi(ours), signal.sosfilt_zi(ref), rtol=0, atol=1e-12)
+    # invariant: unit gain at DC, 1/sqrt(2) at the corner (|H|^2 = 1 / (1 + (f / f_c)^2N))
+    _, h = signal.sosfreqz(ours, worN=[0.0, cutoff], fs=fs_in)
+    np.testing.assert_allclose(np.abs(h), [1.0, 1.0 / np.sqrt(2.0)], rtol=1e-9)
+
+
+def test_butterworth_sos_bad_order():
+    with pytest.raises(ValueError, match="order"):
+        butterworth_sos(1000.0, 40.0, 3)
+
+
+def test_anti_alias_decimate_equals_scipy_sosfilt(rng):
+    """Two routes: the compiled section loop against scipy.signal.sosfilt started in the same steady state."""
+    x = rng.standard_normal((3, 2, 4000))
+    sos = signal.butter(4, 40.0, fs=1000.0, output="sos")
+    zi = signal.sosfilt_zi(sos)[:, None, None, :] * x[..., 0][None, ..., None]
+    ref = signal.sosfilt(sos, x, axis=-1, zi=zi)[0][..., ::10]
+    np.testing.assert_allclose(anti_alias_decimate(x, 1000.0, 100.0), ref, rtol=0, atol=1e-12)
