@@ -14,6 +14,8 @@ import multiprocessing as mp
 import os
 from pathlib import Path
 
+import pyarrow as pa
+
 from pipeline.engines import LocalEngine
 from pipeline.storage import write_parquet_atomic
 
@@ -50,7 +52,9 @@ def _init_worker(simulator, out_dir: str, code_version: str) -> None:
 def write_result(res, out_dir: Path, code_version: str) -> Path:
     """Write one :class:`railsim.simulator.RunResult` as ``<run_id>.parquet`` in ``out_dir``."""
     path = Path(out_dir) / f"{res.spec.run_id}.parquet"
-    write_parquet_atomic(res.to_frame(), path, dict(res.metadata, code_version=code_version))
+    # straight from the column arrays (no DataFrame in between), floats byte-stream split (issue 11)
+    table = pa.Table.from_pydict(res.columns)
+    write_parquet_atomic(table, path, dict(res.metadata, code_version=code_version), float_split=True)
     return path
 
 

@@ -102,15 +102,26 @@ def table_with_metadata(df: pd.DataFrame, metadata: Mapping[str, Any] | None = N
 
 
 def write_parquet_atomic(df: pd.DataFrame | pa.Table, path: str | Path,
-                         metadata: Mapping[str, Any] | None = None) -> Path:
-    """Write ``df`` to ``path`` atomically, with our metadata in the schema."""
+                         metadata: Mapping[str, Any] | None = None, float_split: bool = False) -> Path:
+    """Write ``df`` to ``path`` atomically, with our metadata in the schema.
+
+    ``float_split``: float columns byte-stream-split encoded without a dictionary (the other
+    columns keep theirs), for tables of measured signals, where a dictionary of 6000 distinct
+    floats only costs time: the simulator's run files write 2.5x faster and 20 % smaller
+    (``bench/simulate.py``). The values read back are the same either way.
+    """
     table = df if isinstance(df, pa.Table) else table_with_metadata(df, metadata)
     if isinstance(df, pa.Table) and metadata:
         existing = dict(table.schema.metadata or {})
         existing[METADATA_KEY] = json.dumps(metadata, sort_keys=True, default=str).encode()
         table = table.replace_schema_metadata(existing)
+    options: dict[str, Any] = {}
+    if float_split:
+        floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
+        options = {"use_byte_stream_split": floats,
+                   "use_dictionary": [name for name in table.schema.names if name not in set(floats)]}
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        pq.write_table(table, tmp, compression="zstd", **options)
     return Path(path)
 
 

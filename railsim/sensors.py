@@ -409,14 +409,21 @@ def _sosfilt_rows(sos, x, zi, y):
     series innermost, so a chunk of the (time, channel, run) record filters in one vectorised pass.
     """
     n_t, n_x = x.shape
+    z = np.empty(zi.shape)  # a local copy of the state: LLVM knows it aliases nothing, so the m loops vectorise
+    z[:] = zi               # (2x faster than updating zi in place, issue 11; the same operations, bit for bit)
     for t in range(n_t):
+        xr = x[t]
+        yr = y[t]
         for m in range(n_x):
-            y[t, m] = x[t, m]
+            yr[m] = xr[m]
         for k in range(sos.shape[0]):
             b0, b1, b2, a1, a2 = sos[k, 0], sos[k, 1], sos[k, 2], sos[k, 4], sos[k, 5]
+            z0 = z[k, 0]
+            z1 = z[k, 1]
             for m in range(n_x):
-                xc = y[t, m]
-                xn = b0 * xc + zi[k, 0, m]
-                zi[k, 0, m] = b1 * xc - a1 * xn + zi[k, 1, m]
-                zi[k, 1, m] = b2 * xc - a2 * xn
-                y[t, m] = xn
+                xc = yr[m]
+                xn = b0 * xc + z0[m]
+                z0[m] = b1 * xc - a1 * xn + z1[m]
+                z1[m] = b2 * xc - a2 * xn
+                yr[m] = xn
+    zi[:] = z

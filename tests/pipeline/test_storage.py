@@ -10,10 +10,13 @@ import sys
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from pipeline import ingestion as ingest
-from pipeline.storage import atomic_path, remove_orphan_temps, write_json_atomic, write_parquet_atomic
+from pipeline.storage import (atomic_path, read_parquet_metadata, remove_orphan_temps, write_json_atomic,
+                              write_parquet_atomic)
 from test_ingest_support import small_config, write_sim_run
 
 
@@ -66,3 +69,19 @@ def test_only_temporaries_of_dead_processes_are_removed(tmp_path):
     finally:
         live.kill()
         live.wait()
+
+
+def test_float_split_reads_back_the_same_values(tmp_path, rng):
+    """Two routes to one table: a DataFrame written plainly and the same columns as an Arrow table
+    with float_split (the simulator's run files, issue 11) read back identical, metadata included."""
+    cols = {"time_s": np.arange(500) / 100.0, "adhesion_level": rng.integers(0, 4, 500).astype(np.int8),
+            "x_m": rng.standard_normal(500), "y_m_s": rng.standard_normal(500).astype(np.float32)}
+    plain = write_parquet_atomic(pd.DataFrame(cols), tmp_path / "plain.parquet", {"run_id": "r1"})
+    split = write_parquet_atomic(pa.Table.from_pydict(cols), tmp_path / "split.parquet", {"run_id": "r1"},
+                                 float_split=True)
+    pd.testing.assert_frame_equal(pd.read_parquet(split), pd.read_parquet(plain), check_exact=True)
+    assert read_parquet_metadata(split) == read_parquet_metadata(plain) == {"run_id": "r1"}
+    col = pq.ParquetFile(split).metadata.row_group(0)
+    enc = {col.column(i).path_in_schema: col.column(i).encodings for i in range(col.num_columns)}
+    assert "BYTE_STREAM_SPLIT" in enc["x_m"] and "BYTE_STREAM_SPLIT" in enc["y_m_s"]
+    assert "BYTE_STREAM_SPLIT" not in enc["adhesion_level"]
