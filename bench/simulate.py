@@ -5,7 +5,12 @@ second, for the default grid (configs/simulate.yaml) as one batch (integration o
 recording, sensors and 100 Hz output) and for a lone run, on both engines in the same run with
 the ratio numba / numpy, and the ratio against solve_ivp at matched accuracy. Also, with --rms-table, the RMS table of docs/simulator.md (paper sec. II-C).
 
-    .venv/bin/python bench/simulate.py [--duration-s 5] [--rms-table]
+Issue 11 goals, each against today's numpy path (or the old write route) in the same run, and absolute:
+start-up (``adhesion simulate --help``), a lone 60 s and 600 s run through the command line (wall,
+start-up included), the run-file write (DataFrame + dictionary encoding against the arrays +
+byte-stream split), and with --stage the ``simulate`` stage on the default grid (every core).
+
+    .venv/bin/python bench/simulate.py [--duration-s 5] [--rms-table] [--no-cli] [--stage]
 """
 
 from __future__ import annotations
@@ -13,8 +18,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -26,7 +34,11 @@ from pipeline.config import load_config  # noqa: E402
 from pipeline.stages.simulate import DEFAULT_GRID, GridConfig, build_simulator, grid_specs  # noqa: E402
 from railsim.dynamics import N_STATES, CreepInputs  # noqa: E402
 from railsim.scenarios import AdhesionProfile  # noqa: E402
+from pipeline.sim_pool import write_result  # noqa: E402
+from pipeline.storage import write_parquet_atomic  # noqa: E402
 from railsim.simulator import RunSpec, Simulator  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def timed(fn):
@@ -89,6 +101,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ivp-s", type=float, default=1.0, help="simulated time for the solve_ivp comparison [s]")
     ap.add_argument("--rms-table", action="store_true", help="also print the RMS table of docs/simulator.md (paper sec. II-C) (slow)")
     ap.add_argument("--lone-s", type=float, default=60.0, help="recorded time of the lone run [s]")
+    ap.add_argument("--no-cli", action="store_true", help="skip the command-line timings (start-up, lone runs)")
+    ap.add_argument("--stage", action="store_true", help="also time the simulate stage on the default grid (~1 min)")
     args = ap.parse_args(argv)
     sim = build_simulator()
     sims = {eng: engine(sim, eng) for eng in ("numpy", "numba")}
@@ -138,9 +152,61 @@ def main(argv=None) -> int:
     for eng in ("numpy", "numba"):
         per_run_batch = args.ivp_s / rate[eng, "int"]
         print(f"ratio solve_ivp (matched) / simulator [{eng}], per run in the batch: {c_ivp / per_run_batch:8.1f}x")
+    write_bench(sims["numba"], grid[0])
+    if not args.no_cli:
+        cli_bench(rate["numpy", "lone"], settle)
+    if args.stage:
+        stage_bench(grid, settle, rate["numpy", "rec"])
     if args.rms_table:
         rms_table(sim)
     return 0
+
+
+def cli(*argv: str) -> float:
+    """Wall seconds of ``python -m pipeline ARGV`` from this checkout (start-up included)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "pipeline", *argv], cwd=ROOT, env=env, check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def write_bench(sim, spec, repeats=5):
+    """One run file: the old route (DataFrame, dictionary on every column) against write_result."""
+    res = sim.simulate(with_duration([spec], 60.0))[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        _, _, c_old = timed(lambda: [write_parquet_atomic(res.to_frame(), Path(tmp) / "old.parquet", res.metadata)
+                                     for _ in range(repeats)])
+        _, _, c_new = timed(lambda: [write_result(res, Path(tmp), "bench") for _ in range(repeats)])
+        size_old = (Path(tmp) / "old.parquet").stat().st_size
+        size_new = (Path(tmp) / f"{spec.run_id}.parquet").stat().st_size
+    print(f"run-file write (60 s run, {len(res.columns)} columns): old route {c_old / repeats * 1e3:.1f} ms "
+          f"{size_old / 1e6:.2f} MB, write_result {c_new / repeats * 1e3:.1f} ms {size_new / 1e6:.2f} MB: "
+          f"ratio {c_old / c_new:.1f}x")
+
+
+def cli_bench(numpy_lone_rate, settle):
+    """Start-up and lone runs through the command line (wall, start-up included) against the numpy path."""
+    w_help = min(cli("simulate", "--help") for _ in range(2))
+    print(f"start-up: `adhesion simulate --help` {w_help:.2f} s wall (best of 2)")
+    with tempfile.TemporaryDirectory() as tmp:
+        for dur, goal in ((60.0, 1.0), (600.0, 3.0)):
+            w = cli("simulate", "--speed-kmh", "200", "--level", "wet", "--duration-s", f"{dur:g}", "--seed", "77",
+                    "--out", tmp, "--workers", "1")
+            w_numpy = (dur + settle) / numpy_lone_rate
+            print(f"lone {dur:g} s run via the command line: {w:.2f} s wall incl. start-up "
+                  f"({(dur + settle) / max(w - w_help, 1e-9):.0f}x real time after start-up; goal < {goal:g} s "
+                  f"+ start-up); numpy path (estimated from its lone rate) {w_numpy:.0f} s: ratio {w_numpy / w:.0f}x")
+
+
+def stage_bench(grid, settle, numpy_rec_rate):
+    """The simulate stage on the default grid with every core, against the numpy path's CPU time for it."""
+    with tempfile.TemporaryDirectory() as tmp:
+        w = cli("simulate", "--config", "configs/simulate.yaml", "--out", tmp)
+    numpy_cpu = len(grid) * (grid[0].duration_s + settle) / numpy_rec_rate
+    print(f"simulate stage, default grid ({len(grid)} runs, every core = {os.cpu_count()}): {w:.1f} s wall "
+          f"(goal <= 20 s on 2 cores); numpy path (estimated, one core, no writes) {numpy_cpu:.0f} s: "
+          f"ratio {numpy_cpu / w:.1f}x; a 2,000-run grid would take about {w * 2000 / len(grid):.0f} s (goal <= 180 s)")
 
 
 def rms_table(sim, sections=(1001, 1002, 1003, 1004), duration_s=60.0):
