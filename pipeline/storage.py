@@ -107,8 +107,9 @@ def write_parquet_atomic(df: pd.DataFrame | pa.Table, path: str | Path,
 
     ``float_split``: float columns byte-stream-split encoded without a dictionary (the other
     columns keep theirs), for tables of measured signals, where a dictionary of 6000 distinct
-    floats only costs time: the simulator's run files write 2.5x faster and 20 % smaller
-    (``bench/simulate.py``). The values read back are the same either way.
+    floats only costs time: a simulator run file (76 columns x 6000 rows) writes in 19 ms instead
+    of 69 ms and is 21 % smaller (``bench/simulate.py``, issue 11). The values read back are the
+    same either way.
     """
     table = df if isinstance(df, pa.Table) else table_with_metadata(df, metadata)
     if isinstance(df, pa.Table) and metadata:
