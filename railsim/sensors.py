@@ -174,6 +174,56 @@ def sosfilt_zi(sos: np.ndarray) -> np.ndarray:
     return zi
 
 
+class _DecimatingFilter:
+    """The cascaded sections as one state-space system, stepped a decimation block at a time.
+
+    The state is scipy's: the sections' transposed-direct-form-II states (n_sections, 2) in
+    order, flattened, so :func:`sosfilt_zi` starts it. With s' = A s + B x, y = C s + D x per
+    input sample, a block of q samples from an output instant is s(t + q) = A^q s(t) + M x(t..t+q-1),
+    M[:, i] = A^(q-1-i) B, and only the output instants need y: 5.6 multiply-adds per input sample,
+    all independent across the block, instead of 10 in a chain of dependent ones (2.5x faster on
+    the simulator's record, issue 11). The sums are regrouped, so outputs differ from the
+    section-by-section loop by rounding only (5e-15 relative; a test holds them to scipy's
+    ``sosfilt`` to 1e-12).
+    """
+
+    def __init__(self, sos: np.ndarray, q: int):
+        sos = np.asarray(sos, dtype=float)
+        ns = sos.shape[0]
+        n = 2 * ns
+
+        def step(z, x):
+            z = z.reshape(ns, 2).copy()
+            u = x
+            for k in range(ns):
+                b0, b1, b2, a0, a1, a2 = sos[k] / sos[k, 3]
+                v = b0 * u + z[k, 0]
+                z[k, 0], z[k, 1] = b1 * u - a1 * v + z[k, 1], b2 * u - a2 * v
+                u = v
+            return z.reshape(-1), u
+
+        self.A, self.C = np.empty((n, n)), np.empty(n)
+        for j in range(n):
+            self.A[:, j], self.C[j] = step(np.eye(n)[j], 0.0)
+        self.B, self.D = step(np.zeros(n), 1.0)
+        self.M = np.empty((n, q))
+        power = np.eye(n)
+        for i in range(q - 1, -1, -1):
+            self.M[:, i] = power @ self.B
+            power = self.A @ power
+        self.Aq = power
+        self.q = q
+
+    def run(self, x: np.ndarray, state: np.ndarray, phase: int) -> np.ndarray:
+        """Filter ``x`` (n_time, n_series) from ``state`` (n_state, n_series, updated in place);
+        return the outputs at the input samples whose index, counted from ``phase`` (the index of
+        ``x[0]`` modulo q), is a multiple of q."""
+        x = np.ascontiguousarray(x, dtype=float)
+        y = np.empty((-(-(len(x) + (phase % self.q)) // self.q), x.shape[1]))
+        n_out = _decimate_rows(self.A, self.B, self.C, float(self.D), self.Aq, self.M, x, state, phase, y)
+        return y[:n_out]
+
+
 def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0,
                         axis: int = -1, initial=None):
     """Causal anti-alias low-pass, then decimation by an integer factor.
@@ -205,7 +255,8 @@ def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz:
     H(s) = 1 / B4(s / omega_c), B4 the 4th-order Butterworth polynomial,
     |H(j omega)|^2 = 1 / (1 + (f / f_c)^8), discretised by the bilinear
     transform with pre-warping (:func:`butterworth_sos`) and run as cascaded
-    second-order sections (the loop of ``scipy.signal.sosfilt``). Causal, like a real
+    second-order sections (the state-space form of :class:`_DecimatingFilter`, which
+    evaluates only the kept samples). Causal, like a real
     logger's filter: it delays the signal (group delay at low
     frequency, 2.613 / (2 pi f_c) = 10.4 ms at 40 Hz). Its equivalent noise bandwidth is
     f_c (pi/8) / sin(pi/8) = 1.026 f_c.
@@ -225,11 +276,9 @@ def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz:
     x0 = x[..., 0] if initial is None else np.broadcast_to(np.asarray(initial, dtype=float), x.shape[:-1])
     batch = x.shape[:-1]
     rows = np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T)           # (n_time, n_series)
-    zi = sosfilt_zi(sos)[:, :, None] * np.reshape(x0, -1)[None, None, :]  # steady state on x0
-    y = np.empty_like(rows)
-    _sosfilt_rows(sos, rows, zi, y)
-    y = y[::q].T.reshape(*batch, -1)
-    return np.moveaxis(y, -1, axis)
+    state = (sosfilt_zi(sos).reshape(-1, 1) * np.reshape(x0, -1)[None, :]).copy()  # steady state on x0
+    y = _DecimatingFilter(sos, q).run(rows, state, 0)
+    return np.moveaxis(y.T.reshape(*batch, -1), -1, axis)
 
 
 def measure(truth: dict, kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.random.Generator,
@@ -356,10 +405,8 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
             raw[i] = noise
     raw += bias[:, None]
     sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
-    zi = sosfilt_zi(sos)[:, :, None] * bias[None, None, :]
-    y = np.empty((n_in, len(names)))
-    _sosfilt_rows(sos, np.ascontiguousarray(raw.T), zi, y)
-    y = y[::q]
+    state = sosfilt_zi(sos).reshape(-1, 1) * bias[None, :]
+    y = _DecimatingFilter(sos, q).run(raw.T, state, 0)
     return {name: y[:, i] for i, name in enumerate(names)}
 
 
@@ -384,46 +431,75 @@ class StreamingAntiAlias:
         if not cutoff_Hz < fs_out_Hz / 2:
             raise ValueError(f"cutoff_Hz = {cutoff_Hz} must be below the output Nyquist frequency {fs_out_Hz / 2}")
         self.sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
-        self._zi = None
+        self._filter = _DecimatingFilter(self.sos, self.q)
+        self._state = None
         self._n_in = 0  # input samples filtered so far
 
     def push(self, chunk: np.ndarray) -> tuple[int, np.ndarray]:
         """Filter the next ``chunk`` (time along axis 0); return (first output index, decimated samples)."""
         x = np.ascontiguousarray(chunk, dtype=float).reshape(len(chunk), -1)
-        if self._zi is None:
-            self._zi = sosfilt_zi(self.sos)[:, :, None] * x[0][None, None]
-        y = np.empty_like(x)
-        _sosfilt_rows(self.sos, x, self._zi, y)
-        y = y.reshape(chunk.shape)
-        q, n_done = self.q, self._n_in
-        picked = y[(-n_done) % q::q]
+        if self._state is None:
+            self._state = sosfilt_zi(self.sos).reshape(-1, 1) * x[0][None, :]
+        n_done = self._n_in
+        picked = self._filter.run(x, self._state, n_done % self.q).reshape(-1, *chunk.shape[1:])
         self._n_in += len(chunk)
-        return -(-n_done // q), picked
+        return -(-n_done // self.q), picked
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _sosfilt_rows(sos, x, zi, y):
-    """``scipy.signal.sosfilt`` along axis 0 of x (n_time, n_series), state zi (n_sections, 2, n_series) in place.
-
-    The same transposed direct form II, operation for operation, as scipy's C loop, but with the
-    series innermost, so a chunk of the (time, channel, run) record filters in one vectorised pass.
-    """
+def _decimate_rows(A, B, C, D, Aq, M, x, s, phase, y):
+    """:meth:`_DecimatingFilter.run` on x (n_time, n_series), state s (n_state, n_series) in place,
+    outputs into y; returns how many. Series innermost, on a local copy of the state (LLVM then
+    knows it aliases nothing), so every loop over the series vectorises."""
     n_t, n_x = x.shape
-    z = np.empty(zi.shape)  # a local copy of the state: LLVM knows it aliases nothing, so the m loops vectorise
-    z[:] = zi               # (2x faster than updating zi in place, issue 11; the same operations, bit for bit)
-    for t in range(n_t):
-        xr = x[t]
-        yr = y[t]
-        for m in range(n_x):
-            yr[m] = xr[m]
-        for k in range(sos.shape[0]):
-            b0, b1, b2, a1, a2 = sos[k, 0], sos[k, 1], sos[k, 2], sos[k, 4], sos[k, 5]
-            z0 = z[k, 0]
-            z1 = z[k, 1]
+    n, q = M.shape
+    z = np.empty((n, n_x))
+    z[:] = s
+    tmp = np.empty((n, n_x))
+    t = 0
+    o = 0
+    while t < n_t:
+        if (phase + t) % q == 0:
+            yr = y[o]
+            xr = x[t]
             for m in range(n_x):
-                xc = yr[m]
-                xn = b0 * xc + z0[m]
-                z0[m] = b1 * xc - a1 * xn + z1[m]
-                z1[m] = b2 * xc - a2 * xn
-                yr[m] = xn
-    zi[:] = z
+                yr[m] = D * xr[m]
+            for j in range(n):
+                cj = C[j]
+                zj = z[j]
+                for m in range(n_x):
+                    yr[m] += cj * zj[m]
+            o += 1
+            if t + q <= n_t:  # a whole block: s <- A^q s + M x(t..t+q-1)
+                for i in range(n):
+                    ti = tmp[i]
+                    for m in range(n_x):
+                        ti[m] = 0.0
+                    for j in range(n):
+                        a = Aq[i, j]
+                        zj = z[j]
+                        for m in range(n_x):
+                            ti[m] += a * zj[m]
+                    for k in range(q):
+                        b = M[i, k]
+                        xk = x[t + k]
+                        for m in range(n_x):
+                            ti[m] += b * xk[m]
+                z[:] = tmp
+                t += q
+                continue
+        xr = x[t]  # one sample (a chunk's first samples before an output instant, or its tail)
+        for i in range(n):
+            ti = tmp[i]
+            b = B[i]
+            for m in range(n_x):
+                ti[m] = b * xr[m]
+            for j in range(n):
+                a = A[i, j]
+                zj = z[j]
+                for m in range(n_x):
+                    ti[m] += a * zj[m]
+        z[:] = tmp
+        t += 1
+    s[:] = z
+    return o

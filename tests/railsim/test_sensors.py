@@ -184,7 +184,7 @@ def test_butterworth_sos_bad_order():
 
 
 def test_anti_alias_decimate_equals_scipy_sosfilt(rng):
-    """Two routes: the compiled section loop against scipy.signal.sosfilt started in the same steady state."""
+    """Two routes: the block state-space filter against scipy.signal.sosfilt started in the same steady state."""
     x = rng.standard_normal((3, 2, 4000))
     sos = signal.butter(4, 40.0, fs=1000.0, output="sos")
     zi = signal.sosfilt_zi(sos)[:, None, None, :] * x[..., 0][None, ..., None]
