@@ -21,7 +21,6 @@ from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
-from scipy import signal
 
 __all__ = [
     "SENSOR_KINDS",
@@ -32,6 +31,7 @@ __all__ = [
     "butterworth_sos",
     "decimation_factor",
     "filtered_noise",
+    "sosfilt_zi",
     "kind_of_channel",
     "measure",
 ]
@@ -115,11 +115,113 @@ def decimation_factor(fs_in_Hz: float, fs_out_Hz: float) -> int:
     return q
 
 
-def butterworth_sos(fs_in_Hz: float, cutoff_Hz: float = 40.0) -> np.ndarray:
-    """Second-order sections of the 4th-order Butterworth low-pass at ``cutoff_Hz`` [Hz]."""
+def butterworth_sos(fs_in_Hz: float, cutoff_Hz: float = 40.0, order: int = FILTER_ORDER) -> np.ndarray:
+    """Second-order sections of the Butterworth low-pass at ``cutoff_Hz`` [Hz], shape (order / 2, 6).
+
+    Notes
+    -----
+    Computed from the formula instead of importing ``scipy.signal`` (1.8 s of start-up on this
+    machine, issue 11), with the layout of ``scipy.signal.butter(order, cutoff_Hz, fs=fs_in_Hz,
+    output="sos")`` (a test compares the two to 1e-12): analog prototype poles
+    p_k = exp(j pi (2 k + N - 1) / (2 N)), k = 1..N, pre-warped corner
+    Omega_c = 2 fs tan(pi f_c / fs), bilinear transform z = (2 fs + s) / (2 fs - s); N zeros at
+    z = -1; overall gain Omega_c^N / prod(2 fs - Omega_c p_k), put on the first section; sections
+    ordered as scipy's ``zpk2sos`` orders them, the pole pair nearest the unit circle last.
+
+    References
+    ----------
+    A.V. Oppenheim and R.W. Schafer, Discrete-time signal processing (2010), sec. 7.2 (bilinear
+    transform, pre-warping) and 7.3 (Butterworth poles).
+    """
     if not 0 < cutoff_Hz < fs_in_Hz / 2:
         raise ValueError(f"cutoff_Hz = {cutoff_Hz} must be in (0, fs_in/2 = {fs_in_Hz / 2})")
-    return signal.butter(FILTER_ORDER, cutoff_Hz, btype="low", fs=fs_in_Hz, output="sos")
+    if order < 2 or order % 2:
+        raise ValueError(f"butterworth_sos: order must be even and >= 2, got {order!r}")
+    # scipy designs at fs = 2 with the normalised corner Wn = 2 f_c / fs_in: the same numbers
+    fs2 = 4.0
+    warped = fs2 * math.tan(math.pi * (2.0 * cutoff_Hz / fs_in_Hz) / 2.0)
+    k = np.arange(1, order + 1)
+    p_analog = warped * np.exp(1j * np.pi * (2 * k + order - 1) / (2 * order))
+    p = (fs2 + p_analog) / (fs2 - p_analog)
+    gain = float(np.real(warped ** order / np.prod(fs2 - p_analog)))
+    upper = p[np.imag(p) > 0]
+    upper = upper[np.argsort(-np.abs(1.0 - np.abs(upper)), kind="stable")]  # furthest from |z| = 1 first
+    sos = np.zeros((order // 2, 6))
+    sos[:, 0:3] = (1.0, 2.0, 1.0)
+    sos[:, 3] = 1.0
+    sos[:, 4] = -2.0 * np.real(upper)
+    sos[:, 5] = np.abs(upper) ** 2
+    sos[0, 0:3] *= gain
+    return sos
+
+
+def sosfilt_zi(sos: np.ndarray) -> np.ndarray:
+    """Steady-state filter state of cascaded sections for a unit step input, shape (n_sections, 2).
+
+    As ``scipy.signal.sosfilt_zi`` (a test compares them): in the transposed direct form II
+    y = b0 x + z0, z0' = b1 x - a1 y + z1, z1' = b2 x - a2 y, a section at rest on x = 1 has
+    y = G = (b0 + b1 + b2) / (1 + a1 + a2), z1 = b2 - a2 G, z0 = b1 + b2 - (a1 + a2) G; each
+    section's state is scaled by the DC gain of the sections before it.
+    """
+    sos = np.asarray(sos, dtype=float)
+    zi = np.empty((sos.shape[0], 2))
+    scale = 1.0
+    for i, (b0, b1, b2, a0, a1, a2) in enumerate(sos):
+        b0, b1, b2, a1, a2 = b0 / a0, b1 / a0, b2 / a0, a1 / a0, a2 / a0
+        g = (b0 + b1 + b2) / (1.0 + a1 + a2)
+        zi[i] = scale * (b1 + b2 - (a1 + a2) * g), scale * (b2 - a2 * g)
+        scale *= g
+    return zi
+
+
+class _DecimatingFilter:
+    """The cascaded sections as one state-space system, stepped a decimation block at a time.
+
+    The state is scipy's: the sections' transposed-direct-form-II states (n_sections, 2) in
+    order, flattened, so :func:`sosfilt_zi` starts it. With s' = A s + B x, y = C s + D x per
+    input sample, a block of q samples from an output instant is s(t + q) = A^q s(t) + M x(t..t+q-1),
+    M[:, i] = A^(q-1-i) B, and only the output instants need y: 5.6 multiply-adds per input sample,
+    all independent across the block, instead of 10 in a chain of dependent ones (2.5x faster on
+    the simulator's record, issue 11). The sums are regrouped, so outputs differ from the
+    section-by-section loop by rounding only (5e-15 relative; a test holds them to scipy's
+    ``sosfilt`` to 1e-12).
+    """
+
+    def __init__(self, sos: np.ndarray, q: int):
+        sos = np.asarray(sos, dtype=float)
+        ns = sos.shape[0]
+        n = 2 * ns
+
+        def step(z, x):
+            z = z.reshape(ns, 2).copy()
+            u = x
+            for k in range(ns):
+                b0, b1, b2, a0, a1, a2 = sos[k] / sos[k, 3]
+                v = b0 * u + z[k, 0]
+                z[k, 0], z[k, 1] = b1 * u - a1 * v + z[k, 1], b2 * u - a2 * v
+                u = v
+            return z.reshape(-1), u
+
+        self.A, self.C = np.empty((n, n)), np.empty(n)
+        for j in range(n):
+            self.A[:, j], self.C[j] = step(np.eye(n)[j], 0.0)
+        self.B, self.D = step(np.zeros(n), 1.0)
+        self.M = np.empty((n, q))
+        power = np.eye(n)
+        for i in range(q - 1, -1, -1):
+            self.M[:, i] = power @ self.B
+            power = self.A @ power
+        self.Aq = power
+        self.q = q
+
+    def run(self, x: np.ndarray, state: np.ndarray, phase: int) -> np.ndarray:
+        """Filter ``x`` (n_time, n_series) from ``state`` (n_state, n_series, updated in place);
+        return the outputs at the input samples whose index, counted from ``phase`` (the index of
+        ``x[0]`` modulo q), is a multiple of q."""
+        x = np.ascontiguousarray(x, dtype=float)
+        y = np.empty((-(-(len(x) + (phase % self.q)) // self.q), x.shape[1]))
+        n_out = _decimate_rows(self.A, self.B, self.C, float(self.D), self.Aq, self.M, x, state, phase, y)
+        return y[:n_out]
 
 
 def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0,
@@ -152,8 +254,9 @@ def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz:
     -----
     H(s) = 1 / B4(s / omega_c), B4 the 4th-order Butterworth polynomial,
     |H(j omega)|^2 = 1 / (1 + (f / f_c)^8), discretised by the bilinear
-    transform with pre-warping (``scipy.signal.butter``) and run as cascaded
-    second-order sections (``scipy.signal.sosfilt``). Causal, like a real
+    transform with pre-warping (:func:`butterworth_sos`) and run as cascaded
+    second-order sections (the state-space form of :class:`_DecimatingFilter`, which
+    evaluates only the kept samples). Causal, like a real
     logger's filter: it delays the signal (group delay at low
     frequency, 2.613 / (2 pi f_c) = 10.4 ms at 40 Hz). Its equivalent noise bandwidth is
     f_c (pi/8) / sin(pi/8) = 1.026 f_c.
@@ -171,10 +274,11 @@ def anti_alias_decimate(x, fs_in_Hz: float, fs_out_Hz: float = 100.0, cutoff_Hz:
     if x.shape[-1] == 0:
         raise ValueError("anti_alias_decimate: empty time axis")
     x0 = x[..., 0] if initial is None else np.broadcast_to(np.asarray(initial, dtype=float), x.shape[:-1])
-    zi = signal.sosfilt_zi(sos)  # (n_sections, 2), steady state for a unit step
-    zi = zi.reshape(zi.shape[0], *([1] * (x.ndim - 1)), 2) * x0[None, ..., None]
-    y, _ = signal.sosfilt(sos, x, axis=-1, zi=zi)
-    return np.moveaxis(y[..., ::q], -1, axis)
+    batch = x.shape[:-1]
+    rows = np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T)           # (n_time, n_series)
+    state = (sosfilt_zi(sos).reshape(-1, 1) * np.reshape(x0, -1)[None, :]).copy()  # steady state on x0
+    y = _DecimatingFilter(sos, q).run(rows, state, 0)
+    return np.moveaxis(y.T.reshape(*batch, -1), -1, axis)
 
 
 def measure(truth: dict, kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.random.Generator,
@@ -301,10 +405,8 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
             raw[i] = noise
     raw += bias[:, None]
     sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
-    zi = signal.sosfilt_zi(sos)[:, :, None] * bias[None, None, :]
-    y = np.empty((n_in, len(names)))
-    _sosfilt_rows(sos, np.ascontiguousarray(raw.T), zi, y)
-    y = y[::q]
+    state = sosfilt_zi(sos).reshape(-1, 1) * bias[None, :]
+    y = _DecimatingFilter(sos, q).run(raw.T, state, 0)
     return {name: y[:, i] for i, name in enumerate(names)}
 
 
@@ -329,39 +431,75 @@ class StreamingAntiAlias:
         if not cutoff_Hz < fs_out_Hz / 2:
             raise ValueError(f"cutoff_Hz = {cutoff_Hz} must be below the output Nyquist frequency {fs_out_Hz / 2}")
         self.sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
-        self._zi = None
+        self._filter = _DecimatingFilter(self.sos, self.q)
+        self._state = None
         self._n_in = 0  # input samples filtered so far
 
     def push(self, chunk: np.ndarray) -> tuple[int, np.ndarray]:
         """Filter the next ``chunk`` (time along axis 0); return (first output index, decimated samples)."""
         x = np.ascontiguousarray(chunk, dtype=float).reshape(len(chunk), -1)
-        if self._zi is None:
-            self._zi = signal.sosfilt_zi(self.sos)[:, :, None] * x[0][None, None]
-        y = np.empty_like(x)
-        _sosfilt_rows(self.sos, x, self._zi, y)
-        y = y.reshape(chunk.shape)
-        q, n_done = self.q, self._n_in
-        picked = y[(-n_done) % q::q]
+        if self._state is None:
+            self._state = sosfilt_zi(self.sos).reshape(-1, 1) * x[0][None, :]
+        n_done = self._n_in
+        picked = self._filter.run(x, self._state, n_done % self.q).reshape(-1, *chunk.shape[1:])
         self._n_in += len(chunk)
-        return -(-n_done // q), picked
+        return -(-n_done // self.q), picked
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _sosfilt_rows(sos, x, zi, y):
-    """``scipy.signal.sosfilt`` along axis 0 of x (n_time, n_series), state zi (n_sections, 2, n_series) in place.
-
-    The same transposed direct form II, operation for operation, as scipy's C loop, but with the
-    series innermost, so a chunk of the (time, channel, run) record filters in one vectorised pass.
-    """
+def _decimate_rows(A, B, C, D, Aq, M, x, s, phase, y):
+    """:meth:`_DecimatingFilter.run` on x (n_time, n_series), state s (n_state, n_series) in place,
+    outputs into y; returns how many. Series innermost, on a local copy of the state (LLVM then
+    knows it aliases nothing), so every loop over the series vectorises."""
     n_t, n_x = x.shape
-    for t in range(n_t):
-        for m in range(n_x):
-            y[t, m] = x[t, m]
-        for k in range(sos.shape[0]):
-            b0, b1, b2, a1, a2 = sos[k, 0], sos[k, 1], sos[k, 2], sos[k, 4], sos[k, 5]
+    n, q = M.shape
+    z = np.empty((n, n_x))
+    z[:] = s
+    tmp = np.empty((n, n_x))
+    t = 0
+    o = 0
+    while t < n_t:
+        if (phase + t) % q == 0:
+            yr = y[o]
+            xr = x[t]
             for m in range(n_x):
-                xc = y[t, m]
-                xn = b0 * xc + zi[k, 0, m]
-                zi[k, 0, m] = b1 * xc - a1 * xn + zi[k, 1, m]
-                zi[k, 1, m] = b2 * xc - a2 * xn
-                y[t, m] = xn
+                yr[m] = D * xr[m]
+            for j in range(n):
+                cj = C[j]
+                zj = z[j]
+                for m in range(n_x):
+                    yr[m] += cj * zj[m]
+            o += 1
+            if t + q <= n_t:  # a whole block: s <- A^q s + M x(t..t+q-1)
+                for i in range(n):
+                    ti = tmp[i]
+                    for m in range(n_x):
+                        ti[m] = 0.0
+                    for j in range(n):
+                        a = Aq[i, j]
+                        zj = z[j]
+                        for m in range(n_x):
+                            ti[m] += a * zj[m]
+                    for k in range(q):
+                        b = M[i, k]
+                        xk = x[t + k]
+                        for m in range(n_x):
+                            ti[m] += b * xk[m]
+                z[:] = tmp
+                t += q
+                continue
+        xr = x[t]  # one sample (a chunk's first samples before an output instant, or its tail)
+        for i in range(n):
+            ti = tmp[i]
+            b = B[i]
+            for m in range(n_x):
+                ti[m] = b * xr[m]
+            for j in range(n):
+                a = A[i, j]
+                zj = z[j]
+                for m in range(n_x):
+                    ti[m] += a * zj[m]
+        z[:] = tmp
+        t += 1
+    s[:] = z
+    return o
