@@ -106,6 +106,7 @@ stages:
     cmd: >-
       adhesion evaluate --features data/features/features.parquet --raw data/features/raw_windows.npz
       --models artifacts/models --metrics metrics/evaluate.json --summary metrics/summary --plots plots
+      --table metrics/evaluate.md
     deps:
       - data/features
       - artifacts/models/threshold
@@ -114,6 +115,10 @@ stages:
       - models
       - pipeline/stages/evaluate.py
       - pipeline/evaluation.py
+      - pipeline/folds.py
+      - pipeline/training.py
+      - pipeline/engines.py
+      - pipeline/dask_probe.py
       - pipeline/report
       - pipeline/model_io.py
       - pipeline/splits.py
@@ -125,6 +130,8 @@ stages:
     params:
       - configs/splits.yaml:
       - configs/evaluate.yaml:
+      # the recipe the unseen_family folds refit (configs/evaluate.yaml train_config)
+      - configs/train.yaml:
     # The DVC metrics are the short summary, one file (one row of `dvc metrics show`) per
     # model with a few numbers; the detail is a plain out that DVC does not flatten.
     metrics:
@@ -136,6 +143,8 @@ stages:
           cache: false
     outs:
       - metrics/evaluate.json:
+          cache: false
+      - metrics/evaluate.md:
           cache: false
     plots:
       - plots/confusion_gradient_boosting.png:

@@ -1,4 +1,14 @@
-# Evaluation (pipeline/stages/evaluate.py, pipeline/evaluation.py).
-max_false_alarm_rate: 0.02     # low-adhesion detection at <= 2 % false alarms per window (issue 5)
-sustained_windows: 3           # a step is detected at the first of this many consecutive low-adhesion windows
+# Evaluation (pipeline/stages/evaluate.py, pipeline/evaluation.py, pipeline/folds.py).
+threshold_false_alarm_rate: 0.05  # the decision threshold on P(low) + P(very low): <= 5 % false alarms on the
+                                  # validation dry/wet windows (issue 10 goal), fixed before any test split is scored
+oracle_false_alarm_rate: 0.02     # the "oracle" detection: threshold picked on each split itself at <= 2 % (issue 5);
+                                  # an upper bound, reported as low_adhesion_detection_oracle, never a result
+sustained_windows: 3              # a step is detected at the first of this many consecutive low-adhesion windows
 models: [threshold, gradient_boosting, cnn]
+champion_metric: macro_f1_worst   # key of metrics/summary/<model>.json ranking the models (higher is better)
+# unseen_family folds: one refit per fold and model (10 folds for the 3 + 2 + 5 families of issue 10).
+# Measured fit times on the default grid (2 cores): threshold 0.2 s, gradient_boosting 57 s, cnn 28 s plus
+# a copy of the raw windows per worker; the cnn is off to keep the default `dvc repro` near 5 minutes.
+fold_models: [threshold, gradient_boosting]
+fold_workers: 2                   # processes for the fold trainings (the machine has 2 cores)
+train_config: configs/train.yaml  # the recipe the folds refit (the train stage's own)

@@ -1,10 +1,15 @@
 """Metrics of trained models on the leak-free splits of a feature table (no files, no MLflow).
 
 :func:`evaluate_model` is what the evaluate stage and scheduled retraining both
-call: for each split (``configs/splits.yaml``) ``accuracy``, ``macro_f1``,
-per-class recall, the confusion matrix, low-adhesion detection at <= 2 % false
-alarms, and the step-detection delays. Settings: ``configs/evaluate.yaml``
-(:class:`EvaluateConfig`).
+call: it fixes the decision threshold on P(low) + P(very low) on the validation
+windows first (<= 5 % false alarms there), then for each split
+(``configs/splits.yaml``) reports ``accuracy``, ``macro_f1``, per-class recall,
+the confusion matrix, low-adhesion detection and false alarms at that fixed
+threshold, the on-split "oracle" detection (threshold picked on the split itself,
+an upper bound only), and the step-detection delays. :func:`run` adds the
+``unseen_family`` folds (one refit per fold, :mod:`pipeline.folds`) and
+:func:`to_metrics_json` ranks the models by their worst split. Settings:
+``configs/evaluate.yaml`` (:class:`EvaluateConfig`).
 """
 
 from __future__ import annotations
@@ -18,10 +23,13 @@ import numpy as np
 import pandas as pd
 
 from models import metrics
-from models.labels import is_low_adhesion
-from pipeline.config import CONFIG_DIR, load_config
+from models.labels import is_low_adhesion, low_adhesion_score
+from pipeline.config import CONFIG_DIR, load_config, repo_path
+from pipeline.folds import FoldPrediction, run_folds
 from pipeline.model_io import ModelInput, load_model, model_input, read_manifest
-from pipeline.splits import SplitConfig, split_views
+from pipeline.splits import (FAMILY_PREFIX, TEST_SPLITS, Fold, SplitConfig, assign_splits, breakdowns, family_folds,
+                             split_views)
+from pipeline.training import load_train_config
 
 log = logging.getLogger(__name__)
 
@@ -30,28 +38,83 @@ DEFAULT_CONFIG = CONFIG_DIR / "evaluate.yaml"
 
 @dataclass(frozen=True)
 class EvaluateConfig:
-    max_false_alarm_rate: float = 0.02
+    threshold_false_alarm_rate: float = 0.05
+    oracle_false_alarm_rate: float = 0.02
     sustained_windows: int = 3
     models: list[str] = field(default_factory=lambda: ["threshold", "gradient_boosting", "cnn"])
+    champion_metric: str = "macro_f1_worst"
+    fold_models: list[str] = field(default_factory=lambda: ["threshold", "gradient_boosting"])
+    fold_workers: int = 2
+    train_config: str = "configs/train.yaml"
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.max_false_alarm_rate < 1.0:
-            raise ValueError(f"max_false_alarm_rate must be in (0, 1), got {self.max_false_alarm_rate!r}")
+        for name in ("threshold_false_alarm_rate", "oracle_false_alarm_rate"):
+            if not 0.0 < getattr(self, name) < 1.0:
+                raise ValueError(f"{name} must be in (0, 1), got {getattr(self, name)!r}")
         if self.sustained_windows < 1:
             raise ValueError("sustained_windows must be >= 1")
+        if self.fold_workers < 1:
+            raise ValueError("fold_workers must be >= 1")
 
 
 def load_evaluate_config(path: str | Path = DEFAULT_CONFIG) -> EvaluateConfig:
     return load_config(EvaluateConfig, path)
 
 
-def split_metrics(y_true: np.ndarray, proba: np.ndarray, classes: np.ndarray, cfg: EvaluateConfig) -> dict[str, Any]:
-    """Classification and low-adhesion detection metrics of one split."""
+def fix_threshold(y_val: np.ndarray, proba_val: np.ndarray, classes: np.ndarray,
+                  cfg: EvaluateConfig) -> dict[str, Any]:
+    """The decision threshold on P(low) + P(very low), fixed on validation windows beforehand.
+
+    The lowest threshold that flags at most ``threshold_false_alarm_rate`` of the validation
+    dry/wet windows (:func:`models.metrics.detection_at_far`); ``threshold`` is None when the
+    validation set holds no dry/wet window (then no split gets fixed-threshold rates).
+    """
+    y_val = np.asarray(y_val)
+    labelled = ~pd.isna(y_val)
+    y, p = y_val[labelled].astype(int), proba_val[labelled]
+    n_neg = int((~is_low_adhesion(y)).sum())
+    if n_neg == 0:
+        log.warning("no dry/wet validation windows: no decision threshold (configs/splits.yaml validation)")
+        return {"threshold": None, "chosen_on": "validation", "n_windows": int(len(y)), "n_negative": 0,
+                "max_false_alarm_rate": cfg.threshold_false_alarm_rate}
+    det = metrics.detection_at_far(y, low_adhesion_score(p, classes), cfg.threshold_false_alarm_rate)
+    return {"threshold": det.threshold, "chosen_on": "validation", "n_windows": int(len(y)),
+            "n_negative": det.n_negative, "n_positive": det.n_positive,
+            "max_false_alarm_rate": cfg.threshold_false_alarm_rate,
+            "validation_detection_rate": det.detection_rate, "validation_false_alarm_rate": det.false_alarm_rate}
+
+
+def split_metrics(y_true: np.ndarray, proba: np.ndarray, classes: np.ndarray, cfg: EvaluateConfig,
+                  threshold: float | None) -> dict[str, Any]:
+    """Classification and low-adhesion detection metrics of one split.
+
+    ``low_adhesion_detection`` (and its ``_rate`` / ``_false_alarm_rate``) is at ``threshold``, fixed
+    on validation data beforehand; ``low_adhesion_detection_oracle`` picks its threshold on this
+    split itself (<= ``oracle_false_alarm_rate``): an upper bound, never a result.
+    """
     pred = classes[np.argmax(proba, axis=1)]
-    out = metrics.classification_report(y_true, pred, proba, classes, cfg.max_false_alarm_rate)
-    det = out["low_adhesion_detection"]
-    out["low_adhesion_detection_rate"] = det["detection_rate"]
-    out["low_adhesion_false_alarm_rate"] = det["false_alarm_rate"]
+    out = metrics.classification_report(y_true, pred, proba, classes, cfg.oracle_false_alarm_rate)
+    out["low_adhesion_detection_oracle"] = out.pop("low_adhesion_detection")
+    if threshold is None:
+        out["low_adhesion_detection"] = None
+        out["low_adhesion_detection_rate"] = out["low_adhesion_false_alarm_rate"] = None
+        return out
+    det = metrics.detection_at_threshold(y_true, low_adhesion_score(proba, classes), threshold,
+                                         cfg.threshold_false_alarm_rate)
+    out["low_adhesion_detection"] = det.as_dict()
+    out["low_adhesion_detection_rate"] = det.detection_rate
+    out["low_adhesion_false_alarm_rate"] = det.false_alarm_rate
+    return out
+
+
+def _score_views(views: dict[str, np.ndarray], y: np.ndarray, proba: np.ndarray, classes: np.ndarray,
+                 cfg: EvaluateConfig, threshold: float | None) -> dict[str, dict[str, Any]]:
+    """:func:`split_metrics` of every view (rows into ``y`` and ``proba``) with labelled windows."""
+    out = {}
+    for split, rows in views.items():
+        rows = rows[~pd.isna(y[rows])]
+        if len(rows):
+            out[split] = split_metrics(y[rows].astype(int), proba[rows], classes, cfg, threshold)
     return out
 
 
@@ -81,22 +144,25 @@ class ModelEvaluation:
 
 
 def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFrame, raw: np.ndarray | None,
-                   splits: SplitConfig, cfg: EvaluateConfig) -> ModelEvaluation:
-    """All split metrics of one model (pure: no files); its input is built from its manifest's contract."""
+                   splits: SplitConfig, cfg: EvaluateConfig, folds: list[Fold] | None = None,
+                   fold_predictions: dict[str, FoldPrediction] | None = None) -> ModelEvaluation:
+    """All split metrics of one model (pure: no files); its input is built from its manifest's contract.
+
+    The decision threshold is fixed first, on the validation windows (:func:`fix_threshold`), and
+    every split is then scored at it. ``folds`` with ``fold_predictions`` (from
+    :func:`pipeline.folds.run_folds`) add the ``unseen_family`` folds, each scored with its own
+    fold model at the threshold fixed on its own validation windows.
+    """
     X = model_input(ModelInput.from_manifest(manifest), table, raw)
     proba = np.asarray(model.predict_proba(X), dtype=float)
     classes = np.asarray(model.classes_)
     pred = classes[np.argmax(proba, axis=1)]
     views = split_views(table, splits)
     y = table["label"].to_numpy()
-    result: dict[str, dict[str, Any]] = {}
-    for split, rows in views.items():
-        rows = rows[~pd.isna(y[rows])]
-        if len(rows) == 0:
-            continue
-        result[split] = split_metrics(y[rows].astype(int), proba[rows], classes, cfg)
-    eval_rows = np.unique(np.concatenate([views[k] for k in ("repeat_track", "unseen_track") if k in views]
-                                         or [np.zeros(0, dtype=int)]))
+    val = np.flatnonzero((assign_splits(table, splits) == "validation").to_numpy())
+    decision = fix_threshold(y[val], proba[val], classes, cfg)
+    result = _score_views(views, y, proba, classes, cfg, decision["threshold"])
+    eval_rows = np.unique(np.concatenate([views[k] for k in TEST_SPLITS if k in views] or [np.zeros(0, dtype=int)]))
     delays = step_delays(table, pred, cfg, eval_rows)
     finite = delays["delay_s"].dropna() if len(delays) else pd.Series(dtype=float)
     for split_name in list(result):
@@ -106,10 +172,41 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
             result[split_name]["step_detection_delay_s"] = _median(d["delay_s"]) if len(d) else float("nan")
             result[split_name]["step_detection_delay_m"] = _median(d["delay_m"]) if len(d) else float("nan")
             result[split_name]["step_runs_detected"] = f"{int(d['delay_s'].notna().sum())}/{len(d)}" if len(d) else "0/0"
-    summary = {"step_detection_delay_s": _median(finite) if len(finite) else float("nan"),
-               "step_detection_delay_m": _median(delays["delay_m"].dropna()) if len(delays) else float("nan")}
+    summary: dict[str, Any] = {
+        "step_detection_delay_s": _median(finite) if len(finite) else float("nan"),
+        "step_detection_delay_m": _median(delays["delay_m"].dropna()) if len(delays) else float("nan"),
+        "decision_threshold": decision}
+    if folds:
+        result.update(_fold_metrics(table, y, folds, fold_predictions or {}, cfg))
+        fold_f1 = {f.name: result[f.name]["macro_f1"] for f in folds if f.name in result}
+        worst = min(fold_f1, key=lambda k: (fold_f1[k], k)) if fold_f1 else None
+        summary["unseen_family_worst"] = {"split": worst, "macro_f1": fold_f1.get(worst),
+                                          "folds_scored": f"{len(fold_f1)}/{len(folds)}"}
     result["_all"] = summary
     return ModelEvaluation(name=name, metrics=result, delays=delays, proba=proba, classes=classes)
+
+
+def _fold_metrics(table: pd.DataFrame, y: np.ndarray, folds: list[Fold], preds: dict[str, FoldPrediction],
+                  cfg: EvaluateConfig) -> dict[str, dict[str, Any]]:
+    """The ``unseen_family`` entries: each fold model on its test windows (and their breakdowns)."""
+    out: dict[str, dict[str, Any]] = {}
+    for fold in folds:
+        p = preds.get(fold.name)
+        if p is None:
+            continue
+        n_test = len(fold.test)
+        decision = fix_threshold(y[fold.validation], p.proba[n_test:], p.classes, cfg)
+        proba = np.full((len(table), len(p.classes)), np.nan)
+        proba[fold.test] = p.proba[:n_test]
+        mask = np.zeros(len(table), dtype=bool)
+        mask[fold.test] = True
+        views = {fold.name: fold.test, **breakdowns(table, fold.name, mask)}
+        scored = _score_views(views, y, proba, p.classes, cfg, decision["threshold"])
+        if fold.name in scored:
+            scored[fold.name]["decision_threshold"] = decision
+            scored[fold.name]["n_train"] = p.n_train
+        out.update(scored)
+    return out
 
 
 def _median(values) -> float:
@@ -117,44 +214,97 @@ def _median(values) -> float:
     return float(values.median()) if len(values) else float("nan")
 
 
-def to_metrics_json(evals: list[ModelEvaluation]) -> dict[str, Any]:
-    """``{model: {split: {...}, step_detection_delay_s: median, ...}}`` with JSON-safe values."""
+def to_metrics_json(evals: list[ModelEvaluation], champion_metric: str = "macro_f1_worst") -> dict[str, Any]:
+    """``{model: {split: {...}, step_detection_delay_s: median, ..., selection: {...}}}``, JSON-safe.
+
+    ``selection`` ranks the models by ``champion_metric`` (a key of :func:`summary_metrics`,
+    higher is better); a model scored on fewer ``unseen_family`` folds than another (its fold
+    trainings switched off) ranks after every complete one, whatever its number: its worst
+    split would otherwise leave out the splits that find simulator artefacts.
+    """
     out: dict[str, Any] = {}
     for ev in evals:
         m = {k: v for k, v in ev.metrics.items() if k != "_all"}
         m.update(ev.metrics.get("_all", {}))
         out[ev.name] = _json_safe(m)
+    n_folds = {name: sum(1 for k in m if k.startswith(FAMILY_PREFIX + ":") and "@" not in k)
+               for name, m in out.items()}
+    short = summary_metrics(out)
+    most = max(n_folds.values(), default=0)
+    value = {name: short[name].get(champion_metric) for name in out}
+    order = sorted(out, key=lambda n: (n_folds[n] < most, -(value[n] if value[n] is not None else -np.inf), n))
+    for rank, name in enumerate(order, start=1):
+        out[name]["selection"] = {"rank": rank, "metric": champion_metric, "value": value[name],
+                                  "complete": n_folds[name] == most, "unseen_family_folds": n_folds[name]}
     return out
 
 
-#: the main splits of the DVC summary (``metrics/summary.json``), when present
-SUMMARY_SPLITS = ("repeat_track", "unseen_track", "misaligned_1s")
-#: the split whose detection and false alarms the summary reports
-DETECTION_SPLIT = "unseen_track"
+#: the main splits of the DVC summary (``metrics/summary/<model>.json``), when present
+SUMMARY_SPLITS = TEST_SPLITS
+
+
+def worst_split(model_metrics: dict[str, Any], metric: str = "macro_f1") -> tuple[str | None, float | None]:
+    """(name, value) of the split with the lowest ``metric``, every split and breakdown included."""
+    vals = {k: v[metric] for k, v in model_metrics.items()
+            if isinstance(v, dict) and isinstance(v.get(metric), (int, float)) and np.isfinite(v[metric])}
+    worst = min(vals, key=lambda k: (vals[k], k)) if vals else None
+    return worst, vals.get(worst)
+
+
+#: the comparison metric of each model's worst split (``adhesion retrain``, the champion rank)
+WORST_METRIC = "macro_f1_worst"
+
+
+def comparison_metrics(model_metrics: dict[str, Any], metric: str, benchmark_split: str) -> dict[str, Any]:
+    """What ``adhesion retrain`` compares: the worst split's metrics (``metric: macro_f1_worst``, with
+    ``worst_split`` naming it) or those of ``benchmark_split``.
+
+    The worst is over every split and breakdown the model is scored on; the ``unseen_family`` folds
+    are not among them there: they score a training recipe by refitting it, and a champion is one
+    fitted model whose recipe is not stored with it.
+    """
+    if metric == WORST_METRIC:
+        split, value = worst_split(model_metrics)
+        if split is None:
+            raise ValueError("no split has labelled windows in the feature table: nothing to compare on")
+        return {**model_metrics[split], WORST_METRIC: value, "worst_split": split}
+    if benchmark_split not in model_metrics:
+        raise ValueError(f"benchmark split {benchmark_split!r} has no labelled windows in the feature "
+                         f"table (splits: {', '.join(k for k in model_metrics if not k.startswith('_'))})")
+    return dict(model_metrics[benchmark_split])
 
 
 def summary_metrics(metrics_json: dict[str, Any]) -> dict[str, Any]:
     """The short DVC metrics (``metrics/summary/<model>.json``) from the detailed metrics.
 
-    Per model: ``macro_f1_worst`` (the lowest macro-F1 over every split,
-    sub-splits such as ``unseen_track@200kmh`` included) and ``worst_split`` (its
-    name), ``macro_f1`` on each split of :data:`SUMMARY_SPLITS`, the low-adhesion
-    ``detection_rate`` and ``false_alarm_rate`` on :data:`DETECTION_SPLIT` at the
-    threshold fixed by ``max_false_alarm_rate`` (configs/evaluate.yaml), and the
-    median ``step_delay_s`` [s]. About six numbers per model, so that
+    Per model: ``macro_f1_worst`` (the lowest macro-F1 over every split, sub-splits
+    such as ``unseen_track@200kmh`` and the ``unseen_family`` folds included) and
+    ``worst_split`` (its name), ``macro_f1`` on each split of :data:`SUMMARY_SPLITS`
+    present plus ``unseen_family`` (the worst fold), at the decision threshold fixed on
+    validation data (``threshold``) the lowest ``detection_rate_worst`` and the highest
+    ``false_alarm_rate_worst`` over the splits (breakdowns left out), the median
+    ``step_delay_s`` [s] and the champion ``rank``. About ten numbers per model, so that
     ``dvc metrics show`` and ``dvc exp show`` fit a terminal; the detail stays in
     ``metrics/evaluate.json``.
     """
     out: dict[str, Any] = {}
     for model, m in metrics_json.items():
-        f1 = {k: v["macro_f1"] for k, v in m.items() if isinstance(v, dict) and v.get("macro_f1") is not None}
-        worst = min(f1, key=lambda k: (f1[k], k)) if f1 else None
-        s: dict[str, Any] = {"macro_f1_worst": f1.get(worst), "worst_split": worst}
-        s["macro_f1"] = {k: f1[k] for k in SUMMARY_SPLITS if k in f1}
-        det = m.get(DETECTION_SPLIT, {}) if isinstance(m.get(DETECTION_SPLIT), dict) else {}
-        s["detection_rate"] = det.get("low_adhesion_detection_rate")
-        s["false_alarm_rate"] = det.get("low_adhesion_false_alarm_rate")
+        worst, value = worst_split(m)
+        s: dict[str, Any] = {"macro_f1_worst": value, "worst_split": worst}
+        s["macro_f1"] = {k: m[k]["macro_f1"] for k in SUMMARY_SPLITS if isinstance(m.get(k), dict)}
+        fam = m.get("unseen_family_worst")
+        if isinstance(fam, dict) and fam.get("macro_f1") is not None:
+            s["macro_f1"]["unseen_family"] = fam["macro_f1"]
+        top = [v for k, v in m.items() if isinstance(v, dict) and "@" not in k and "macro_f1" in v]
+        det = [v["low_adhesion_detection_rate"] for v in top if v.get("low_adhesion_detection_rate") is not None]
+        far = [v["low_adhesion_false_alarm_rate"] for v in top if v.get("low_adhesion_false_alarm_rate") is not None]
+        s["detection_rate_worst"] = min(det) if det else None
+        s["false_alarm_rate_worst"] = max(far) if far else None
+        thr = m.get("decision_threshold")
+        s["threshold"] = thr.get("threshold") if isinstance(thr, dict) else None
         s["step_delay_s"] = m.get("step_detection_delay_s")
+        if isinstance(m.get("selection"), dict):
+            s["rank"] = m["selection"]["rank"]
         out[model] = _json_safe(s)
     return out
 
@@ -172,32 +322,47 @@ def _json_safe(obj):
 
 
 def run(cfg: EvaluateConfig, splits: SplitConfig, table: pd.DataFrame, raw: np.ndarray | None,
-        models_dir: Path) -> list[ModelEvaluation]:
-    """Evaluate every configured model folder under ``models_dir`` that exists."""
-    evals = []
-    for name in cfg.models:
-        folder = models_dir / name
-        if not folder.exists():
-            log.warning("model %s: %s not found, skipped", name, folder)
-            continue
-        model = load_model(folder)
-        evals.append(evaluate_model(name, model, read_manifest(folder), table, raw, splits, cfg))
-    if not evals:
+        models_dir: Path, feature_config: dict[str, Any] | None = None) -> list[ModelEvaluation]:
+    """Evaluate every configured model folder under ``models_dir`` that exists.
+
+    With ``unseen_family`` folds in the table, the models of ``fold_models`` are first refitted
+    once per fold (:func:`pipeline.folds.run_folds`, ``configs/train.yaml`` of ``train_config``).
+    """
+    present = [name for name in cfg.models if (models_dir / name).exists()]
+    for name in sorted(set(cfg.models) - set(present)):
+        log.warning("model %s: %s not found, skipped", name, models_dir / name)
+    if not present:
         raise ValueError(f"{models_dir}: no trained model folder among {', '.join(cfg.models)}")
+    folds, _ = family_folds(table, splits)
+    fold_models = [m for m in cfg.fold_models if m in present] if folds else []
+    preds = run_folds(fold_models, folds, load_train_config(repo_path(cfg.train_config)), splits, table, raw,
+                      feature_config, n_workers=cfg.fold_workers) if fold_models else {}
+    evals = []
+    for name in present:
+        folder = models_dir / name
+        evals.append(evaluate_model(name, load_model(folder), read_manifest(folder), table, raw, splits, cfg,
+                                    folds=folds, fold_predictions=preds.get(name, {})))
     return evals
 
 
 def format_summary(metrics_json: dict[str, Any]) -> str:
-    """A plain table: model x split macro-F1 / accuracy / low-adhesion detection."""
-    keys = ["repeat_track", "unseen_track", "repeat_track@100kmh", "repeat_track@200kmh",
-            "unseen_track@100kmh", "unseen_track@200kmh", "misaligned_0.1s", "misaligned_1s"]
-    lines = [f"{'model':18s} {'split':22s} {'macro_f1':>8s} {'acc':>6s} {'det@2%FA':>8s}"]
+    """A plain table: model x split macro-F1 / accuracy / detection and false alarms at the fixed threshold."""
+    lines = [f"{'model':18s} {'split':40s} {'macro_f1':>8s} {'acc':>6s} {'det':>6s} {'FA':>6s}"]
     for model, m in metrics_json.items():
-        for k in keys:
-            if k in m:
-                s = m[k]
-                det = s.get("low_adhesion_detection_rate")
-                lines.append(f"{model:18s} {k:22s} {s['macro_f1']:8.3f} {s['accuracy']:6.3f} "
-                             f"{(det if det is not None else float('nan')):8.3f}")
-        lines.append(f"{model:18s} {'step delay (median)':22s} {m.get('step_detection_delay_s')!s:>8s} s")
+        for k, s in m.items():
+            if isinstance(s, dict) and "macro_f1" in s and "@" not in k:
+                det, fa = s.get("low_adhesion_detection_rate"), s.get("low_adhesion_false_alarm_rate")
+                lines.append(f"{model:18s} {k:40s} {s['macro_f1']:8.3f} {s['accuracy']:6.3f} {_num(det):>6s} "
+                             f"{_num(fa):>6s}")
+        thr = (m.get("decision_threshold") or {}).get("threshold")
+        sel = m.get("selection") or {}
+        lines.append(f"{model:18s} {'threshold (fixed on validation)':40s} {_num(thr):>8s}")
+        lines.append(f"{model:18s} {'step delay (median)':40s} {_num(m.get('step_detection_delay_s')):>8s} s")
+        if sel:
+            lines.append(f"{model:18s} {'rank by ' + str(sel['metric']):40s} {sel['rank']:>8d}"
+                         + ("" if sel.get("complete", True) else "  (fewer unseen_family folds)"))
     return "\n".join(lines)
+
+
+def _num(v) -> str:
+    return "-" if v is None else f"{float(v):.3f}"

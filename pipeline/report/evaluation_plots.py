@@ -1,4 +1,5 @@
-"""The evaluate stage's plots: confusion matrices, the paper-style S&G thresholds, step-detection delays."""
+"""The evaluate stage's plots (confusion matrices, the paper-style S&G thresholds, step-detection delays) and
+the README's results tables."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from models.labels import LEVEL_NAMES
-from pipeline.evaluation import ModelEvaluation
+from pipeline.evaluation import ModelEvaluation, summary_metrics
 from pipeline.report.plotting import pyplot, save_png
 
 
@@ -84,3 +85,46 @@ def plot_delays(evals: list[ModelEvaluation], path: Path) -> Path:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return save_png(fig, path, dpi=110)
+
+
+def _cell(s: dict[str, Any] | None) -> str:
+    if not isinstance(s, dict):
+        return "-"
+    det, fa = s.get("low_adhesion_detection_rate"), s.get("low_adhesion_false_alarm_rate")
+    rates = "-" if det is None else f"{det:.3f} @ {fa:.3f}"
+    return f"{s['macro_f1']:.3f} / {rates}"
+
+
+def markdown_table(metrics_json: dict[str, Any], baseline: str = "threshold") -> str:
+    """The README's results tables from ``metrics/evaluate.json``.
+
+    First table: one row per model (the paper's ``baseline`` first) with its worst split, its
+    worst ``unseen_family`` fold, the worst detection and false-alarm rates over the splits at
+    the decision threshold fixed on validation data, that threshold and the champion rank.
+    Second: one row per split, fold and speed breakdown (the ``@scale`` breakdowns stay in the
+    JSON), cells ``macro-F1 / detection @ false alarms`` at the fixed threshold.
+    """
+    models = sorted(metrics_json, key=lambda m: (m != baseline, metrics_json[m].get("selection", {}).get("rank", 0)))
+    label = {m: f"{m} (baseline)" if m == baseline else m for m in models}
+    short = summary_metrics(metrics_json)
+    lines = ["| model | macro-F1 worst split | unseen_family worst | detection worst | false alarms worst "
+             "| threshold (fixed on validation) | rank |", "|---|---|---|---|---|---|---|"]
+    for m in models:
+        s, fam = short[m], metrics_json[m].get("unseen_family_worst") or {}
+        worst = "-" if s["macro_f1_worst"] is None else f"{s['macro_f1_worst']:.3f} ({s['worst_split']})"
+        fam_cell = "-" if fam.get("macro_f1") is None else f"{fam['macro_f1']:.3f} ({fam['split']})"
+        lines.append(f"| {label[m]} | {worst} | {fam_cell} | {_fmt(s['detection_rate_worst'])} | "
+                     f"{_fmt(s['false_alarm_rate_worst'])} | {_fmt(s['threshold'])} | {s.get('rank', '-')} |")
+    splits: list[str] = []
+    for m in models:
+        splits += [k for k, v in metrics_json[m].items()
+                   if isinstance(v, dict) and "macro_f1" in v and "@scale" not in k and k not in splits]
+    splits.sort(key=lambda k: (k.split("@")[0], "@" in k, k))
+    lines += ["", "| split | " + " | ".join(label[m] for m in models) + " |", "|---|" + "---|" * len(models)]
+    for k in splits:
+        lines.append(f"| {k} | " + " | ".join(_cell(metrics_json[m].get(k)) for m in models) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{float(v):.3f}"

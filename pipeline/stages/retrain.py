@@ -15,8 +15,9 @@ Made for cron. One call:
    (:mod:`pipeline.events`); unlabelled windows are kept (for scoring) but never
    trained on;
 4. trains a challenger (:func:`pipeline.training.run`) and evaluates challenger and
-   current champion (``models:/adhesion-classifier@champion``) on the same fixed
-   benchmark split of the same table (:func:`pipeline.evaluation.evaluate_model`);
+   current champion (``models:/adhesion-classifier@champion``) on the same table, each by
+   its worst split (``metric: macro_f1_worst``; or a fixed ``benchmark_split``) at the
+   threshold fixed on validation (:func:`pipeline.evaluation.comparison_metrics`);
 5. logs both metric sets and the decision to MLflow, registers the challenger
    as a new version and moves ``champion`` only if the challenger is not worse
    than the champion by more than ``margin`` (``configs/retrain.yaml``).
@@ -61,7 +62,7 @@ from pipeline.adapters import load_channel_map
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle, repo_path
 from pipeline.dataset import latest_runs, read_catalogue, read_feature_table, write_feature_table
 from pipeline.engines import make_engine
-from pipeline.evaluation import evaluate_model, load_evaluate_config
+from pipeline.evaluation import WORST_METRIC, comparison_metrics, evaluate_model, load_evaluate_config
 from pipeline.events import apply_events, read_events
 from pipeline.feature_config import load_featurize_config, with_noise_densities
 from pipeline.feature_table import featurize_dataset
@@ -89,7 +90,7 @@ class RetrainConfig:
 
     model: str = "gradient_boosting"
     benchmark_split: str = "repeat_track"
-    metric: str = "macro_f1"
+    metric: str = "macro_f1_worst"
     margin: float = 0.01
     train_config: str = "configs/train.yaml"
     splits_config: str = "configs/splits.yaml"
@@ -159,16 +160,13 @@ class Steps:
         return out_dir
 
     def evaluate(self, model_dir: Path, table: pd.DataFrame, raw: np.ndarray | None) -> dict[str, Any]:
-        """Metrics of a model folder on the benchmark split."""
+        """Metrics of a model folder to compare on (:func:`pipeline.evaluation.comparison_metrics`)."""
         manifest = read_manifest(model_dir)
         ecfg = load_evaluate_config(repo_path(self.cfg.evaluate_config))
         splits = load_splits(repo_path(self.cfg.splits_config))
         ev = evaluate_model(manifest.get("family", self.cfg.model), load_model(model_dir), manifest,
                                      table, raw, splits, ecfg)
-        if self.cfg.benchmark_split not in ev.metrics:
-            raise ValueError(f"benchmark split {self.cfg.benchmark_split!r} has no labelled windows in the feature "
-                             f"table (splits: {', '.join(k for k in ev.metrics if not k.startswith('_'))})")
-        return dict(ev.metrics[self.cfg.benchmark_split])
+        return comparison_metrics(ev.metrics, self.cfg.metric, self.cfg.benchmark_split)
 
     def champion(self, work: Path) -> tuple[Path, str] | None:
         version = tracking.champion_version()
@@ -270,7 +268,8 @@ def _plan(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
         return Outcome(EXIT_NOTHING_NEW, "dry run: nothing new (no pending drop files, features up to date)",
                        details=details)
     return Outcome(EXIT_PROMOTED, f"dry run: would ingest {len(files)} file(s), featurise at least {len(missing)} "
-                   f"run(s), train a {cfg.model} challenger and compare it on {cfg.benchmark_split} "
+                   f"run(s), train a {cfg.model} challenger and compare it on "
+                   f"{'its worst split' if cfg.metric == WORST_METRIC else cfg.benchmark_split} "
                    f"({cfg.metric}, margin {cfg.margin:g})", details=details)
 
 
@@ -312,7 +311,9 @@ def _retrain(cfg: RetrainConfig, paths: RetrainPaths, steps: Steps) -> Outcome:
     champ_metrics = steps.evaluate(champ[0], table, raw) if champ else None
     decision = decide(ch_metrics, champ_metrics, cfg.metric, cfg.margin)
     bench_runs = sorted(set(table["run_id"].astype(str)))  # same table for both models
-    context = {"ingested_runs": len(ingested), "featurized_runs": len(new_runs), "benchmark_split": cfg.benchmark_split,
+    bench = f"worst split (challenger {ch_metrics.get('worst_split')})" if cfg.metric == WORST_METRIC \
+        else cfg.benchmark_split
+    context = {"ingested_runs": len(ingested), "featurized_runs": len(new_runs), "benchmark_split": bench,
                "benchmark_windows": int(ch_metrics.get("n_windows", -1)), "table_runs": len(bench_runs)}
     if journal.done("publish"):
         version = journal.done("publish")["version"]

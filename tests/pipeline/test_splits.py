@@ -1,10 +1,14 @@
 """Splits by section and pass cannot leak; reference selection never picks the run itself."""
 
+import numpy as np
 import pandas as pd
 import pytest
 
+from fleet_synthetic import DAMPERS, SPECTRA, fleet_splits, fleet_table
+
+from pipeline.config import ConfigError
 from pipeline.references import ReferencePolicy, select_reference
-from pipeline.splits import SplitConfig, assign_splits, split_views
+from pipeline.splits import TEST_SPLITS, SplitConfig, assign_splits, family_folds, split_views, unit_hash
 
 
 def _catalogue():
@@ -61,3 +65,111 @@ def test_leaky_split_config_is_rejected():
         SplitConfig(train_sections=["S01"], unseen_sections=["S01"])
     with pytest.raises(ValueError, match="leak"):
         SplitConfig(train_sections=["S01"], train_passes=[1, 2], repeat_passes=[2])
+
+
+# --------------------------------------------------------------------------- issue 10: the fleet splits
+@pytest.fixture(scope="module")
+def fleet():
+    return fleet_table(np.random.default_rng(20261216), windows=2)
+
+
+def _runs(table, names, split):
+    return set(table.loc[names == split, "run_id"])
+
+
+def test_fleet_splits_no_run_in_two_splits_and_nothing_held_out_trains(fleet):
+    cfg = fleet_splits()
+    names = assign_splits(fleet, cfg)
+    # every window of a run has the same split: no run is in two splits
+    assert (fleet.assign(split=names).groupby("run_id")["split"].nunique() == 1).all()
+    present = set(names) - {""}
+    assert {"train", "validation", *TEST_SPLITS} <= present
+    train = _runs(fleet, names, "train")
+    val = _runs(fleet, names, "validation")
+    for split in present - {"train", "validation"}:
+        assert train.isdisjoint(_runs(fleet, names, split)) and val.isdisjoint(_runs(fleet, names, split)), split
+    assert train.isdisjoint(val)
+    t = fleet[names == "train"]
+    # held-out vehicle, sections and condition bands never train
+    assert "mk3-007" not in set(t["vehicle_id"]) and set(t["section"]) <= {"S01", "S02"}
+    assert not ((t["speed_m_s"] * 3.6 > 130) & (t["speed_m_s"] * 3.6 < 180)).any()
+    assert not ((t["irregularity_scale"] > 0.6) & (t["irregularity_scale"] < 0.9)).any()
+    # the issue's 160 km/h and 0.75 runs on training sections of training vehicles are interpolated_conditions
+    inter = fleet[names == "interpolated_conditions"]
+    assert set(np.round(inter["speed_m_s"] * 3.6 / 10) * 10) | set(inter["irregularity_scale"]) >= {160.0, 0.75}
+    assert set(fleet.loc[names == "unseen_vehicle", "vehicle_id"]) == {"mk3-007"}
+    # validation: about 20 % of the training-pass runs (hashed), only from training sections and passes
+    v = fleet[names == "validation"]
+    assert set(v["section"]) <= {"S01", "S02"} and set(v["pass_index"]) <= {0, 1}
+    frac = len(val) / (len(val) + len(train))
+    assert 0.15 < frac < 0.25, frac  # binomial: n ~ 300 runs, 3 sigma ~ 0.07
+
+
+def test_validation_by_vehicle_holds_whole_vehicles(fleet):
+    cfg = fleet_splits(validation={"by": "vehicle", "fraction": 0.3, "seed": 1})
+    names = assign_splits(fleet, cfg)
+    val_vehicles = set(fleet.loc[names == "validation", "vehicle_id"])
+    assert val_vehicles and val_vehicles.isdisjoint(set(fleet.loc[names == "train", "vehicle_id"]))
+
+
+def test_hash_draw_is_stable_when_keys_are_added(rng):
+    keys = pd.Series([f"run{i}" for i in range(2000)])
+    h = unit_hash(keys, seed=3)
+    more = unit_hash(pd.concat([keys, pd.Series(["new1", "new2"])], ignore_index=True), seed=3)
+    assert np.array_equal(h.to_numpy(), more.to_numpy()[:2000])  # no run moves when the table grows
+    assert 0.17 < (h < 0.2).mean() < 0.23  # binomial, n = 2000: 3 sigma = 0.027
+    assert not np.array_equal(h.to_numpy(), unit_hash(keys, seed=4).to_numpy())
+
+
+def test_unseen_vehicle_fraction_never_takes_the_nominal_vehicle(fleet):
+    cfg = fleet_splits(unseen_vehicle={"vehicles": [], "fraction": 0.99, "never": ["mk3-000"]})
+    names = assign_splits(fleet, cfg)
+    assert set(fleet.loc[names == "train", "vehicle_id"]) == {"mk3-000"}
+
+
+def test_a_fold_for_every_family_value_and_none_of_it_in_training(fleet):
+    cfg = fleet_splits()
+    folds, skipped = family_folds(fleet, cfg)
+    assert skipped == []
+    expected = {f"unseen_family:damper_model={d}" for d in DAMPERS} | {f"unseen_family:track_spectrum={s}"
+                                                                         for s in SPECTRA} \
+        | {"unseen_family:creep_model=polach", "unseen_family:creep_model=kalker_she"}
+    assert {f.name for f in folds} == expected
+    full = assign_splits(fleet, cfg)
+    for f in folds:
+        seen = fleet[f.keep]
+        sub = assign_splits(seen.reset_index(drop=True), cfg)
+        # the fold's training set (what training.run sees) has no window of the held-out family ...
+        assert f.value not in set(seen.loc[sub.to_numpy() == "train", f.axis])
+        # ... and splits exactly like the full table (a run's split depends on itself only)
+        assert np.array_equal(sub.to_numpy(), full[f.keep].to_numpy())
+        test = fleet.iloc[f.test]
+        assert set(test[f.axis]) == {f.value} and set(full.iloc[f.test]) <= set(TEST_SPLITS)
+        assert set(test["run_id"]).isdisjoint(set(seen["run_id"]))
+        val = fleet.iloc[f.validation]
+        assert f.value not in set(val[f.axis]) and set(full.iloc[f.validation]) == {"validation"}
+
+
+def test_no_family_columns_no_folds_and_splits_as_before():
+    cat = _catalogue()
+    table = cat.loc[cat.index.repeat(2)].reset_index(drop=True).assign(misalignment_s=0.0)
+    old = SplitConfig(train_sections=["S01"], unseen_sections=["S04"])
+    new = fleet_splits(train_sections=["S01"], unseen_sections=["S04"], validation={"fraction": 0.0},
+                       interpolated_conditions={})
+    assert family_folds(table, new) == ([], [])
+    assert np.array_equal(assign_splits(table, old).to_numpy(), assign_splits(table, new).to_numpy())
+
+
+def test_fold_skipped_when_an_axis_has_one_value(fleet):
+    one = fleet.assign(creep_model="polach")
+    folds, skipped = family_folds(one, fleet_splits(unseen_family={"axes": ["creep_model"]}))
+    assert folds == [] and len(skipped) == 1 and "creep_model=polach" in skipped[0]
+
+
+def test_bad_split_config_names_the_key():
+    with pytest.raises(ConfigError, match="validation.by"):
+        fleet_splits(validation={"by": "section"})
+    with pytest.raises(ConfigError, match="speed_bands_kmh"):
+        fleet_splits(interpolated_conditions={"speed_bands_kmh": [[180, 130]]})
+    with pytest.raises(ConfigError, match="test_splits"):
+        fleet_splits(unseen_family={"axes": ["damper_model"], "test_splits": ["train"]})

@@ -1,0 +1,100 @@
+"""Fold trainings of the ``unseen_family`` splits: one model per fold, trained without the family.
+
+A leave-one-family-out score measures a training *recipe* (family and ``configs/train.yaml``), not
+one fitted model: each fold refits the model with :func:`pipeline.training.run` (the train stage's
+own fit path) on the table without the family's rows, then predicts the fold's test and
+validation windows. The folds run on an engine (:mod:`pipeline.engines`), one process each.
+Cost: one fit per fold and model (gradient boosting about 57 s on the default grid, the CNN about
+28 s plus its raw windows copied to each worker; see configs/evaluate.yaml).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+import pandas as pd
+
+from pipeline import training
+from pipeline.engines import make_engine
+from pipeline.model_io import model_input
+from pipeline.splits import Fold, SplitConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FoldTask:
+    """Everything one fold training needs (picklable: it goes to a worker process)."""
+
+    model: str
+    fold: str
+    train_config: training.TrainConfig
+    splits: SplitConfig
+    table: pd.DataFrame  #: the rows the fold may see (the family's rows removed)
+    raw: np.ndarray | None
+    feature_config: Mapping[str, Any] | None
+    predict_table: pd.DataFrame  #: the fold's test rows, then its validation rows
+    predict_raw: np.ndarray | None
+
+
+@dataclass
+class FoldPrediction:
+    """The fold model's class probabilities on its test and validation rows."""
+
+    model: str
+    fold: str
+    classes: np.ndarray
+    proba: np.ndarray  #: rows of ``predict_table`` in order
+    n_train: int
+    fit_seconds: float
+
+
+def fit_fold(task: FoldTask) -> FoldPrediction:
+    """Train ``task.model`` on ``task.table`` and predict ``task.predict_table`` (the worker's job)."""
+    t0 = time.perf_counter()
+    result = training.run(task.model, task.train_config, task.splits, task.table, task.raw,
+                          feature_config=task.feature_config)
+    X = model_input(result.input, task.predict_table, task.predict_raw)
+    proba = np.asarray(result.model.predict_proba(X), dtype=float)
+    return FoldPrediction(task.model, task.fold, np.asarray(result.model.classes_), proba, result.n_train,
+                          time.perf_counter() - t0)
+
+
+def fold_tasks(model: str, folds: list[Fold], train_config: training.TrainConfig, splits: SplitConfig,
+               table: pd.DataFrame, raw: np.ndarray | None,
+               feature_config: Mapping[str, Any] | None) -> Iterator[FoldTask]:
+    """One task per fold, made when the engine asks for it (each holds a copy of the table); raw
+    windows travel only for a model that takes them (the CNN)."""
+    needs_raw = model == "cnn"
+    if needs_raw and raw is None:
+        raise ValueError("fold trainings of the cnn need the raw windows (--raw)")
+    for f in folds:
+        rows = np.concatenate([f.test, f.validation])
+        yield FoldTask(
+            model=model, fold=f.name, train_config=train_config, splits=splits,
+            table=table[f.keep].reset_index(drop=True), raw=raw[f.keep] if needs_raw else None,
+            feature_config=feature_config, predict_table=table.iloc[rows].reset_index(drop=True),
+            predict_raw=raw[rows] if needs_raw else None)
+
+
+def run_folds(models: list[str], folds: list[Fold], train_config: training.TrainConfig, splits: SplitConfig,
+              table: pd.DataFrame, raw: np.ndarray | None, feature_config: Mapping[str, Any] | None,
+              n_workers: int = 1) -> dict[str, dict[str, FoldPrediction]]:
+    """``{model: {fold name: FoldPrediction}}`` for every model and fold (empty without folds)."""
+    out: dict[str, dict[str, FoldPrediction]] = {m: {} for m in models}
+    n_tasks = len(models) * len(folds)
+    if n_tasks == 0:
+        return out
+    tasks = (t for m in models for t in fold_tasks(m, folds, train_config, splits, table, raw, feature_config))
+    t0 = time.perf_counter()
+    with make_engine("local", n_workers=min(n_workers, n_tasks)) as engine:
+        for _, pred in engine.map_unordered(fit_fold, tasks):
+            log.info("fold %s / %s: %d training windows, %.1f s", pred.model, pred.fold, pred.n_train,
+                     pred.fit_seconds)
+            out[pred.model][pred.fold] = pred
+    log.info("%d fold trainings in %.1f s on %d worker(s)", n_tasks, time.perf_counter() - t0, n_workers)
+    return out
