@@ -180,7 +180,8 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
         result.update(_fold_metrics(table, y, folds, fold_predictions or {}, cfg))
         fold_f1 = {f.name: result[f.name]["macro_f1"] for f in folds if f.name in result}
         worst = min(fold_f1, key=lambda k: (fold_f1[k], k)) if fold_f1 else None
-        summary["unseen_family_worst"] = {"split": worst, "macro_f1": fold_f1.get(worst),
+        # "value", not "macro_f1": this entry is not a split of its own
+        summary["unseen_family_worst"] = {"split": worst, "metric": "macro_f1", "value": fold_f1.get(worst),
                                           "folds_scored": f"{len(fold_f1)}/{len(folds)}"}
     result["_all"] = summary
     return ModelEvaluation(name=name, metrics=result, delays=delays, proba=proba, classes=classes)
@@ -293,8 +294,8 @@ def summary_metrics(metrics_json: dict[str, Any]) -> dict[str, Any]:
         s: dict[str, Any] = {"macro_f1_worst": value, "worst_split": worst}
         s["macro_f1"] = {k: m[k]["macro_f1"] for k in SUMMARY_SPLITS if isinstance(m.get(k), dict)}
         fam = m.get("unseen_family_worst")
-        if isinstance(fam, dict) and fam.get("macro_f1") is not None:
-            s["macro_f1"]["unseen_family"] = fam["macro_f1"]
+        if isinstance(fam, dict) and fam.get("value") is not None:
+            s["macro_f1"]["unseen_family"] = fam["value"]
         top = [v for k, v in m.items() if isinstance(v, dict) and "@" not in k and "macro_f1" in v]
         det = [v["low_adhesion_detection_rate"] for v in top if v.get("low_adhesion_detection_rate") is not None]
         far = [v["low_adhesion_false_alarm_rate"] for v in top if v.get("low_adhesion_false_alarm_rate") is not None]

@@ -112,7 +112,7 @@ def markdown_table(metrics_json: dict[str, Any], baseline: str = "threshold") ->
     for m in models:
         s, fam = short[m], metrics_json[m].get("unseen_family_worst") or {}
         worst = "-" if s["macro_f1_worst"] is None else f"{s['macro_f1_worst']:.3f} ({s['worst_split']})"
-        fam_cell = "-" if fam.get("macro_f1") is None else f"{fam['macro_f1']:.3f} ({fam['split']})"
+        fam_cell = "-" if fam.get("value") is None else f"{fam['value']:.3f} ({fam['split']})"
         lines.append(f"| {label[m]} | {worst} | {fam_cell} | {_fmt(s['detection_rate_worst'])} | "
                      f"{_fmt(s['false_alarm_rate_worst'])} | {_fmt(s['threshold'])} | {s.get('rank', '-')} |")
     splits: list[str] = []

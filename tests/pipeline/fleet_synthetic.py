@@ -59,5 +59,5 @@ def fleet_table(rng: np.random.Generator, n_vehicles: int = 10, windows: int = 6
                                     irregularity_scale=scale, misalignment_s=0.0, vehicle_id=vid, **fam,
                                     window_start_s=5.0 * w, window_end_s=5.0 * w + 5.0,
                                     window_end_m=(5.0 * w + 5.0) * kmh / 3.6, level_change_s=np.nan,
-                                    label=level, label_fraction=1.0, **{FEATURE: x[w]}))
+                                    label=level, label_fraction=1.0, has_reference=True, **{FEATURE: x[w]}))
     return pd.DataFrame(rows)
