@@ -100,7 +100,8 @@ def markdown_table(metrics_json: dict[str, Any], baseline: str = "threshold") ->
 
     First table: one row per model (the paper's ``baseline`` first) with its worst split, its
     worst ``unseen_family`` fold, the worst detection and false-alarm rates over the splits at
-    the decision threshold fixed on validation data, that threshold and the champion rank.
+    the decision threshold fixed on validation data, that threshold, the median step delay and the
+    champion rank.
     Second: one row per split, fold and speed breakdown (the ``@scale`` breakdowns stay in the
     JSON), cells ``macro-F1 / detection @ false alarms`` at the fixed threshold.
     """
@@ -108,13 +109,14 @@ def markdown_table(metrics_json: dict[str, Any], baseline: str = "threshold") ->
     label = {m: f"{m} (baseline)" if m == baseline else m for m in models}
     short = summary_metrics(metrics_json)
     lines = ["| model | macro-F1 worst split | unseen_family worst | detection worst | false alarms worst "
-             "| threshold (fixed on validation) | rank |", "|---|---|---|---|---|---|---|"]
+             "| threshold (fixed on validation) | step delay [s] | rank |", "|---|---|---|---|---|---|---|---|"]
     for m in models:
         s, fam = short[m], metrics_json[m].get("unseen_family_worst") or {}
         worst = "-" if s["macro_f1_worst"] is None else f"{s['macro_f1_worst']:.3f} ({s['worst_split']})"
         fam_cell = "-" if fam.get("value") is None else f"{fam['value']:.3f} ({fam['split']})"
         lines.append(f"| {label[m]} | {worst} | {fam_cell} | {_fmt(s['detection_rate_worst'])} | "
-                     f"{_fmt(s['false_alarm_rate_worst'])} | {_fmt(s['threshold'])} | {s.get('rank', '-')} |")
+                     f"{_fmt(s['false_alarm_rate_worst'])} | {_fmt(s['threshold'])} | {_fmt(s['step_delay_s'])} | "
+                     f"{s.get('rank', '-')} |")
     splits: list[str] = []
     for m in models:
         splits += [k for k, v in metrics_json[m].items()
