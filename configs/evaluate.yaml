@@ -7,8 +7,10 @@ sustained_windows: 3              # a step is detected at the first of this many
 models: [threshold, gradient_boosting, cnn]
 champion_metric: macro_f1_worst   # key of metrics/summary/<model>.json ranking the models (higher is better)
 # unseen_family folds: one refit per fold and model (10 folds for the 3 + 2 + 5 families of issue 10).
-# Measured fit times on the default grid (2 cores): threshold 0.2 s, gradient_boosting 57 s, cnn 28 s plus
-# a copy of the raw windows per worker; the cnn is off to keep the default `dvc repro` near 5 minutes.
+# Fit times on the default grid (measured, README): quiet machine threshold 0.2 s, gradient_boosting 57 s,
+# cnn 28 s (8864 windows); a fold trains on about 2/3 of them. Measured on the shared 2-core machine
+# (load 4-9): 3 folds x 3 models added 418 s to evaluate (74 -> 492 s), each cnn fold also copies the raw
+# windows (240 MB) to its worker. The cnn is off: 10 cnn folds would add several minutes to `dvc repro`.
 fold_models: [threshold, gradient_boosting]
 fold_workers: 2                   # processes for the fold trainings (the machine has 2 cores)
 train_config: configs/train.yaml  # the recipe the folds refit (the train stage's own)

@@ -4,8 +4,9 @@ A leave-one-family-out score measures a training *recipe* (family and ``configs/
 one fitted model: each fold refits the model with :func:`pipeline.training.run` (the train stage's
 own fit path) on the table without the family's rows, then predicts the fold's test and
 validation windows. The folds run on an engine (:mod:`pipeline.engines`), one process each.
-Cost: one fit per fold and model (gradient boosting about 57 s on the default grid, the CNN about
-28 s plus its raw windows copied to each worker; see configs/evaluate.yaml).
+Cost: one fit per fold and model, on about 2/3 of the training windows for 3 families (a full
+gradient-boosting fit is 57 s on the default grid on a quiet machine, the CNN 28 s plus its raw
+windows copied to each worker); measured costs in configs/evaluate.yaml.
 """
 
 from __future__ import annotations
