@@ -36,6 +36,10 @@ log = logging.getLogger(__name__)
 DEFAULT_CONFIG = CONFIG_DIR / "evaluate.yaml"
 
 
+#: summary keys a champion can be ranked by (higher is better)
+CHAMPION_METRICS = ("macro_f1_worst", "detection_rate_worst")
+
+
 @dataclass(frozen=True)
 class EvaluateConfig:
     threshold_false_alarm_rate: float = 0.05
@@ -55,6 +59,9 @@ class EvaluateConfig:
             raise ValueError("sustained_windows must be >= 1")
         if self.fold_workers < 1:
             raise ValueError("fold_workers must be >= 1")
+        if self.champion_metric not in CHAMPION_METRICS:
+            raise ValueError(f"champion_metric must be one of {', '.join(CHAMPION_METRICS)} (higher is better), "
+                             f"got {self.champion_metric!r}")
 
 
 def load_evaluate_config(path: str | Path = DEFAULT_CONFIG) -> EvaluateConfig:

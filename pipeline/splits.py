@@ -133,11 +133,13 @@ def load_splits(path: str | Path = DEFAULT_SPLITS) -> SplitConfig:
     return load_config(SplitConfig, path)
 
 
-def unit_hash(keys: pd.Series, seed: int) -> pd.Series:
-    """A deterministic number in [0, 1) per key (sha256 of ``seed:key``): a draw that never depends on
-    which other keys are present, so adding runs (retrain) or dropping a family (a fold) moves no run."""
+def unit_hash(keys: pd.Series, seed: int, purpose: str = "") -> pd.Series:
+    """A deterministic number in [0, 1) per key (sha256 of ``purpose:seed:key``): a draw that never depends
+    on which other keys are present, so adding runs (retrain) or dropping a family (a fold) moves no run.
+    ``purpose`` keeps two draws with the same seed independent (validation vehicles are not the unseen ones)."""
     uniq = pd.unique(keys.astype(str))
-    table = {k: int.from_bytes(hashlib.sha256(f"{seed}:{k}".encode()).digest()[:8], "big") / 2.0**64 for k in uniq}
+    table = {k: int.from_bytes(hashlib.sha256(f"{purpose}:{seed}:{k}".encode()).digest()[:8], "big") / 2.0**64
+             for k in uniq}
     return keys.astype(str).map(table).astype(float)
 
 
@@ -156,7 +158,7 @@ def held_out_vehicles(table: pd.DataFrame, cfg: SplitConfig) -> pd.Series:
     has = vid.notna()
     out = has & vid.isin(uv.vehicles)
     if uv.fraction > 0 and has.any():
-        drawn = unit_hash(vid[has], uv.seed) < uv.fraction
+        drawn = unit_hash(vid[has], uv.seed, "unseen_vehicle") < uv.fraction
         out[has] |= drawn & ~vid[has].isin(uv.never)
     return out.astype(bool)
 
@@ -188,7 +190,7 @@ def validation_rows(table: pd.DataFrame, cfg: SplitConfig) -> pd.Series:
     if v.by == "vehicle":
         vid = _column(table, "vehicle_id")
         keys = vid.where(vid.notna(), "run:" + keys)
-    return unit_hash(keys, v.seed) < v.fraction
+    return unit_hash(keys, v.seed, "validation") < v.fraction
 
 
 def assign_splits(table: pd.DataFrame, cfg: SplitConfig) -> pd.Series:

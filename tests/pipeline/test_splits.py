@@ -112,6 +112,16 @@ def test_validation_by_vehicle_holds_whole_vehicles(fleet):
     assert val_vehicles and val_vehicles.isdisjoint(set(fleet.loc[names == "train", "vehicle_id"]))
 
 
+def test_validation_and_unseen_vehicle_draws_are_independent_with_one_seed():
+    vehicles = pd.DataFrame({"run_id": [f"r{i}" for i in range(400)], "vehicle_id": [f"v{i}" for i in range(400)],
+                             "section": "S01", "pass_index": 1, "speed_m_s": 27.8, "irregularity_scale": 1.0})
+    cfg = fleet_splits(validation={"by": "vehicle", "fraction": 0.15, "seed": 0},
+                       unseen_vehicle={"vehicles": [], "fraction": 0.2, "seed": 0}, train_sections=["S01"])
+    counts = assign_splits(vehicles, cfg).value_counts()
+    # independent draws: about 20 % unseen, and 15 % of the other 80 % validation (binomial, n = 400)
+    assert 50 < counts["unseen_vehicle"] < 110 and 25 < counts["validation"] < 75, counts.to_dict()
+
+
 def test_hash_draw_is_stable_when_keys_are_added(rng):
     keys = pd.Series([f"run{i}" for i in range(2000)])
     h = unit_hash(keys, seed=3)
