@@ -20,8 +20,8 @@ unseen_sections: [S04, S05]
 validation:
   by: run            # run: hash of run_id. A fleet grid should use `vehicle` (a threshold fixed on vehicles
                      # the model never saw transfers to new vehicles); runs without vehicle_id fall back to run
-  fraction: 0.15     # [assumed] about 15 % of the training runs: on the default grid 12 of 84 (2 dry references,
-                     # 2 dry, 2 wet, 1 low, 3 steps, 2 varying; none very low), 1332 windows
+  fraction: 0.15     # [assumed] about 15 % of the training runs: on the default grid 9 of 84 (1 dry reference,
+                     # 2 dry, 2 wet, 2 low, 1 step, 1 varying; none very low), 999 windows
   seed: 0
 unseen_vehicle:
   vehicles: []       # named held-out vehicles (vehicle_id), in addition to the hashed fraction
