@@ -20,6 +20,7 @@ from pipeline.folds import run_folds
 from pipeline.model_io import model_input, save_model
 from pipeline.report.evaluation_plots import markdown_table
 from pipeline.splits import assign_splits, family_folds
+from pipeline.stages.retrain import RetrainConfig, Steps
 
 CFG = EvaluateConfig(fold_workers=1)
 TRAIN = training.TrainConfig(feature_prefixes=["sg_magnitude__"], extra_features=[])
@@ -186,3 +187,22 @@ def test_evaluate_stage_writes_folds_summary_and_table(tmp_path, fleet, model):
     summary = json.loads((tmp_path / "summary" / "threshold.json").read_text())
     assert summary["rank"] == 1 and summary["threshold"] == detail["decision_threshold"]["threshold"]
     assert "| threshold (baseline) |" in (tmp_path / "evaluate.md").read_text()
+
+
+def test_retrain_steps_compare_on_the_summary_worst_split(tmp_path, fleet, model):
+    save_model(model.model, tmp_path / "m", input_spec=model.input)
+    splits = {"train_sections": ["S01", "S02"], "unseen_sections": ["S04"], "validation": {"fraction": 0.2},
+              "unseen_vehicle": {"vehicles": ["mk3-007"]}, "unseen_family": {"axes": []},
+              "interpolated_conditions": {"speed_bands_kmh": [[130, 180]], "scale_bands": [[0.6, 0.9]]}}
+    (tmp_path / "splits.yaml").write_text(yaml.safe_dump(splits))
+    (tmp_path / "evaluate.yaml").write_text(yaml.safe_dump({"models": ["threshold"]}))
+    cfg = RetrainConfig(model="threshold", splits_config=str(tmp_path / "splits.yaml"),
+                        evaluate_config=str(tmp_path / "evaluate.yaml"))
+    assert cfg.metric == "macro_f1_worst"  # the default comparison
+    got = Steps(cfg).evaluate(tmp_path / "m", fleet, None)
+    # route 2: the evaluate stage's summary of the same model on the same table
+    ev = evaluate_model("threshold", model.model, _manifest(model), fleet, None, fleet_splits(**splits), CFG)
+    short = summary_metrics(to_metrics_json([ev]))["threshold"]
+    assert got["macro_f1_worst"] == pytest.approx(short["macro_f1_worst"], abs=1e-6)
+    assert got["worst_split"] == short["worst_split"]
+    assert "interpolated_conditions" in ev.metrics
