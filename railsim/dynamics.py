@@ -127,8 +127,12 @@ class PlanViewModel:
         self.wheel_load_N = v.wheel_load_N
         self.arm_d = v.yaw_damper_arm_m
         self.n_d = float(v.yaw_dampers_per_bogie)
+        self.damper_model = v.damper_model
+        self.creep_model = v.creep_model
         self.k_d = v.yaw_damper_stiffness_N_m
         self.F_b = max(v.yaw_damper_breakout_N, 1e-9)
+        self.c_d = v.yaw_damper_damping_N_s_m
+        self.k_s = v.yaw_damper_series_stiffness_N_m
         self.mass = mass_vector(v)
         self.K, self.C = suspension_matrices(v)
         self.A = self._state_matrix()
@@ -151,6 +155,8 @@ class PlanViewModel:
         """Per-step inputs of :meth:`rhs_fast` from speed [m/s] (n_runs,) and Polach parameters (4, n_runs)."""
         V = np.asarray(V, dtype=float)
         inv_k = 1.0 / self._eps_k
+        if self.creep_model == "kalker_she":  # constant friction mu0 (Shen et al. 1983): no falling branch
+            return ((1.0 / V, self.l / V), np.zeros_like(mu0 * A), mu0 * inv_k + 0.0 * A, -B_s_m * V, kA, kS)
         return ((1.0 / V, self.l / V), mu0 * (1.0 - A) * inv_k, mu0 * A * inv_k, -B_s_m * V, kA, kS)
 
     # --- linear part --------------------------------------------------------------
@@ -168,10 +174,19 @@ class PlanViewModel:
             g = np.zeros(n)
             g[PSI_BOGIE[j]] = 1.0
             g[PSI_BODY] = -1.0
+            if self.damper_model == "viscous":
+                # F = c_d b_d g.q': a damping term of the moment -n b_d F g; the force state stays 0
+                A[n:2 * n, n:2 * n] -= (Minv * self.n_d * self.c_d * self.arm_d**2)[:, None] * np.outer(g, g)
+                continue
             # moment of the damper force on bogie and body: -n b_d F g
             A[n:2 * n, DAMPER_FORCE[j]] = -Minv * self.n_d * self.arm_d * g
-            # elastic part of the damper law: F' = k_d b_d g.q'
-            A[DAMPER_FORCE[j], n:2 * n] = self.k_d * self.arm_d * g
+            if self.damper_model == "hydraulic":
+                # Maxwell element: F' = k_s (b_d g.q' - F / c_d)
+                A[DAMPER_FORCE[j], n:2 * n] = self.k_s * self.arm_d * g
+                A[DAMPER_FORCE[j], DAMPER_FORCE[j]] = -self.k_s / self.c_d
+            else:
+                # elastic part of the friction damper law: F' = k_d b_d g.q'
+                A[DAMPER_FORCE[j], n:2 * n] = self.k_d * self.arm_d * g
         return A
 
     # --- nonlinear part -----------------------------------------------------------
@@ -221,6 +236,13 @@ class PlanViewModel:
         s += m2                       # mu / eps_k, mu = mu0 [(1 - A) exp(-B w) + A]
         eps = eta / s                 # eps = (pi/4) G a b eta / (Q mu)
         eps += 1e-300
+        if self.creep_model == "kalker_she":
+            t1 = she_weight(eps, kA, kS)
+            Fc = t1 * xi_y
+            Fc *= self._cF
+            t1 *= xi_x
+            t1 *= self._cM
+            return Fc, t1
         t1 = kA * eps
         t1 *= t1
         t1 += 1.0
@@ -249,6 +271,8 @@ class PlanViewModel:
         acc += gy_term
         acc += Fc * self._inv_mw
         dX[_PWV] += Mc * self._inv_Iw
+        if self.damper_model != "friction":  # viscous and hydraulic dampers are linear (in the A matrix)
+            return (dX, Fc, Mc) if return_forces else dX
         # plastic part of the friction damper: subtract k_d u' ((1 + sgn(F u'))/2) |F/F_b|^n
         du = X[_PBV] - X[VEL + PSI_BODY]
         F = X[_DF]
@@ -306,6 +330,25 @@ class PlanViewModel:
         X = x.reshape(N_STATES, 1)
         yt = np.asarray(y_track_fn(t), dtype=float).reshape(4, 1)
         return self.rhs_batch(X, yt, inputs_fn(t))[:, 0]
+
+
+def she_weight(eps, kA, kS):
+    """``2 (F/eta) / (-G a b)`` of Kalker's linear law with the Shen-Hedrick-Elkins saturation [-].
+
+    ``eps`` is Polach's (pi/4) G a b eta / (Q mu); the linear (Kalker) force is
+    ``k (G a b) eta`` with ``k = (kA + kS)/2`` the level's reduction of Kalker's coefficients (the
+    same initial slope as the Polach level), so beta = |F_lin| / (mu Q) = (4/pi) k eps and
+
+        |F| = mu Q (beta - beta^2/3 + beta^3/27)   for beta < 3,   mu Q otherwise,
+
+    i.e. F/F_lin = 1 - beta/3 + beta^2/27 (beta < 3) or 1/beta. Shen, Hedrick & Elkins, "A comparison
+    of alternative creep force models for rail vehicle dynamic analysis", Proc. 8th IAVSD Symposium
+    (1983) 591-605. Branch-free (both sides are evaluated, then one is taken).
+    """
+    k2 = kA + kS                       # 2 k
+    beta = (2.0 / np.pi) * k2 * eps    # (4/pi) k eps
+    low = 1.0 - beta * (1.0 / 3.0) + beta * beta * (1.0 / 27.0)
+    return k2 * np.where(beta < 3.0, low, 1.0 / beta)
 
 
 def mass_vector(v: VehicleParams) -> np.ndarray:

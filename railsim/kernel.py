@@ -1,7 +1,8 @@
 """Compiled RK4 kernel of the plan-view model (numba): the simulator's fast path.
 
 The same right-hand side as :meth:`railsim.dynamics.PlanViewModel.rhs_fast` (linear part,
-Polach creep per wheelset, elasto-plastic yaw damper) and the same classic RK4 step as
+Polach or Kalker-Shen-Hedrick-Elkins creep per wheelset, elasto-plastic friction yaw damper or the
+linear viscous / hydraulic ones in the matrix: the families of ``VehicleParams``) and the same classic RK4 step as
 :func:`railsim.integrate.rk4_step`, compiled with numba over a whole chunk of steps. Every loop
 runs over the batch's runs innermost, on the (n_states, n_runs) layout of the numpy path, so the
 compiler turns it into SIMD code: the elementary functions are branch-free polynomials
@@ -33,7 +34,7 @@ REC_NAMES = ([f"y_ws{k}" for k in range(1, 5)] + [f"vy_ws{k}" for k in range(1, 
              + [f"{p}_bogie{j}" for p in ("y", "vy", "psi", "vpsi", "acc") for j in (1, 2)]
              + ["y_body", "vy_body", "acc_body"]
              + [f"Fc{k}" for k in range(1, 5)] + [f"Mc{k}" for k in range(1, 5)] + [f"Fg{k}" for k in range(1, 5)]
-             + ["yt1"])
+             + ["yt1", "vpsi_body"])
 #: state rows copied into the first record rows, in REC_NAMES order
 STATE_ROWS = np.array(list(Y_WS) + [VEL + i for i in Y_WS] + list(PSI_WS) + [VEL + i for i in PSI_WS]
                       + list(Y_BOGIE) + [VEL + i for i in Y_BOGIE] + list(PSI_BOGIE)
@@ -42,7 +43,7 @@ N_REC = len(REC_NAMES)
 _N_COPY = len(STATE_ROWS)
 _R_ACC = REC_NAMES.index("acc_bogie1")
 _R_YB, _R_VYB, _R_AB = REC_NAMES.index("y_body"), REC_NAMES.index("vy_body"), REC_NAMES.index("acc_body")
-_R_FC, _R_MC, _R_FG, _R_YT = (REC_NAMES.index(n) for n in ("Fc1", "Mc1", "Fg1", "yt1"))
+_R_FC, _R_MC, _R_FG, _R_YT, _R_VPB = (REC_NAMES.index(n) for n in ("Fc1", "Mc1", "Fg1", "yt1", "vpsi_body"))
 assert REC_NAMES[_N_COPY] == "acc_bogie1" and REC_NAMES[_R_ACC + 1] == "acc_bogie2"
 _YW0, _PW0 = Y_WS[0], PSI_WS[0]     # first wheelset lateral / yaw displacement state
 _YWV0, _PWV0 = VEL + Y_WS[0], VEL + PSI_WS[0]  # their velocities
@@ -77,6 +78,7 @@ def kernel_constants(model, accelerometer_offset_m: float) -> KernelConstants:
     scalars = np.array([
         model._lam_r0, model._C11sq, model._C22sq, model._cF, model._cM, model._inv_mw, model._inv_Iw,
         model._inv_Fb, model.k_d * model.arm_d, model.damper_exponent, model.K_gy, accelerometer_offset_m,
+        1.0 if model.damper_model == "friction" else 0.0, 1.0 if model.creep_model == "kalker_she" else 0.0,
     ], dtype=float)
     return KernelConstants(indptr, np.array(idx, dtype=np.int64), np.array(val, dtype=float), scalars)
 
@@ -127,6 +129,7 @@ def _rhs(x, yt, gy, p, invV, lV, indptr, indices, values, sc, dx, F):
     """dx = f(x) for a batch at one stage, all (n, n_runs); F[0:4] creep forces [N], F[4:8] moments [N m]."""
     lam_r0, C11sq, C22sq, cF, cM, inv_mw, inv_Iw, inv_Fb, kd_arm, n_exp = (
         sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6], sc[7], sc[8], sc[9])
+    friction, she = sc[12] != 0.0, sc[13] != 0.0
     n = x.shape[1]
     for i in range(N_DOF):
         for r in range(n):
@@ -150,14 +153,22 @@ def _rhs(x, yt, gy, p, invV, lV, indptr, indices, values, sc, dx, F):
             mu_k = exp_nonpos(s * p[2, w, r]) * p[0, w, r] + p[1, w, r]   # mu / eps_k
             eps = eta / mu_k + 1e-300
             kA = p[3, w, r]
-            t1 = kA * eps
-            t1 = kA / (t1 * t1 + 1.0) + atan_nonneg(p[4, w, r] * eps) / eps
+            if she:  # Kalker linear + Shen-Hedrick-Elkins saturation (railsim.dynamics.she_weight)
+                k2 = kA + p[4, w, r]
+                beta = (2.0 / np.pi) * k2 * eps
+                low = 1.0 - beta * (1.0 / 3.0) + beta * beta * (1.0 / 27.0)
+                t1 = k2 * (low if beta < 3.0 else 1.0 / beta)
+            else:
+                t1 = kA * eps
+                t1 = kA / (t1 * t1 + 1.0) + atan_nonneg(p[4, w, r] * eps) / eps
             Fc = t1 * xi_y * cF
             Mc = t1 * xi_x * cM
             F[w, r] = Fc
             F[4 + w, r] = Mc
             dx[_YWV0 + w, r] = (dx[_YWV0 + w, r] + gy[w, r]) + Fc * inv_mw
             dx[_PWV0 + w, r] += Mc * inv_Iw
+    if not friction:  # viscous / hydraulic dampers: linear, in the sparse matrix
+        return
     for j in range(2):
         for r in range(n):
             du = x[_PBV0 + j, r] - x[VEL + PSI_BODY, r]
@@ -222,6 +233,7 @@ def rk4_chunk(X, yt, gy, par, invV, lV, h, rec, rec_from, indptr, indices, value
                 row[_R_VYB, r] = X[VEL + Y_BODY, r]
                 row[_R_AB, r] = k1[VEL + Y_BODY, r]
                 row[_R_YT, r] = y0[0, r]
+                row[_R_VPB, r] = X[VEL + PSI_BODY, r]
             for w in range(4):
                 for r in range(n):
                     row[_R_FC + w, r] = F[w, r]

@@ -18,6 +18,12 @@ from enum import IntEnum
 
 GRAVITY_M_S2 = 9.81
 
+#: yaw-damper model families (docs/simulator.md): elasto-plastic friction (Bouc-Wen), linear viscous,
+#: hydraulic (viscous in series with a stiffness, a Maxwell element)
+DAMPER_MODELS = ("friction", "viscous", "hydraulic")
+#: creep-law families: Polach (2005); Kalker's linear law with the Shen-Hedrick-Elkins (1983) saturation
+CREEP_MODELS = ("polach", "kalker_she")
+
 
 class AdhesionLevel(IntEnum):
     """The four adhesion levels of the paper (sec. II-B). Stored as this integer."""
@@ -104,11 +110,23 @@ class VehicleParams:
     rail_crown_radius_m: float
     youngs_modulus_Pa: float
     poisson_ratio: float
+    # model-structure families (configs/variants.yaml); the defaults are the nominal model
+    damper_model: str = "friction"
+    creep_model: str = "polach"
+    yaw_damper_damping_N_s_m: float = 3.0e5          # viscous / hydraulic damper coefficient [N s/m]
+    yaw_damper_series_stiffness_N_m: float = 1.0e7   # hydraulic: series (end-mount) stiffness [N/m]
 
     def __post_init__(self) -> None:
+        if self.damper_model not in DAMPER_MODELS:
+            raise ValueError(f"VehicleParams.damper_model must be one of {', '.join(DAMPER_MODELS)}, "
+                             f"got {self.damper_model!r}")
+        if self.creep_model not in CREEP_MODELS:
+            raise ValueError(f"VehicleParams.creep_model must be one of {', '.join(CREEP_MODELS)}, "
+                             f"got {self.creep_model!r}")
         positive = [f.name for f in fields(self) if f.name not in {
             "name", "primary_longitudinal_damping_N_s_m", "primary_lateral_damping_N_s_m",
-            "poisson_ratio", "yaw_damper_breakout_N", "yaw_dampers_per_bogie", "bogie_accelerometer_offset_m"}]
+            "poisson_ratio", "yaw_damper_breakout_N", "yaw_dampers_per_bogie", "bogie_accelerometer_offset_m",
+            "damper_model", "creep_model"}]
         _require_positive(self, *positive)
         _require_positive(self, "primary_longitudinal_damping_N_s_m",
                           "primary_lateral_damping_N_s_m", "yaw_damper_breakout_N",

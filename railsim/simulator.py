@@ -19,13 +19,14 @@ import numpy as np
 import pandas as pd
 
 from railsim.contact import contact_patch
-from railsim.dynamics import N_STATES, PSI_BOGIE, VEL, Y_BODY, Y_BOGIE, Y_WS, PlanViewModel
+from railsim.dynamics import N_STATES, PSI_BODY, PSI_BOGIE, VEL, Y_BODY, Y_BOGIE, Y_WS, PlanViewModel
 from railsim.integrate import rk4_step
 from railsim.kernel import N_REC, REC_NAMES, STATE_ROWS, kernel_constants, rk4_chunk
 from railsim.params import AdhesionLevels, VehicleParams
 from railsim.scenarios import polach_arrays
 from railsim.sensors import SensorSuite, StreamingAntiAlias, filtered_noise
 from railsim.track import TrackSpec, TrackStack, degrade_alignment
+from railsim.variants import nominal_variant
 
 
 class SimulationError(ValueError):
@@ -121,6 +122,12 @@ class RunSpec:
         Seed of the degradation.
     extra : dict
         More metadata (scenario details).
+    vehicle : railsim.variants.VehicleVariant, optional
+        The fleet vehicle of the run (its parameters, families and sensor factors); None: the
+        simulator's nominal vehicle.
+    track_spectrum : str, optional
+        Track-spectrum family of the section (``railsim.track.TRACK_SPECTRA``); None: the
+        simulator's ``TrackSpec``.
     """
 
     run_id: str
@@ -136,6 +143,8 @@ class RunSpec:
     degrade_fraction: float = 0.0
     degrade_seed: int = 0
     extra: dict = field(default_factory=dict)
+    vehicle: Any = None
+    track_spectrum: str | None = None
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[A-Za-z0-9_-]+", self.run_id or ""):
@@ -167,6 +176,7 @@ def _sensor_channels() -> dict[str, tuple[str, str]]:
     ch["body_lateral_disp_m"] = ("y_body", "disp")
     ch["body_lateral_vel_m_s"] = ("vy_body", "vel")
     ch["body_lateral_acc_m_s2"] = ("acc_body", "acc")
+    ch["body_yaw_rate_rad_s"] = ("vpsi_body", "gyro")  # body-IMU gyro (issue 10): last, so the others' noise is unchanged
     return ch
 
 
@@ -182,7 +192,10 @@ _R_FC = slice(_RI["Fc1"], _RI["Fc4"] + 1)
 _R_MC = slice(_RI["Mc1"], _RI["Mc4"] + 1)
 _R_FG = slice(_RI["Fg1"], _RI["Fg4"] + 1)
 assert len(_STATE_ROWS) == _R_STATES.stop - _R_STATES.start
-_SENSOR_KINDS = {name: kind for name, (_, kind) in SENSOR_CHANNELS.items()}
+#: channels added after the first release draw their noise from their own stream (seeded by the run's
+#: noise seed and the channel's number here), so the noise of every older channel stays bit-identical
+LATE_CHANNELS = ("body_yaw_rate_rad_s",)
+_SENSOR_KINDS = {name: kind for name, (_, kind) in SENSOR_CHANNELS.items() if name not in LATE_CHANNELS}
 
 
 @dataclass
@@ -229,18 +242,31 @@ class Simulator:
         self.settings = settings or SimulatorSettings()
         self.suite = suite or SensorSuite.noiseless()
         self.track_spec = track_spec or TrackSpec()
-        self.patch = contact_patch(vehicle)
-        self.model = PlanViewModel(vehicle, self.patch, damper_exponent=self.settings.damper_exponent)
         self.offsets_m = np.asarray(vehicle.wheelset_offsets_m, dtype=float)
-        kc = kernel_constants(self.model, self.vehicle.bogie_accelerometer_offset_m)
-        self._kernel = (kc.indptr, kc.indices, kc.values, kc.scalars)
+        self._contexts: dict = {}
+        nominal = self._context(None)
+        self.patch, self.model, self._kernel = nominal.patch, nominal.model, nominal.kernel
+
+    def _context(self, variant) -> "_VehicleContext":
+        """Model, contact patch, kernel constants and sensor suite of a fleet vehicle (cached by id)."""
+        key = None if variant is None else variant.vehicle_id
+        ctx = self._contexts.get(key)
+        if ctx is None:
+            vehicle = self.vehicle if variant is None else variant.params
+            geometry = ("bogie_semi_wheelbase_m", "bogie_semi_spacing_m")
+            if any(getattr(vehicle, g) != getattr(self.vehicle, g) for g in geometry):
+                raise ValueError(f"vehicle {key}: wheelset geometry must be the simulator's (one class per simulator)")
+            suite = self.suite if variant is None else variant.sensor_suite(self.suite)
+            ctx = _VehicleContext(vehicle, suite, self.settings.damper_exponent, variant)
+            self._contexts[key] = ctx
+        return ctx
 
     # --- inputs ------------------------------------------------------------------
     def alignment(self, spec: RunSpec):
-        """Track alignment of the run's section (scaled, degraded for the pass)."""
+        """Track alignment of the run's section (its spectrum family, scaled, degraded for the pass)."""
         length_m = self.settings.start_distance_m + spec.speed_m_s * spec.duration_s
         track = self.track_spec.generate(np.random.default_rng(spec.track_seed), length_m,
-                                         scale=spec.irregularity_scale)
+                                         scale=spec.irregularity_scale, spectrum=spec.track_spectrum)
         if spec.degrade_fraction > 0:
             track = degrade_alignment(track, np.random.default_rng(spec.degrade_seed), spec.degrade_fraction)
         return track
@@ -288,7 +314,35 @@ class Simulator:
         on_result : callable, optional
             Called with each :class:`RunResult` as soon as it is made, which is then not kept
             (the return value is an empty list): writes runs out without holding the batch.
+
+        Runs of different fleet vehicles (``RunSpec.vehicle``) are integrated in one pass per
+        vehicle (each has its own matrices); a run's output does not depend on its batch.
         """
+        groups: dict = {}
+        for r, sp in enumerate(specs):
+            groups.setdefault(None if sp.vehicle is None else sp.vehicle.vehicle_id, []).append(r)
+        if len(groups) <= 1:
+            ctx = self._context(specs[0].vehicle if len(specs) else None)
+            return self._simulate_group(specs, ctx, record, x0, keep_raw, on_chunk, on_result)
+        if keep_raw:
+            raise ValueError("simulate_batch: keep_raw needs the runs of one vehicle")
+        X_all = np.empty((N_STATES, len(specs)))
+        results: list = [None] * len(specs)
+        for rows in groups.values():
+            sub = [specs[r] for r in rows]
+            x0_g = None if x0 is None else np.array(x0, dtype=float).reshape(N_STATES, len(specs))[:, rows]
+            out = self._simulate_group(sub, self._context(sub[0].vehicle), record, x0_g, False, None, on_result)
+            if not record:
+                X_all[:, rows] = out
+            elif on_result is None:
+                for r, res in zip(rows, out):
+                    results[r] = res
+        if not record:
+            return X_all
+        return [] if on_result is not None else results
+
+    def _simulate_group(self, specs, ctx: "_VehicleContext", record, x0, keep_raw, on_chunk, on_result):
+        """:meth:`simulate_batch` for runs of one vehicle (``ctx``)."""
         s = self.settings
         n = len(specs)
         h = s.dt_s
@@ -309,12 +363,12 @@ class Simulator:
             n_out = -(-n_rec // stream.q)
             buf = np.empty((s.chunk_steps, len(_REC), n))
             dec = np.empty((n_out, len(_REC), n), dtype=np.float32)
-        model = self.model
+        model = ctx.model
 
         def f(Xs, u):
             return model.rhs_fast(Xs, u[0], u[1], u[2])
 
-        gy_k = model.K_gy / self.vehicle.wheelset_mass_kg
+        gy_k = model.K_gy / ctx.vehicle.wheelset_mass_kg
         K = s.chunk_steps
         stack = TrackStack(tracks)
         keys = ("mu0", "kA", "kS", "A", "B_s_m")
@@ -348,7 +402,7 @@ class Simulator:
                 X = np.ascontiguousarray(X)
                 par_k = np.stack([m1, m2, np.broadcast_to(nbV, m1.shape), kA, kS], axis=1)
                 rec = buf[:kc - min(rec_from, kc)] if record else np.empty((0, N_REC, n))
-                rk4_chunk(X, yt, gy, par_k, inv_V[0], inv_V[1], h, rec, rec_from, *self._kernel)
+                rk4_chunk(X, yt, gy, par_k, inv_V[0], inv_V[1], h, rec, rec_from, *ctx.kernel)
             else:
                 for m in range(kc):
                     pk = (inv_V, m1[m], m2[m], nbV[m], kA[m], kS[m])
@@ -357,7 +411,7 @@ class Simulator:
                     u1 = (yt[2 * m + 2], gy[2 * m + 2], pk)
                     if m >= rec_from:
                         k1, Fc, Mc = model.rhs_fast(X, u0[0], u0[1], pk, return_forces=True)
-                        self._record(buf[m - rec_from], X, k1, Fc, Mc, yt[2 * m])
+                        self._record(buf[m - rec_from], X, k1, Fc, Mc, yt[2 * m], ctx)
                         X = rk4_step(f, X, h, u0, uh, u1, k1=k1)
                     else:
                         X = rk4_step(f, X, h, u0, uh, u1)
@@ -375,13 +429,13 @@ class Simulator:
         if raw is not None:
             self.last_raw_record = np.concatenate(raw)
         if on_result is None:
-            return [self._finish(sp, dec[:, :, r], n_rec) for r, sp in enumerate(specs)]
+            return [self._finish(sp, dec[:, :, r], n_rec, ctx) for r, sp in enumerate(specs)]
         for r, sp in enumerate(specs):
-            on_result(self._finish(sp, dec[:, :, r], n_rec))
+            on_result(self._finish(sp, dec[:, :, r], n_rec, ctx))
         return []
 
-    def _record(self, row, X, k1, Fc, Mc, yt):
-        off = self.vehicle.bogie_accelerometer_offset_m
+    def _record(self, row, X, k1, Fc, Mc, yt, ctx):
+        off = ctx.vehicle.bogie_accelerometer_offset_m
         row[_R_STATES] = X[_STATE_ROWS]
         for j in range(2):  # accelerometer at `off` ahead of the bogie centre: y_b'' + off psi_b''
             row[_RI[f"acc_bogie{j + 1}"]] = k1[VEL + Y_BOGIE[j]] + off * k1[VEL + PSI_BOGIE[j]]
@@ -390,8 +444,9 @@ class Simulator:
         row[_RI["acc_body"]] = k1[VEL + Y_BODY]
         row[_R_FC] = Fc
         row[_R_MC] = Mc
-        row[_R_FG] = self.model.gravitational_force_N(X, yt)
+        row[_R_FG] = ctx.model.gravitational_force_N(X, yt)
         row[_RI["yt1"]] = yt[0]
+        row[_RI["vpsi_body"]] = X[VEL + PSI_BODY]
 
     def _check(self, X, yt, specs, t_s):
         bad = ~np.all(np.isfinite(X), axis=0)
@@ -402,7 +457,7 @@ class Simulator:
                 f"simulation unstable or NaN by t = {t_s:.2f} s in run(s) {names}: wheelset lateral "
                 f"displacement beyond {self.settings.max_wheelset_lateral_m} m relative to the track")
 
-    def _finish(self, spec: RunSpec, dec: np.ndarray, n_rec: int) -> RunResult:
+    def _finish(self, spec: RunSpec, dec: np.ndarray, n_rec: int, ctx) -> RunResult:
         """Columns and metadata of one run from its filtered, decimated record (n_out, n_channels).
 
         The noise-free channels are the record itself. Measured channels use the linearity of the
@@ -410,15 +465,20 @@ class Simulator:
         then the suite's quantisation, as ``railsim.sensors.measure`` does it.
         """
         s = self.settings
+        suite = ctx.suite
         n_out = dec.shape[0]
         dec = dec.astype(float)
         true = {name: dec[:, _RI[src]] for name, (src, _) in SENSOR_CHANNELS.items()}
-        noise = filtered_noise(_SENSOR_KINDS, self.suite, 1.0 / s.dt_s, np.random.default_rng(spec.noise_seed),
+        noise = filtered_noise(_SENSOR_KINDS, suite, 1.0 / s.dt_s, np.random.default_rng(spec.noise_seed),
                                n_rec, s.output_rate_Hz, s.cutoff_Hz)
+        for i, name in enumerate(LATE_CHANNELS, start=1):
+            noise.update(filtered_noise({name: SENSOR_CHANNELS[name][1]}, suite, 1.0 / s.dt_s,
+                                        np.random.default_rng([spec.noise_seed, i]), n_rec, s.output_rate_Hz,
+                                        s.cutoff_Hz))
         measured = {}
         for name, (_, kind) in SENSOR_CHANNELS.items():
             y = true[name] + noise[name]
-            qz = self.suite[kind].quantisation
+            qz = suite[kind].quantisation
             measured[name] = np.round(y / qz) * qz if qz > 0 else y
         dec_truth = {"track_alignment_m": dec[:, _RI["yt1"]]}
         for k in range(1, 5):
@@ -449,10 +509,36 @@ class Simulator:
             "speed_kmh": float(spec.speed_m_s * 3.6), "irregularity_scale": float(spec.irregularity_scale),
             "scenario": spec.scenario, "duration_s": float(spec.duration_s),
             "sample_rate_Hz": float(s.output_rate_Hz), "degrade_fraction": float(spec.degrade_fraction),
-            "start_distance_m": float(s.start_distance_m), "interference": self.track_spec.interference,
+            "start_distance_m": float(s.start_distance_m), "interference": self._interference(spec),
             "irregularity_amplitude_factor": float(self.track_spec.amplitude_factor),
-            "dt_s": float(s.dt_s), "accelerometer_offset_m": float(self.vehicle.bogie_accelerometer_offset_m),
+            "dt_s": float(s.dt_s), "accelerometer_offset_m": float(ctx.vehicle.bogie_accelerometer_offset_m),
+            **self.variant_metadata(spec, ctx),
             **spec.extra,
             "adhesion_profile": spec.profile.to_dict() if hasattr(spec.profile, "to_dict") else repr(spec.profile),
         }
         return RunResult(spec, cols, meta)
+
+    def _interference(self, spec: RunSpec) -> str:
+        """ERRI B176 level of the run (``low``/``high``), or the FRA class name for an FRA spectrum."""
+        spectrum = spec.track_spectrum or self.track_spec.spectrum
+        return spectrum[len("b176_"):] if spectrum.startswith("b176_") else spectrum
+
+    def variant_metadata(self, spec: RunSpec, ctx=None) -> dict:
+        """The fleet-variation metadata of a run (docs/contracts.md): vehicle id, families, draw."""
+        ctx = ctx or self._context(spec.vehicle)
+        variant = ctx.variant or nominal_variant(self.vehicle, self.vehicle.name)
+        return {"vehicle_id": variant.vehicle_id, "damper_model": ctx.vehicle.damper_model,
+                "creep_model": ctx.vehicle.creep_model,
+                "track_spectrum": spec.track_spectrum or self.track_spec.spectrum,
+                "variant_seed": int(variant.variant_seed), "vehicle_params_json": variant.params_json()}
+
+
+class _VehicleContext:
+    """What the integration needs of one vehicle: parameters, model, contact patch, kernel constants, sensors."""
+
+    def __init__(self, vehicle: VehicleParams, suite, damper_exponent: float, variant=None):
+        self.vehicle, self.suite, self.variant = vehicle, suite, variant
+        self.patch = contact_patch(vehicle)
+        self.model = PlanViewModel(vehicle, self.patch, damper_exponent=damper_exponent)
+        kc = kernel_constants(self.model, vehicle.bogie_accelerometer_offset_m)
+        self.kernel = (kc.indptr, kc.indices, kc.values, kc.scalars)

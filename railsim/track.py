@@ -18,6 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "FRA_ALIGNMENT_A_CM2",
+    "TRACK_SPECTRA",
+    "fra_alignment_psd",
+    "spectrum_psd",
     "B176_HIGH_A",
     "B176_LOW_A",
     "OMEGA_C",
@@ -38,6 +42,15 @@ B176_HIGH_A = 6.125e-7  # [m rad] high interference
 OMEGA_C = 0.8246        # [rad/m]
 OMEGA_R = 0.0206        # [rad/m]
 _INTERFERENCE = {"low": B176_LOW_A, "high": B176_HIGH_A}
+# FRA lateral alignment spectra of track classes 4-6 (Hamid & Yang 1981, from the FRA track-geometry
+# measurements; as tabulated in Garg & Dukkipati, Dynamics of Railway Vehicle Systems (1984), ch. 3):
+# S_a(Omega) = k A_a Omega_c^2 / (Omega^2 (Omega^2 + Omega_c^2)) [cm^2/(rad/m)], k = 0.25,
+# Omega_c = 0.8245 rad/m; A_a [cm^2 rad/m] by class.
+FRA_K = 0.25
+FRA_OMEGA_C = 0.8245        # [rad/m]
+FRA_ALIGNMENT_A_CM2 = {"fra4": 0.3027, "fra5": 0.0762, "fra6": 0.0339}
+#: the track-spectrum families (configs/variants.yaml)
+TRACK_SPECTRA = ("b176_low", "b176_high", "fra4", "fra5", "fra6")
 
 
 def b176_alignment_psd(omega_rad_m, A_a):
@@ -73,6 +86,29 @@ def b176_alignment_psd(omega_rad_m, A_a):
     """
     w2 = np.square(np.asarray(omega_rad_m, dtype=float))
     return A_a * OMEGA_C**2 / ((w2 + OMEGA_R**2) * (w2 + OMEGA_C**2))
+
+
+def fra_alignment_psd(omega_rad_m, A_a_cm2):
+    """One-sided FRA lateral alignment PSD in SI units [m^2/(rad/m)].
+
+    ``1e-4 k A_a Omega_c^2 / (Omega^2 (Omega^2 + Omega_c^2))`` with ``A_a`` in cm^2 rad/m
+    (:data:`FRA_ALIGNMENT_A_CM2`); infinite at Omega = 0 (the band of a realisation excludes it).
+
+    >>> round(float(fra_alignment_psd(FRA_OMEGA_C, 0.0339)) * 2 * FRA_OMEGA_C**2 / (1e-4 * 0.25 * 0.0339), 12)
+    1.0
+    """
+    w2 = np.square(np.asarray(omega_rad_m, dtype=float))
+    with np.errstate(divide="ignore"):
+        return 1e-4 * FRA_K * A_a_cm2 * FRA_OMEGA_C**2 / (w2 * (w2 + FRA_OMEGA_C**2))
+
+
+def spectrum_psd(spectrum: str, omega_rad_m):
+    """PSD of a named track spectrum (:data:`TRACK_SPECTRA`) [m^2/(rad/m)]; ValueError naming it if unknown."""
+    if spectrum in ("b176_low", "b176_high"):
+        return b176_alignment_psd(omega_rad_m, _INTERFERENCE[spectrum[len("b176_"):]])
+    if spectrum in FRA_ALIGNMENT_A_CM2:
+        return fra_alignment_psd(omega_rad_m, FRA_ALIGNMENT_A_CM2[spectrum])
+    raise ValueError(f"unknown track spectrum {spectrum!r}: expected one of {', '.join(TRACK_SPECTRA)}")
 
 
 def _checked_series(distance_m, alignment_m, who: str) -> tuple[np.ndarray, np.ndarray]:
@@ -238,11 +274,22 @@ class TrackSpec:
         if not self.margin_m >= 0:
             raise ValueError(f"TrackSpec.margin_m must be non-negative, got {self.margin_m!r}")
 
-    def generate(self, rng: np.random.Generator, length_m: float, scale: float = 1.0) -> TrackAlignment:
-        """:func:`generate_alignment` with these settings (``length_m`` + ``margin_m``)."""
+    @property
+    def spectrum(self) -> str:
+        """The default track-spectrum family of these settings (``b176_low`` or ``b176_high``)."""
+        return f"b176_{self.interference}"
+
+    def generate(self, rng: np.random.Generator, length_m: float, scale: float = 1.0,
+                 spectrum: str | None = None) -> TrackAlignment:
+        """:func:`generate_alignment` with these settings (``length_m`` + ``margin_m``).
+
+        ``spectrum`` (:data:`TRACK_SPECTRA`) replaces the configured ERRI B176 level; the amplitude
+        factor and band apply to every spectrum.
+        """
         return generate_alignment(rng, length_m + self.margin_m, dx_m=self.dx_m, interference=self.interference,
                                   scale=scale, amplitude_factor=self.amplitude_factor,
-                                  wavelength_min_m=self.wavelength_min_m, wavelength_max_m=self.wavelength_max_m)
+                                  wavelength_min_m=self.wavelength_min_m, wavelength_max_m=self.wavelength_max_m,
+                                  spectrum=spectrum)
 
 
 def _check_band(wavelength_min_m: float, wavelength_max_m: float) -> None:
@@ -253,8 +300,9 @@ def _check_band(wavelength_min_m: float, wavelength_max_m: float) -> None:
 
 def generate_alignment(rng: np.random.Generator, length_m: float, *, dx_m: float = 0.25,
                        interference: str = "low", scale: float = 1.0, amplitude_factor: float = 1.0,
-                       wavelength_min_m: float = 2.0, wavelength_max_m: float = 150.0) -> TrackAlignment:
-    """A seeded realisation of the ERRI B176 lateral alignment.
+                       wavelength_min_m: float = 2.0, wavelength_max_m: float = 150.0,
+                       spectrum: str | None = None) -> TrackAlignment:
+    """A seeded realisation of the ERRI B176 (or FRA) lateral alignment.
 
     Parameters
     ----------
@@ -272,6 +320,8 @@ def generate_alignment(rng: np.random.Generator, length_m: float, *, dx_m: float
         The one calibration factor (configs/track.yaml, docs/simulator.md) [-].
     wavelength_min_m, wavelength_max_m : float
         Band limits of the realisation [m].
+    spectrum : str, optional
+        A family of :data:`TRACK_SPECTRA`; replaces ``interference`` when given.
 
     Returns
     -------
@@ -299,6 +349,8 @@ def generate_alignment(rng: np.random.Generator, length_m: float, *, dx_m: float
     """
     if interference not in _INTERFERENCE:
         raise ValueError(f"generate_alignment: interference must be 'low' or 'high', got {interference!r}")
+    spectrum = f"b176_{interference}" if spectrum is None else spectrum
+    spectrum_psd(spectrum, 1.0)  # ValueError naming an unknown spectrum
     _check_band(wavelength_min_m, wavelength_max_m)
     if not (length_m > 0 and dx_m > 0):
         raise ValueError(f"generate_alignment: length_m and dx_m must be positive, got {length_m!r}, {dx_m!r}")
@@ -314,7 +366,11 @@ def generate_alignment(rng: np.random.Generator, length_m: float, *, dx_m: float
     k = np.arange(n_fft // 2 + 1)
     omega = k * d_omega
     band = (omega >= 2 * np.pi / wavelength_max_m) & (omega <= 2 * np.pi / wavelength_min_m)
-    amp = np.where(band, np.sqrt(2.0 * b176_alignment_psd(omega, _INTERFERENCE[interference]) * d_omega), 0.0)
+    if spectrum == f"b176_{interference}":  # today's arithmetic, bit for bit
+        psd = b176_alignment_psd(omega, _INTERFERENCE[interference])
+    else:
+        psd = np.where(band, spectrum_psd(spectrum, np.where(band, omega, 1.0)), 0.0)
+    amp = np.where(band, np.sqrt(2.0 * psd * d_omega), 0.0)
     phase = rng.uniform(0.0, 2 * np.pi, size=k.size)
     # irfft(c)[j] = (1/n) sum_k w_k Re(c_k e^{i 2 pi k j / n}), w = 2 except k = 0, n/2
     spectrum = (0.5 * n_fft * scale * amplitude_factor) * amp * np.exp(1j * phase)
