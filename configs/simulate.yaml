@@ -16,3 +16,15 @@ speed_jitter: 0.05              # passes >= 1: speed within +-5 %
 degrade_fraction: 0.05          # passes >= 1: track degradation (railsim.track.degrade_alignment)
 track_seed_base: 1000           # track seed of section S<k> = base + k
 noise_seed_base: 50000          # noise seeds are base + a run counter
+# Fleet variation (issue 10; docs/simulator.md "Fleet variation"). Every run, reference passes included,
+# is driven by one vehicle drawn (fleet_seed, section) from mk3-000 (nominal) and mk3-001..006, the
+# deterministic draws of configs/variants.yaml: vehicles 1-6 hold each yaw-damper x creep-law family
+# combination once, so a leave-one-family-out split has training and test runs on every axis. A dry
+# reference therefore mostly comes from another vehicle of the class than the runs compared with it.
+fleet_size: 6                   # [assumed] smallest fleet holding every damper x creep combination
+include_nominal: true
+variants: configs/variants.yaml
+fleet_seed: 4242                # [assumed]
+# Track spectrum of section S<k>: track_spectra[(k - 1) % 2]: S01, S03, S05 ERRI B176 low (the calibrated
+# level), S02, S04 FRA class 6 (about 2x its RMS over 3-70 m): both families in training and unseen sections.
+track_spectra: [b176_low, fra6]

@@ -57,6 +57,7 @@ CATALOGUE_COLUMNS = [
     "speed_m_s", "duration_s", "n_samples", "channels", "content_sha256", "input_file", "input_name",
     "path", "ingest_time", "code_version", "input_rate_Hz", "bandwidth_Hz", "n_gap_samples", "n_interpolated_samples",
     "n_duplicate_rows_dropped", "irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed",
+    "vehicle_id", "damper_model", "creep_model", "track_spectrum", "variant_seed", "vehicle_params_json",
 ]
 
 
@@ -93,7 +94,9 @@ def latest_runs(catalogue: pd.DataFrame) -> pd.DataFrame:
 
 #: file-level Parquet key holding a run file's statistics (JSON; :func:`run_stats`)
 STATS_KEY = "adhesion_stats"
-SIM_EXTRA = ("irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed")
+SIM_EXTRA = ("irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed",
+             # fleet variation (issue 10, docs/contracts.md): null for real runs
+             "vehicle_id", "damper_model", "creep_model", "track_spectrum", "variant_seed", "vehicle_params_json")
 _STATS = ("n_samples", "t_first", "t_last", "channels", "input_rate_Hz", "bandwidth_Hz", "n_gap_samples",
           "n_interpolated_samples", "n_duplicate_rows_dropped", "speed_sum", "speed_n")
 

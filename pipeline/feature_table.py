@@ -34,9 +34,11 @@ from railsim.params import VehicleParams
 
 log = logging.getLogger(__name__)
 
+#: fleet-variation metadata of a simulated run (issue 10, docs/contracts.md); None for real runs
+VARIANT_COLUMNS = ("vehicle_id", "damper_model", "creep_model", "track_spectrum", "variant_seed", "vehicle_params_json")
 META_COLUMNS = [
     "run_id", "version", "section", "source", "vehicle", "scenario", "speed_m_s", "irregularity_scale", "pass_index",
-    "window_start_s", "window_end_s", "window_start_m", "window_end_m", "reference_run_id", "has_reference",
+    *VARIANT_COLUMNS, "window_start_s", "window_end_s", "window_start_m", "window_end_m", "reference_run_id", "has_reference",
     "has_kbf", "misalignment_s",
 ]
 
@@ -162,7 +164,7 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
 
     meta: dict[str, Any] = {key: run_meta.get(key) for key in
                             ("run_id", "version", "section", "source", "vehicle", "scenario", "irregularity_scale",
-                             "pass_index")}
+                             "pass_index", *VARIANT_COLUMNS)}
     ref_speed = float((ref_meta or {}).get("speed_m_s") or np.nan) if has_ref else np.nan
     meta.update(speed_m_s=speed, reference_run_id=(ref_meta or {}).get("run_id", "") if has_ref else "",
                 has_reference=has_ref, has_kbf=has_kbf,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -18,14 +18,15 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, load_adhesion_levels, load_config,
-                             load_vehicle)
+                             load_variants, load_vehicle, repo_path)
 from pipeline.sim_pool import available_cores, simulate_to_files
 from pipeline.storage import code_version
 from railsim.params import AdhesionLevel
 from railsim.scenarios import AdhesionProfile
 from railsim.sensors import SensorSuite
 from railsim.simulator import RunSpec, Simulator, SimulatorSettings
-from railsim.track import TrackSpec
+from railsim.track import TRACK_SPECTRA, TrackSpec
+from railsim.variants import draw_vehicle
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +52,16 @@ class GridConfig:
     degrade_fraction: float = 0.05
     track_seed_base: int = 1000
     noise_seed_base: int = 50000
+    # the fleet (issue 10; docs/simulator.md "Fleet variation"): every run is driven by one vehicle
+    fleet_size: int = 0                  # drawn vehicles <class>-001.. (configs/variants.yaml); 0: nominal only
+    include_nominal: bool = True         # the nominal vehicle <class>-000 is one of the fleet
+    variants: str = "configs/variants.yaml"
+    fleet_seed: int = 4242               # seed of which fleet vehicle drives each run
+    track_spectra: list[str] = field(default_factory=list)  # by section number, cyclic; empty: configs/track.yaml's
+    speed_range_kmh: list[float] = field(default_factory=list)  # [lo, hi]: continuous speeds instead of speeds_kmh
+    scale_range: list[float] = field(default_factory=list)      # [lo, hi]: continuous scales instead of the list
+    cells_per_section: int = 0           # with the ranges: (speed, scale) cells drawn per section
+    spectrum_limits: dict[str, list[float]] = field(default_factory=dict)  # spectrum -> [max km/h, max scale]
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:
@@ -69,6 +80,22 @@ class GridConfig:
             raise ValueError(f"repeat_passes must be >= 0, got {self.repeat_passes!r}")
         for s in list(self.train_sections) + list(self.unseen_sections):
             _section_number(s)
+        if self.fleet_size < 0 or (self.fleet_size == 0 and not self.include_nominal):
+            raise ValueError(f"fleet_size must be >= 0 (and > 0 without the nominal vehicle), got {self.fleet_size!r}")
+        for sp in self.track_spectra:
+            if sp not in TRACK_SPECTRA:
+                raise ValueError(f"track_spectra: unknown spectrum {sp!r}, expected one of {', '.join(TRACK_SPECTRA)}")
+        for name, lo_min in (("speed_range_kmh", 1e-9), ("scale_range", 0.0)):
+            rng = getattr(self, name)
+            if rng and (len(rng) != 2 or not lo_min <= rng[0] <= rng[1]):
+                raise ValueError(f"{name} must be [low, high] with {lo_min:g} <= low <= high, got {rng!r}")
+        for sp, lim in self.spectrum_limits.items():
+            if sp not in TRACK_SPECTRA or len(lim) != 2 or not (lim[0] > 0 and lim[1] >= 0):
+                raise ValueError(f"spectrum_limits.{sp}: expected a spectrum of {', '.join(TRACK_SPECTRA)} "
+                                 f"-> [max speed km/h > 0, max scale >= 0], got {lim!r}")
+        if bool(self.speed_range_kmh) != bool(self.scale_range) or bool(self.speed_range_kmh) != (
+                self.cells_per_section > 0):
+            raise ValueError("speed_range_kmh, scale_range and cells_per_section > 0 go together (continuous cells)")
 
 
 def _section_number(section: str) -> int:
@@ -104,52 +131,100 @@ def _profile_length_m(speed_kmh: float, duration_s: float) -> float:
     return 500.0 + 1.1 * speed_kmh / 3.6 * duration_s
 
 
-def run_id_for(section: str, pass_index: int, scenario: str, speed_kmh: float, scale: float) -> str:
-    """Hive-safe run id, e.g. ``S01_p1_constant_dry_200kmh_sc100``."""
-    return f"{section}_p{pass_index}_{scenario}_{speed_kmh:.0f}kmh_sc{round(scale * 100):03d}"
+def run_id_for(section: str, pass_index: int, scenario: str, speed_kmh: float, scale: float,
+               cell: int | None = None) -> str:
+    """Hive-safe run id, e.g. ``S01_p1_constant_dry_200kmh_sc100`` (continuous cells: ``..._sc087_c03``)."""
+    rid = f"{section}_p{pass_index}_{scenario}_{speed_kmh:.0f}kmh_sc{round(scale * 100):03d}"
+    return rid if cell is None else f"{rid}_c{cell:02d}"
 
 
-def grid_specs(cfg: GridConfig) -> list[RunSpec]:
-    """All RunSpecs of the grid (reference, condition and repeat passes)."""
+def build_fleet(cfg: GridConfig, vehicle=None, levels=None) -> list:
+    """The grid's fleet: ``railsim.variants.VehicleVariant`` of the nominal vehicle (if included) and 1..fleet_size.
+
+    Each drawn vehicle is the deterministic draw of its number (configs/variants.yaml), checked for
+    its linear critical speed against the adhesion levels.
+    """
+    vehicle = load_vehicle() if vehicle is None else vehicle
+    levels = load_adhesion_levels() if levels is None else levels
+    ranges = load_variants(repo_path(cfg.variants))
+    numbers = ([0] if cfg.include_nominal else []) + list(range(1, cfg.fleet_size + 1))
+    return [draw_vehicle(vehicle, ranges, n, levels) for n in numbers]
+
+
+def _cells(cfg: GridConfig, k: int, spectrum: str | None) -> list[tuple[float, float, int | None]]:
+    """(speed [km/h], irregularity scale, cell index) of section number ``k``: the lists' product or seeded draws.
+
+    Continuous draws stay within the section spectrum's ``spectrum_limits`` (an FRA class's speed limit).
+    """
+    if not cfg.cells_per_section:
+        return [(kmh, scale, None) for kmh in cfg.speeds_kmh for scale in cfg.irregularity_scales]
+    rng = np.random.default_rng([cfg.track_seed_base, k, 1])
+    max_kmh, max_scale = cfg.spectrum_limits.get(spectrum or "", (np.inf, np.inf))
+    v_lo, v_hi = cfg.speed_range_kmh[0], min(cfg.speed_range_kmh[1], max_kmh)
+    s_lo, s_hi = cfg.scale_range[0], min(cfg.scale_range[1], max_scale)
+    if v_hi < v_lo or s_hi < s_lo:
+        raise ValueError(f"section S{k:02d}: spectrum_limits of {spectrum} exclude speed_range_kmh / scale_range")
+    return [(float(rng.uniform(v_lo, v_hi)), float(rng.uniform(s_lo, s_hi)), c) for c in range(cfg.cells_per_section)]
+
+
+def _spectrum(cfg: GridConfig, k: int) -> str | None:
+    """Track-spectrum family of section number ``k`` (None: configs/track.yaml's)."""
+    return cfg.track_spectra[(k - 1) % len(cfg.track_spectra)] if cfg.track_spectra else None
+
+
+def grid_specs(cfg: GridConfig, vehicle=None, levels=None) -> list[RunSpec]:
+    """All RunSpecs of the grid (reference, condition and repeat passes).
+
+    With a fleet (``fleet_size`` > 0) every run, the reference passes included, is driven by a
+    vehicle drawn from the fleet for it (seeded by ``fleet_seed`` and the section), so a section's
+    dry reference comes from another vehicle of the class than most of its condition runs, as in a
+    real reference library. ``vehicle`` and ``levels`` default to the config files.
+    """
     specs: list[RunSpec] = []
     counter = 0
+    fleet = build_fleet(cfg, vehicle, levels) if cfg.fleet_size > 0 else [None]
+    pick = None
 
-    def add(section, pass_index, scenario, kmh, scale, speed_factor=1.0, degrade=0.0):
+    def add(section, pass_index, scenario, kmh, scale, speed_factor=1.0, degrade=0.0, cell=None):
         nonlocal counter
         counter += 1
         details = parse_scenario(scenario)
         if details["kind"] == "step":
             details["step_at_s"] = cfg.step_at_s
-        kseed = cfg.track_seed_base + _section_number(section)
+        k = _section_number(section)
+        kseed = cfg.track_seed_base + k
+        spectrum = _spectrum(cfg, k)
+        car = fleet[int(pick.integers(len(fleet)))] if len(fleet) > 1 else fleet[0]
         specs.append(RunSpec(
-            run_id=run_id_for(section, pass_index, scenario, kmh, scale),
+            run_id=run_id_for(section, pass_index, scenario, kmh, scale, cell),
             speed_m_s=kmh / 3.6 * speed_factor, duration_s=cfg.duration_s,
             profile=make_profile(details, cfg.step_at_s, length_m=_profile_length_m(kmh, cfg.duration_s),
                                  seed=kseed * 1000 + pass_index), irregularity_scale=scale,
             track_seed=kseed, noise_seed=cfg.noise_seed_base + counter, section=section,
             pass_index=pass_index, scenario=scenario, degrade_fraction=degrade,
-            degrade_seed=kseed * 100 + pass_index, extra={"scenario_details": details}))
+            degrade_seed=kseed * 100 + pass_index, extra={"scenario_details": details},
+            vehicle=car, track_spectrum=spectrum))
 
     for section in list(cfg.train_sections) + list(cfg.unseen_sections):
         # Every pass after the reference runs at a slightly different speed over a slightly changed
         # track, as a fleet's later runs do: a model trained only on passes identical to their
         # reference learns "any difference = low adhesion" (seen: repeat_track macro-F1 0.18 for the CNN).
-        jit = np.random.default_rng(cfg.track_seed_base + _section_number(section))
-        for kmh in cfg.speeds_kmh:
-            for scale in cfg.irregularity_scales:
-                add(section, 0, "constant_dry", kmh, scale)
-                for sc in cfg.scenarios:
-                    add(section, 1, sc, kmh, scale,
-                        speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter),
-                        degrade=cfg.degrade_fraction)
+        k = _section_number(section)
+        jit = np.random.default_rng(cfg.track_seed_base + k)
+        pick = np.random.default_rng([cfg.fleet_seed, k])
+        cells = _cells(cfg, k, _spectrum(cfg, k))
+        for kmh, scale, cell in cells:
+            add(section, 0, "constant_dry", kmh, scale, cell=cell)
+            for sc in cfg.scenarios:
+                add(section, 1, sc, kmh, scale, speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter),
+                    degrade=cfg.degrade_fraction, cell=cell)
         if section in cfg.train_sections:
             for p in range(2, 2 + cfg.repeat_passes):
-                for kmh in cfg.speeds_kmh:
-                    for scale in cfg.irregularity_scales:
-                        for sc in cfg.scenarios:
-                            add(section, p, sc, kmh, scale,
-                                speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter),
-                                degrade=cfg.degrade_fraction)
+                for kmh, scale, cell in cells:
+                    for sc in cfg.scenarios:
+                        add(section, p, sc, kmh, scale,
+                            speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter),
+                            degrade=cfg.degrade_fraction, cell=cell)
     ids = [s.run_id for s in specs]
     if len(set(ids)) != len(ids):
         raise ValueError("simulate grid: duplicate run ids (repeated speeds, scales or scenarios in the config?)")
@@ -195,8 +270,12 @@ def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_pr
     any file of its batch is written. The files do not depend on ``workers`` (pipeline.sim_pool).
     """
     bar = tqdm(total=len(specs), desc="simulate", unit="run", disable=None if show_progress else True, leave=False)
+    # one kernel pass per vehicle and batch: order the runs by vehicle so that batches hold few vehicles
+    by_vehicle = sorted(specs, key=lambda sp: -1 if sp.vehicle is None else sp.vehicle.number)
     try:
-        return simulate_to_files(specs, simulator, out_dir, code_version(), workers, on_batch=bar.update)
+        paths = simulate_to_files(by_vehicle, simulator, out_dir, code_version(), workers, on_batch=bar.update)
+        where = {sp.run_id: path for sp, path in zip(by_vehicle, paths)}
+        return [where[sp.run_id] for sp in specs]
     finally:
         bar.close()
 
@@ -238,7 +317,7 @@ def build_simulator(vehicle_path=DEFAULT_VEHICLE, levels_path=DEFAULT_LEVELS,
 def run_cli(args: argparse.Namespace) -> int:
     sim = build_simulator(args.vehicle, args.levels, args.simulator_config, args.sensors, args.track)
     if args.config is not None:
-        specs = grid_specs(load_config(GridConfig, args.config))
+        specs = grid_specs(load_config(GridConfig, args.config), sim.vehicle, sim.levels)
     else:
         if not args.duration_s > 0:
             raise ValueError(f"--duration-s must be positive, got {args.duration_s!r}")

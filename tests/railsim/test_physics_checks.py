@@ -44,7 +44,14 @@ def test_streamed_filter_matches_sensors_measure_on_the_full_record(sim, rng):
     rec = sim.last_raw_record  # 1 kHz noise-free record of the run kept for this check
     truth = {name: rec[:, S._RI[src], 0][None, :] for name, (src, _) in SENSOR_CHANNELS.items()}
     kinds = {name: kind for name, (_, kind) in SENSOR_CHANNELS.items()}
-    measured, true = measure(truth, kinds, sim.suite, 1000.0, np.random.default_rng(5))
+    # the channels of the first release draw from the run's noise seed in sorted order; each later
+    # channel (S.LATE_CHANNELS) from its own stream [seed, i], so the older channels are unchanged
+    early = {n: k for n, k in kinds.items() if n not in S.LATE_CHANNELS}
+    measured, true = measure({n: truth[n] for n in early}, early, sim.suite, 1000.0, np.random.default_rng(5))
+    for i, name in enumerate(S.LATE_CHANNELS, start=1):
+        m, t = measure({name: truth[name]}, {name: kinds[name]}, sim.suite, 1000.0, np.random.default_rng([5, i]))
+        measured.update(m)
+        true.update(t)
     for name in SENSOR_CHANNELS:
         np.testing.assert_allclose(res.columns[f"true_{name}"], true[name][0], rtol=1e-5,
                                    atol=1e-6 * np.abs(true[name]).max())
