@@ -19,6 +19,7 @@ stages:
       - configs/adhesion_levels.yaml
       - configs/sensors.yaml
       - configs/track.yaml
+      - configs/variants.yaml
     params:
       - configs/simulate.yaml:
       - configs/simulator.yaml:

@@ -15,7 +15,6 @@ from typing import Any, TypeVar
 import yaml
 
 from railsim.params import AdhesionLevels, PolachParams, VehicleParams
-from railsim.variants import VariantRanges
 
 T = TypeVar("T")
 
@@ -23,7 +22,6 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 CONFIG_DIR = REPO_ROOT / "configs"
 DEFAULT_VEHICLE = CONFIG_DIR / "vehicles" / "mk3.yaml"
 DEFAULT_LEVELS = CONFIG_DIR / "adhesion_levels.yaml"
-DEFAULT_VARIANTS = CONFIG_DIR / "variants.yaml"
 
 
 class ConfigError(ValueError):
@@ -156,12 +154,7 @@ def load_adhesion_levels(path: str | Path = DEFAULT_LEVELS) -> AdhesionLevels:
     return load_config(AdhesionLevels, path)
 
 
-def load_variants(path: str | Path = DEFAULT_VARIANTS) -> VariantRanges:
-    """The scatter and model families of the fleet class (default: ``configs/variants.yaml``)."""
-    return load_config(VariantRanges, path)
-
-
 __all__ = [
-    "DEFAULT_VARIANTS", "load_variants", "CONFIG_DIR", "REPO_ROOT", "ConfigError", "PolachParams", "build_dataclass", "load_adhesion_levels",
+    "CONFIG_DIR", "REPO_ROOT", "ConfigError", "PolachParams", "build_dataclass", "load_adhesion_levels",
     "load_config", "load_vehicle", "read_yaml", "repo_path",
 ]

@@ -18,7 +18,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, load_adhesion_levels, load_config,
-                             load_variants, load_vehicle, repo_path)
+                             load_vehicle, repo_path)
 from pipeline.sim_pool import available_cores, simulate_to_files
 from pipeline.storage import code_version
 from railsim.params import AdhesionLevel
@@ -26,7 +26,7 @@ from railsim.scenarios import AdhesionProfile
 from railsim.sensors import SensorSuite
 from railsim.simulator import RunSpec, Simulator, SimulatorSettings
 from railsim.track import TRACK_SPECTRA, TrackSpec
-from railsim.variants import draw_vehicle
+from railsim.variants import VariantRanges, draw_vehicle
 
 log = logging.getLogger(__name__)
 
@@ -146,7 +146,7 @@ def build_fleet(cfg: GridConfig, vehicle=None, levels=None) -> list:
     """
     vehicle = load_vehicle() if vehicle is None else vehicle
     levels = load_adhesion_levels() if levels is None else levels
-    ranges = load_variants(repo_path(cfg.variants))
+    ranges = load_config(VariantRanges, repo_path(cfg.variants))
     numbers = ([0] if cfg.include_nominal else []) + list(range(1, cfg.fleet_size + 1))
     return [draw_vehicle(vehicle, ranges, n, levels) for n in numbers]
 
