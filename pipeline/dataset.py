@@ -94,9 +94,9 @@ def latest_runs(catalogue: pd.DataFrame) -> pd.DataFrame:
 
 #: file-level Parquet key holding a run file's statistics (JSON; :func:`run_stats`)
 STATS_KEY = "adhesion_stats"
-SIM_EXTRA = ("irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed",
-             # fleet variation (issue 10, docs/contracts.md): null for real runs
-             "vehicle_id", "damper_model", "creep_model", "track_spectrum", "variant_seed", "vehicle_params_json")
+#: fleet variation of a simulated run (issue 10, docs/contracts.md): always null for real runs
+VARIANT_COLUMNS = ("vehicle_id", "damper_model", "creep_model", "track_spectrum", "variant_seed", "vehicle_params_json")
+SIM_EXTRA = ("irregularity_scale", "scenario", "pass_index", "track_seed", "noise_seed", *VARIANT_COLUMNS)
 _STATS = ("n_samples", "t_first", "t_last", "channels", "input_rate_Hz", "bandwidth_Hz", "n_gap_samples",
           "n_interpolated_samples", "n_duplicate_rows_dropped", "speed_sum", "speed_n")
 
@@ -125,6 +125,7 @@ def catalogue_row(meta: dict[str, Any], stats: dict[str, Any], relpath: str) -> 
             row[k] = meta.get(k)
     else:
         row["speed_m_s"] = mean_speed
+        row.update(dict.fromkeys(VARIANT_COLUMNS))
     return row
 
 

@@ -74,3 +74,19 @@ def test_catalogue_row_per_run(mixed):
     np.testing.assert_allclose(cat.loc["mk3-42107_log_2026-12-02", "speed_m_s"], 20.0, rtol=1e-12)
     assert cat.loc["mk3-42107_log_2026-12-02", "input_rate_Hz"] == pytest.approx(250.0)
     assert cat["content_sha256"].str.len().eq(64).all()
+
+
+def test_catalogue_carries_fleet_variation_for_sim_runs_only():
+    """Issue 10 metadata contract: sim runs carry the vehicle draw and families, real runs leave them null."""
+    from pipeline.dataset import CATALOGUE_COLUMNS, SIM_EXTRA, catalogue_row
+
+    names = ("vehicle_id", "damper_model", "creep_model", "track_spectrum", "variant_seed", "vehicle_params_json")
+    assert set(names) <= set(CATALOGUE_COLUMNS) and set(names) <= set(SIM_EXTRA)
+    stats = {"n_samples": 100, "t_first": 0.0, "t_last": 0.99, "channels": "a", "n_gap_samples": 0,
+             "n_interpolated_samples": 0, "n_duplicate_rows_dropped": 0, "speed_sum": 100.0, "speed_n": 100}
+    variant = {"vehicle_id": "mk3-003", "damper_model": "hydraulic", "creep_model": "polach",
+               "track_spectrum": "fra6", "variant_seed": 7003, "vehicle_params_json": '{"conicity": 0.2}'}
+    sim = catalogue_row({"source": "sim", "run_id": "r", "speed_m_s": 1.0, **variant}, stats, "p")
+    assert {k: sim[k] for k in names} == variant
+    real = catalogue_row({"source": "vehicle", "run_id": "x", **variant}, stats, "p")
+    assert all(real[k] is None for k in names)

@@ -186,3 +186,88 @@ def test_plan_batches_cover_every_run_once():
     assert plan_batches(0, 4, 2) == []
     with pytest.raises(ValueError):
         plan_batches(4, 0, 1)
+
+
+TINY_FLEET = TINY_GRID + """
+fleet_size: 3
+fleet_seed: 11
+track_spectra: [fra5, b176_high, b176_low, fra6]
+"""
+
+
+def test_fleet_grid_metadata_reaches_the_catalogue_and_does_not_depend_on_workers(tmp_path, configs):
+    """A fleet grid: each run's vehicle draw and families in its file metadata and, after ingest, the catalogue."""
+    from pipeline.dataset import read_catalogue
+
+    _, sim = configs
+    grid = tmp_path / "fleet.yaml"
+    grid.write_text(TINY_FLEET)
+    small = tmp_path / "sim_b2.yaml"
+    small.write_text(FAST_SIM.replace("batch_size: 16", "batch_size: 2"))
+    outs = {label: tmp_path / label for label in ("w1", "w2_b2")}
+    assert main(["simulate", "--config", str(grid), "--simulator-config", str(sim), "--workers", "1",
+                 "--out", str(outs["w1"])]) == 0
+    assert main(["simulate", "--config", str(grid), "--simulator-config", str(small), "--workers", "2",
+                 "--out", str(outs["w2_b2"])]) == 0
+    names = sorted(p.name for p in outs["w1"].glob("*.parquet"))
+    assert len(names) == 8
+    vehicles = set()
+    for name in names:
+        a, b = pd.read_parquet(outs["w1"] / name), pd.read_parquet(outs["w2_b2"] / name)
+        pd.testing.assert_frame_equal(a, b)   # same arithmetic whichever runs share a batch
+        meta = read_parquet_metadata(outs["w1"] / name)
+        vehicles.add(meta["vehicle_id"])
+        assert meta["track_spectrum"] == ("fra5" if meta["section"] == "S01" else "fra6")  # S04: (4 - 1) % 4
+        assert meta["damper_model"] in ("friction", "viscous", "hydraulic")
+        assert meta["creep_model"] in ("polach", "kalker_she")
+        assert isinstance(meta["variant_seed"], int) and meta["vehicle_params_json"].startswith("{")
+        assert "body_yaw_rate_rad_s" in a and "true_body_yaw_rate_rad_s" in a
+    assert len(vehicles) >= 2 and vehicles <= {"mk3-000", "mk3-001", "mk3-002", "mk3-003"}
+    ds = tmp_path / "ds"
+    assert main(["ingest", str(outs["w1"]), "--dataset", str(ds), "--source", "sim"]) == 0
+    cat = read_catalogue(ds)
+    assert cat["vehicle_id"].notna().all() and set(cat["vehicle_id"]) == vehicles
+    assert set(cat["track_spectrum"]) == {"fra5", "fra6"}
+    assert cat["variant_seed"].notna().all()
+
+
+def test_default_grid_varies_vehicles_and_families_at_todays_size():
+    """Issue 10: several vehicles and two alternatives on each family axis, on both sides of the split keys."""
+    specs = grid_specs(load_config(GridConfig, DEFAULT_GRID_PATH))
+    assert 200 <= len(specs) <= 220  # today's 212 runs of 60 s: dvc repro time does not grow
+    train = [s for s in specs if s.section in ("S01", "S02", "S03")]
+    unseen = [s for s in specs if s.section in ("S04", "S05")]
+    for axis in (lambda s: s.vehicle.damper_model, lambda s: s.vehicle.creep_model, lambda s: s.track_spectrum):
+        values = {axis(s) for s in specs}
+        assert len(values) >= 2
+        for v in values:  # leave-one-family-out: every value has training runs left when another is held out
+            assert any(axis(s) == v for s in train) and any(axis(s) == v for s in unseen)
+    assert len({s.vehicle.vehicle_id for s in specs}) >= 5
+    # the dry reference of a cell mostly comes from another vehicle than the runs compared with it
+    def cell(s):  # run ids end in the cell's nominal speed and scale: S01_p1_constant_wet_100kmh_sc050
+        parts = s.run_id.split("_")
+        return s.section, parts[-2], parts[-1]
+
+    ref = {cell(s): s.vehicle.vehicle_id for s in specs if s.pass_index == 0}
+    others = [s for s in specs if s.pass_index > 0]
+    other_vehicle = sum(ref[cell(s)] != s.vehicle.vehicle_id for s in others)
+    assert other_vehicle > 0.5 * len(others)
+
+
+def test_fleet_config_is_continuous_and_large():
+    from pipeline.config import CONFIG_DIR
+
+    cfg = load_config(GridConfig, CONFIG_DIR / "simulate_fleet.yaml")
+    specs = grid_specs(cfg)
+    assert 1900 <= len(specs) <= 2100 and len({s.run_id for s in specs}) == len(specs)
+    kmh = np.array([s.speed_m_s * 3.6 for s in specs if s.pass_index == 0])
+    scale = np.array([s.irregularity_scale for s in specs])
+    assert 60 <= kmh.min() and kmh.max() <= 220 and len(np.unique(np.round(kmh, 3))) > 50
+    assert 0.3 <= scale.min() and scale.max() <= 1.3 and len(np.unique(scale)) > 50
+    assert {s.track_spectrum for s in specs} == {"b176_low", "b176_high", "fra4", "fra5", "fra6"}
+    for s in specs:  # the FRA class speed limits (and the fra4 scale cap) of the config
+        lim = cfg.spectrum_limits.get(s.track_spectrum)
+        if lim and s.pass_index == 0:
+            assert s.speed_m_s * 3.6 <= lim[0] + 1e-9 and s.irregularity_scale <= lim[1] + 1e-12
+    assert len({s.vehicle.vehicle_id for s in specs}) == 25
+    assert {s.pass_index for s in specs} == {0, 1, 2, 3}

@@ -1,0 +1,206 @@
+"""Fleet variation (issue 10): per-vehicle draws, the model-structure families in both paths, track spectra."""
+
+import dataclasses
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.config import CONFIG_DIR, load_config
+from railsim.contact import contact_patch
+from railsim.dynamics import DAMPER_FORCE, PlanViewModel, she_weight
+from railsim.linear import creep_slope_factor, critical_speed_m_s, state_matrix
+from railsim.params import CREEP_MODELS, DAMPER_MODELS
+from railsim.scenarios import AdhesionProfile
+from railsim.simulator import SENSOR_CHANNELS, RunSpec, Simulator, SimulatorSettings
+from railsim.track import (FRA_ALIGNMENT_A_CM2, FRA_OMEGA_C, TRACK_SPECTRA, band_rms_m, fra_alignment_psd,
+                           generate_alignment, spectrum_psd)
+from railsim.variants import VariantRanges, draw_vehicle, nominal_variant
+
+FAMILIES = list(itertools.product(DAMPER_MODELS, CREEP_MODELS))
+
+
+@pytest.fixture(scope="module")
+def ranges():
+    return load_config(VariantRanges, CONFIG_DIR / "variants.yaml")
+
+
+def test_draw_is_deterministic_within_its_ranges(vehicle, levels, ranges):
+    a, b = draw_vehicle(vehicle, ranges, 7, levels), draw_vehicle(vehicle, ranges, 7, levels)
+    assert a.params == b.params and a.params_json() == b.params_json() and a.variant_seed == 7007
+    assert draw_vehicle(vehicle, ranges, 8, levels).params != a.params
+    assert a.vehicle_id == "mk3-007" and draw_vehicle(vehicle, ranges, 0).params == vehicle
+    for n in range(1, 13):
+        v = draw_vehicle(vehicle, ranges, n, levels)
+        p = v.params
+        for name in ("body_mass_kg", "wheelset_yaw_inertia_kg_m2"):
+            assert abs(getattr(p, name) / getattr(vehicle, name) - 1) <= 0.10 + 1e-12
+        for name in ("bush_longitudinal_stiffness_N_m", "secondary_lateral_stiffness_N_m"):
+            assert abs(getattr(p, name) / getattr(vehicle, name) - 1) <= 0.30 + 1e-12
+        assert abs(p.yaw_damper_breakout_N / vehicle.yaw_damper_breakout_N - 1) <= 0.50 + 1e-12
+        assert 0.05 <= p.conicity <= 0.40 and 0.420 <= p.wheel_radius_m <= 0.457
+        # gravitational stiffness consistent with the conicity: the nominal K_gy / lambda ratio
+        assert p.gravitational_stiffness_N_m / p.conicity == pytest.approx(
+            vehicle.gravitational_stiffness_N_m / vehicle.conicity, rel=1e-12)
+        assert abs(p.bogie_accelerometer_offset_m - vehicle.bogie_accelerometer_offset_m) <= 0.5
+        assert all(0.5 <= f <= 3.0 for f in v.noise_density_factor.values())
+        assert v.drawn["critical_speed_dry_kmh"] >= ranges.min_critical_speed_kmh
+        drawn = json.loads(v.params_json())
+        assert drawn["conicity"] == p.conicity and drawn["damper_model"] == p.damper_model
+    # vehicles 1-6 hold every damper x creep combination once (family_assignment: cycle)
+    combos = {(draw_vehicle(vehicle, ranges, n).damper_model, draw_vehicle(vehicle, ranges, n).creep_model)
+              for n in range(1, 7)}
+    assert combos == set(FAMILIES)
+
+
+def test_sensor_suite_scaled_per_vehicle(vehicle, levels, ranges):
+    from railsim.sensors import SensorSuite
+
+    base = load_config(SensorSuite, CONFIG_DIR / "sensors.yaml")
+    v = draw_vehicle(vehicle, ranges, 3, levels)
+    suite = v.sensor_suite(base)
+    for kind in ("acc", "gyro"):
+        assert suite[kind].noise_density == pytest.approx(base[kind].noise_density * v.noise_density_factor[kind])
+        assert suite[kind].bias_std == pytest.approx(base[kind].bias_std * v.bias_std_factor[kind])
+        assert suite[kind].quantisation == base[kind].quantisation
+    assert nominal_variant(vehicle).sensor_suite(base) is base
+
+
+def test_she_saturation_is_its_source_curve():
+    """Shen, Hedrick & Elkins (1983): |F| / (mu Q) = beta - beta^2/3 + beta^3/27 below beta = 3, 1 above."""
+    kA, kS = 0.6, 0.2                      # any level: k = (kA + kS)/2 = 0.4
+    k = 0.5 * (kA + kS)
+    beta = np.array([1e-9, 0.1, 0.5, 1.0, 2.0, 2.999, 3.0, 4.0, 10.0])
+    eps = beta * np.pi / (4 * k)           # beta = (4/pi) k eps
+    # she_weight = 2 k g(beta) with |F| = k G a b eta g(beta); mu Q = (pi/4) G a b eta / eps, so
+    # |F| / (mu Q) = (4/pi) k eps g = beta g
+    ratio = she_weight(eps, kA, kS) / (2 * k) * beta
+    expected = np.where(beta < 3, beta - beta**2 / 3 + beta**3 / 27, 1.0)
+    np.testing.assert_allclose(ratio, expected, rtol=1e-12)
+    assert expected[3] == pytest.approx(19 / 27)   # beta = 1: 0.7037 (the source's curve)
+    # small creepage: the Kalker force times k, the Polach level's initial slope
+    assert she_weight(1e-12, kA, kS) == pytest.approx(kA + kS, rel=1e-9)
+
+
+def test_kalker_she_wheelset_forces_match_the_per_wheel_law(vehicle, levels):
+    """Two routes: the model's per-wheelset creep (F_c, M_c) against the law applied to each wheel."""
+    v = dataclasses.replace(vehicle, creep_model="kalker_she")
+    patch = contact_patch(v)
+    model = PlanViewModel(v, patch)
+    lev = levels["low"]
+    rng = np.random.default_rng(3)
+    X = np.zeros((30, 5))
+    X[6:10] = rng.normal(0, 3e-3, (4, 5))
+    X[10:14] = rng.normal(0, 2e-3, (4, 5))
+    X[14 + 6:14 + 14] = rng.normal(0, 0.05, (8, 5))
+    yt = rng.normal(0, 1e-3, (4, 5))
+    V = np.full(5, 40.0)
+    ones = np.ones((4, 5))
+    packed = model.pack_inputs(V, lev.mu0 * ones, lev.A * ones, lev.B_s_m * ones, lev.kA * ones, lev.kS * ones)
+    Fc, Mc = model.creep(X, yt, packed)
+    Q, k = v.wheel_load_N, creep_slope_factor(lev)
+    for w in range(4):
+        xi_y = X[20 + w] / V - X[10 + w]
+        for side in (+1, -1):
+            xi_x = side * (v.conicity * (X[6 + w] - yt[w]) / v.wheel_radius_m + v.contact_semi_distance_m * X[24 + w] / V)
+            fx, fy = k * patch.f11_N * xi_x, k * patch.f22_N * xi_y   # Kalker, reduced to the level's slope
+            f_lin = np.hypot(fx, fy)
+            beta = f_lin / (lev.mu0 * Q)
+            sat = np.where(beta < 3, 1 - beta / 3 + beta**2 / 27, 1 / beta)
+            if side == 1:
+                Fy, Fx_r = -fy * sat, -fx * sat
+            else:
+                Fy = Fy - fy * sat
+                Fx_l = -fx * sat
+        np.testing.assert_allclose(Fc[w], Fy, rtol=1e-10)
+        np.testing.assert_allclose(Mc[w], v.contact_semi_distance_m * (Fx_r - Fx_l), rtol=1e-10)
+
+
+@pytest.mark.parametrize("damper,creep", FAMILIES)
+def test_every_family_kernel_matches_numpy_reference(vehicle, levels, damper, creep):
+    """Two routes for every family: kernel and numpy path, 4 runs over four track spectra, 1.5 s.
+
+    Bound as tests/railsim/test_kernel.py: states within 1e-11 of their scale (measured <= 7e-14).
+    """
+    v = dataclasses.replace(vehicle, damper_model=damper, creep_model=creep)
+    base = SimulatorSettings(settle_s=0.5)
+    sims = {e: Simulator(v, levels, dataclasses.replace(base, engine=e)) for e in ("numpy", "numba")}
+    specs = [RunSpec(f"f{i}", kmh / 3.6, 1.0, AdhesionProfile.constant(lev), track_seed=1001 + i, track_spectrum=sp)
+             for i, (kmh, lev, sp) in enumerate([(60, "dry", "fra4"), (120, "wet", "b176_high"),
+                                                 (200, "low", "fra6"), (220, "very_low", "b176_low")])]
+    X = {e: s.simulate_batch(specs, record=False) for e, s in sims.items()}
+    scale = np.abs(X["numpy"]).max(axis=1, keepdims=True) + 1e-30
+    assert np.all(np.isfinite(X["numba"]))
+    assert np.max(np.abs(X["numba"] - X["numpy"]) / scale) < 1e-11
+    if damper == "viscous":
+        assert np.all(X["numba"][list(DAMPER_FORCE)] == 0.0)  # viscous: no damper force state
+
+
+@pytest.mark.parametrize("damper", DAMPER_MODELS)
+def test_every_family_critical_speed_above_220_kmh_at_dry(vehicle, levels, damper):
+    """docs/simulator.md: linear critical speed at dry per damper family (the creep families share the slope).
+
+    Measured: friction 302, viscous 367, hydraulic 429 km/h; very low adhesion: none below 1080 km/h.
+    """
+    v = dataclasses.replace(vehicle, damper_model=damper)
+    model = PlanViewModel(v, contact_patch(v))
+    vc = 3.6 * critical_speed_m_s(model, creep_slope_factor(levels["dry"]), tol_m_s=0.5)
+    assert vc > 220.0
+
+
+def test_hydraulic_damper_tends_to_viscous_for_a_stiff_mount(vehicle):
+    """Two routes: the Maxwell element with a very stiff mount has the viscous damper's eigenvalues."""
+    visc = dataclasses.replace(vehicle, damper_model="viscous")
+    hyd = dataclasses.replace(vehicle, damper_model="hydraulic", yaw_damper_series_stiffness_N_m=1e11)
+    ev = {}
+    for name, v in (("viscous", visc), ("hydraulic", hyd)):
+        A = state_matrix(PlanViewModel(v, contact_patch(v)), 50.0, 0.7)
+        lam = np.linalg.eigvals(A)
+        lam = lam[(np.abs(lam) > 1e-6) & (np.abs(lam) < 2000.0)]  # drop the mount's own fast pole
+        ev[name] = np.sort_complex(lam[lam.imag > 1e-6])
+    np.testing.assert_allclose(ev["hydraulic"], ev["viscous"], rtol=1e-3)
+
+
+def test_track_spectra_psd_and_realisation():
+    # FRA at Omega_c: k A / (2 Omega_c^2) cm^2/(rad/m) = 1e-4 that in m^2/(rad/m) (Hamid & Yang 1981 form)
+    for name, a in FRA_ALIGNMENT_A_CM2.items():
+        assert spectrum_psd(name, FRA_OMEGA_C) == pytest.approx(1e-4 * 0.25 * a / (2 * FRA_OMEGA_C**2), rel=1e-12)
+    assert fra_alignment_psd(1.0, 0.3027) > fra_alignment_psd(1.0, 0.0762) > fra_alignment_psd(1.0, 0.0339)
+    # two routes: the realisation's band variance against the integral of the PSD over the band
+    omega = np.linspace(2 * np.pi / 70, 2 * np.pi / 3, 20001)
+    for name in TRACK_SPECTRA:
+        t = generate_alignment(np.random.default_rng(5), 30000.0, spectrum=name)
+        var = np.trapezoid(spectrum_psd(name, omega), omega)
+        assert band_rms_m(t) == pytest.approx(np.sqrt(var), rel=0.02)
+    # the default spectrum is today's arithmetic, bit for bit
+    a = generate_alignment(np.random.default_rng(9), 500.0)
+    b = generate_alignment(np.random.default_rng(9), 500.0, spectrum="b176_low")
+    assert np.array_equal(a.alignment_m, b.alignment_m)
+    with pytest.raises(ValueError, match="unknown track spectrum 'fra9'"):
+        generate_alignment(np.random.default_rng(9), 500.0, spectrum="fra9")
+
+
+def test_fleet_runs_metadata_and_batch_independence(vehicle, levels, ranges):
+    sim = Simulator(vehicle, levels, SimulatorSettings(settle_s=0.2))
+    cars = [draw_vehicle(vehicle, ranges, n, levels) for n in (1, 2, 6)]
+    specs = [RunSpec(f"v{i}", 150 / 3.6, 0.5, AdhesionProfile.constant("wet"), track_seed=1002, noise_seed=9 + i,
+                     vehicle=car, track_spectrum=sp)
+             for i, (car, sp) in enumerate(zip(cars + [None], ["fra5", "b176_low", "b176_high", None]))]
+    mixed = sim.simulate(specs)
+    alone = [sim.simulate([sp])[0] for sp in specs]
+    for a, b in zip(mixed, alone):
+        for name, col in a.columns.items():
+            np.testing.assert_array_equal(b.columns[name], col, err_msg=name)
+    m = mixed[0].metadata
+    assert (m["vehicle_id"], m["damper_model"], m["creep_model"], m["track_spectrum"], m["variant_seed"]) == (
+        "mk3-001", "friction", "polach", "fra5", 7001)
+    assert json.loads(m["vehicle_params_json"])["conicity"] == cars[0].params.conicity
+    assert m["accelerometer_offset_m"] == cars[0].params.bogie_accelerometer_offset_m
+    assert mixed[2].metadata["damper_model"] == "hydraulic" and mixed[2].metadata["creep_model"] == "kalker_she"
+    nom = mixed[3].metadata
+    assert (nom["vehicle_id"], nom["damper_model"], nom["creep_model"], nom["track_spectrum"], nom["variant_seed"]) == (
+        "mk3-000", "friction", "polach", "b176_low", 0)
+    # the body-IMU gyro: a gyro channel with its truth, the body yaw velocity state
+    assert SENSOR_CHANNELS["body_yaw_rate_rad_s"] == ("vpsi_body", "gyro")
+    assert "body_yaw_rate_rad_s" in mixed[0].columns and np.abs(mixed[0].columns["true_body_yaw_rate_rad_s"]).max() > 0
