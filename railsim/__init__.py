@@ -1,7 +1,7 @@
 """railsim: plan-view 14-DOF Mk.3 coach simulator (pure numerics, no file I/O).
 
 Layers: parameter dataclasses (:mod:`railsim.params`); parts (contact, creep, track,
-sensors, scenarios); the model (:mod:`railsim.dynamics` right-hand side,
+sensors, scenarios; the fleet's per-vehicle draws and model families, :mod:`railsim.variants`); the model (:mod:`railsim.dynamics` right-hand side,
 :mod:`railsim.integrate` RK4, :mod:`railsim.linear` eigen-analysis); the batch
 simulator (:mod:`railsim.simulator`).
 

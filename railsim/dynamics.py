@@ -107,10 +107,18 @@ class PlanViewModel:
     stiffness in series with a Coulomb slider: stiffness k_d while
     |F| < F_b, sliding at F_b; no sign() of velocity in the force, so no chatter).
 
+    Model-structure families (``VehicleParams.damper_model`` / ``creep_model``, configs/variants.yaml):
+    the ``viscous`` yaw damper ``F = c_d u'`` is a damping term of the matrix (its force state stays
+    0); the ``hydraulic`` one a Maxwell element ``F' = k_s (u' - F / c_d)`` in the force state, also
+    linear; ``kalker_she`` replaces Polach's law by Kalker's linear law at the level's initial slope
+    saturated after Shen, Hedrick & Elkins (:func:`she_weight`), with constant friction mu0.
+
     References
     ----------
     Wickens, Fundamentals of Rail Vehicle Dynamics (2003), ch. 2-4.
     Wen, "Method for random vibration of hysteretic systems", J. Eng. Mech. (1976).
+    Alonso, Gimenez & Gomez, "Yaw damper modelling and its influence on railway dynamic stability",
+    Vehicle System Dynamics 49 (2011). Shen, Hedrick & Elkins, Proc. 8th IAVSD Symposium (1983).
     """
 
     def __init__(self, vehicle: VehicleParams, patch, damper_exponent: float = 4.0):

@@ -35,3 +35,13 @@ bush_lateral_damping_N_s_m: 13200           # [paper] f_y1b
 rail_crown_radius_m: 0.30                   # [assumed] docs/design.md 3.4, rail head crown radius for Hertz
 youngs_modulus_Pa: 2.10e11                  # [standard] steel
 poisson_ratio: 0.3                          # [standard] steel
+# Model-structure families (issue 10; configs/variants.yaml draws them per vehicle, docs/simulator.md):
+damper_model: friction                      # friction | viscous | hydraulic: the BT10's elasto-plastic friction yaw damper (above)
+creep_model: polach                         # polach | kalker_she
+# [assumed] the viscous / hydraulic yaw-damper alternatives: a 300 kN s/m coefficient, the order of the
+# equivalent linear damping of the 11.86 kN friction element at ~1 mm, 3 Hz damper motion
+# (4 F_b / (pi omega X) ~ 0.7 MN s/m, taken at half), and a 10 MN/m end-mount (rubber bush + oil)
+# series stiffness for the hydraulic damper's Maxwell element (Alonso, Gimenez & Gomez, VSD 49 (2011),
+# structure; value assumed)
+yaw_damper_damping_N_s_m: 3.0e+5
+yaw_damper_series_stiffness_N_m: 1.0e+7

@@ -9,6 +9,7 @@ metadata as docs/contracts.md section 1.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -297,6 +298,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--levels", type=Path, default=DEFAULT_LEVELS, help="Polach parameters (configs/adhesion_levels.yaml)")
     p.add_argument("--sensors", type=Path, default=DEFAULT_SENSORS, help="sensor noise (configs/sensors.yaml)")
     p.add_argument("--track", type=Path, default=DEFAULT_TRACK, help="irregularity band (configs/track.yaml)")
+    p.add_argument("--vehicle-number", type=int, default=0,
+                   help="fleet vehicle n (mk3-<n>, the draw of --variants); 0: the nominal vehicle (default: %(default)s)")
+    p.add_argument("--variants", type=Path, default=CONFIG_DIR / "variants.yaml",
+                   help="fleet scatter and families (configs/variants.yaml)")
+    p.add_argument("--track-spectrum", default=None,
+                   help=f"track spectrum family: {'|'.join(TRACK_SPECTRA)} (default: configs/track.yaml's)")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes (default: every core this process may use); the output does not depend on it")
 
@@ -321,8 +328,15 @@ def run_cli(args: argparse.Namespace) -> int:
     else:
         if not args.duration_s > 0:
             raise ValueError(f"--duration-s must be positive, got {args.duration_s!r}")
-        specs = [single_spec(args.speed_kmh, args.level, args.duration_s, args.seed, args.irregularity_scale,
-                             args.step_to, args.step_at_s)]
+        spec = single_spec(args.speed_kmh, args.level, args.duration_s, args.seed, args.irregularity_scale,
+                           args.step_to, args.step_at_s)
+        if args.vehicle_number < 0:
+            raise ValueError(f"--vehicle-number must be >= 0, got {args.vehicle_number!r}")
+        if args.track_spectrum is not None and args.track_spectrum not in TRACK_SPECTRA:
+            raise ValueError(f"--track-spectrum {args.track_spectrum!r}: expected one of {', '.join(TRACK_SPECTRA)}")
+        car = (draw_vehicle(sim.vehicle, load_config(VariantRanges, args.variants), args.vehicle_number, sim.levels)
+               if args.vehicle_number else None)
+        specs = [dataclasses.replace(spec, vehicle=car, track_spectrum=args.track_spectrum)]
     workers = available_cores() if args.workers is None else args.workers
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers!r}")

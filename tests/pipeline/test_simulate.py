@@ -271,3 +271,17 @@ def test_fleet_config_is_continuous_and_large():
             assert s.speed_m_s * 3.6 <= lim[0] + 1e-9 and s.irregularity_scale <= lim[1] + 1e-12
     assert len({s.vehicle.vehicle_id for s in specs}) == 25
     assert {s.pass_index for s in specs} == {0, 1, 2, 3}
+
+
+def test_single_run_of_a_fleet_vehicle_on_another_spectrum(tmp_path, configs):
+    """--vehicle-number / --track-spectrum: the same draw as the grid's vehicle of that number."""
+    _, sim = configs
+    out = tmp_path / "one"
+    assert main(["simulate", "--simulator-config", str(sim), "--duration-s", "0.3", "--vehicle-number", "5",
+                 "--track-spectrum", "fra6", "--out", str(out)]) == 0
+    (f,) = list(out.glob("*.parquet"))
+    meta = read_parquet_metadata(f)
+    assert (meta["vehicle_id"], meta["damper_model"], meta["creep_model"], meta["track_spectrum"],
+            meta["variant_seed"]) == ("mk3-005", "viscous", "kalker_she", "fra6", 7005)
+    assert main(["simulate", "--simulator-config", str(sim), "--duration-s", "0.3", "--track-spectrum", "fra9",
+                 "--out", str(tmp_path / "bad")]) == 1
