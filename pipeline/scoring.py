@@ -1,9 +1,9 @@
-"""Batch scoring, the pure core: one run in, its window scores out; one partition per task.
+"""Batch scoring: one partition per task, its runs read, featurized and predicted together.
 
-:func:`score_partition` featurizes a run against its reference (the same
-featurizer the model was trained on), builds the model's input from its
-contract (:mod:`pipeline.model_io`) and tabulates the class probabilities.
-:func:`score_task` runs one partition inside a worker of an engine
+The pure per-run core (:func:`score_partition`, :func:`score_runs`) is
+:mod:`pipeline.window_scores`, re-exported here. :class:`DatasetSource` reads runs
+and their references for workers (only the columns the featurizer reads; catalogues
+and references kept per process). :func:`score_task` runs one partition inside a worker of an engine
 (:mod:`pipeline.engines`) and writes its windows atomically; planning, resume
 and the final merge are :mod:`pipeline.partitions`. Settings:
 ``configs/score.yaml`` (:class:`ScoreConfig`).
@@ -14,33 +14,27 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 
-from models.labels import LEVEL_NAMES
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle
 from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.feature_config import load_featurize_config, with_noise_densities
-from pipeline.feature_table import featurize_run
-from pipeline.model_io import LoadedModel, model_input
-from pipeline.positions import SectionTable, apply_positions
+from pipeline.feature_table import featurize_run, read_columns
+from pipeline.model_io import LoadedModel
+from pipeline.positions import LAT, LON, SectionTable, apply_positions
 from pipeline.references import ReferencePolicy, reference_mask, select_reference
-from pipeline.sections import PROBA_COLUMNS, run_time_of
-from pipeline.storage import write_parquet_atomic
-from railsim.params import AdhesionLevel
+from pipeline.storage import file_sha256, write_parquet_atomic
+from pipeline.window_scores import (WINDOW_COLUMNS, RunWindows, featurize_one, missing_inputs, score_partition,
+                                    score_runs)
+
+__all__ = ["WINDOW_COLUMNS", "RunWindows", "ScoreConfig", "ScoreTask", "DatasetSource", "featurize_one",
+           "missing_inputs", "score_partition", "score_runs", "score_task", "load_model_cached",
+           "load_score_config", "default_featurize_fn", "featurizer_columns", "load_featurizer_configs"]
 
 DEFAULT_CONFIG = CONFIG_DIR / "score.yaml"
-
-#: columns of windows.parquet, in order (docs/scoring.md)
-WINDOW_COLUMNS = [
-    "run_id", "source", "vehicle", "section", "pass_index", "run_time",
-    "window_start_s", "window_end_s", "window_start_m", "window_end_m",
-    "has_reference", "reference_run_id", "predicted_level", "predicted_label", "confidence",
-    *PROBA_COLUMNS, "label",
-]
-
 
 @dataclass(frozen=True)
 class ScoreConfig:
@@ -91,114 +85,6 @@ def load_score_config(path: str | Path = DEFAULT_CONFIG) -> ScoreConfig:
     return load_config(ScoreConfig, path)
 
 
-def _split_features(result: Any) -> tuple[pd.DataFrame, np.ndarray | None]:
-    if hasattr(result, "table"):
-        return result.table, getattr(result, "raw", None)
-    table, raw = result
-    return table, raw
-
-
-def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
-                    ref: tuple[pd.DataFrame, Mapping[str, Any]] | None, model: Any, cfg: ScoreConfig,
-                    featurize_fn: Callable, report: dict | None = None) -> pd.DataFrame:
-    """Window scores of one run: featurize against its reference, predict, tabulate.
-
-    Parameters
-    ----------
-    run_df : DataFrame
-        The run in the docs/contracts.md run-file format (100 Hz).
-    run_meta : mapping
-        Its metadata (run_id, source, vehicle, section, pass_index, ...).
-    ref : (DataFrame, mapping) or None
-        The section's dry reference run and its metadata; None scores with the
-        reference-free features only (rows get ``has_reference`` False).
-    model : LoadedModel
-        ``predict_proba``, ``classes_`` (adhesion levels 0-3) and ``input``, the model's
-        input contract (:class:`pipeline.model_io.ModelInput`).
-    cfg : ScoreConfig
-    featurize_fn : callable
-        ``featurize_fn(run_df, run_meta, ref_df, ref_meta)`` returning the
-        feature table and raw windows (``pipeline.feature_table.featurize_run`` with
-        its config and vehicle bound).
-    report : dict, optional
-        Filled with ``missing_inputs``: the model's input columns that are NaN in every window
-        of the run for a reason other than a missing reference (e.g. the KBF columns of a run
-        whose logger lacks the wheelset sensors), so the summary can flag them.
-
-    Returns
-    -------
-    DataFrame
-        One row per window with the columns :data:`WINDOW_COLUMNS`.
-    """
-    run_id = str(run_meta.get("run_id"))
-    ref_df, ref_meta = ref if ref is not None else (None, None)
-    try:
-        features, raw = _split_features(featurize_fn(run_df, run_meta, ref_df, ref_meta))
-    except KeyError as exc:
-        raise ValueError(f"run {run_id}: missing channel {exc}") from None
-    n = len(features)
-    out = pd.DataFrame({
-        "run_id": np.full(n, run_id, dtype=object),
-        "source": str(run_meta.get("source", "")),
-        "vehicle": str(run_meta.get("vehicle", "")),
-        "section": str(run_meta.get("section", "") or ""),
-        "pass_index": _int_or(run_meta.get("pass_index"), -1),
-        "run_time": run_time_of(run_meta),
-    })
-    for c in ("window_start_s", "window_end_s", "window_start_m", "window_end_m"):
-        out[c] = features[c].to_numpy(float) if n else np.zeros(0)
-    if "matched_section" in run_df and n:  # a map-matched run (pipeline.positions): the section of each window
-        centre_s = 0.5 * (out["window_start_s"].to_numpy(float) + out["window_end_s"].to_numpy(float))
-        t = run_df["time_s"].to_numpy(float)
-        sec = run_df["matched_section"].to_numpy(object)[np.clip(np.searchsorted(t, centre_s), 0, len(t) - 1)]
-        out["section"] = np.where(sec != "", sec, out["section"].to_numpy(object))
-    has_ref = features["has_reference"].to_numpy(bool) if "has_reference" in features else np.full(n, ref is not None)
-    out["has_reference"] = has_ref
-    out["reference_run_id"] = (features["reference_run_id"].astype(str).to_numpy() if "reference_run_id" in features
-                               else np.full(n, str((ref_meta or {}).get("run_id", "")), dtype=object))
-    proba = np.zeros((n, len(LEVEL_NAMES)))
-    if n:
-        X = model_input(model.input, features, raw)
-        if report is not None:
-            report["missing_inputs"] = missing_inputs(X, has_reference=bool(has_ref.any()))
-        p = np.asarray(model.predict_proba(X), dtype=float)
-        classes = [int(c) for c in getattr(model, "classes_", range(p.shape[1]))]
-        for j, c in enumerate(classes):
-            if not 0 <= c < len(LEVEL_NAMES):
-                raise ValueError(f"model class {c} is not an adhesion level 0-3")
-            proba[:, c] = p[:, j]
-    level = proba.argmax(axis=1).astype("int8")
-    out["predicted_level"] = level
-    out["predicted_label"] = [AdhesionLevel(int(v)).label for v in level]
-    out["confidence"] = proba.max(axis=1) if n else np.zeros(0)
-    for j, col in enumerate(PROBA_COLUMNS):
-        out[col] = proba[:, j]
-    label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
-    out["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
-    return out[WINDOW_COLUMNS]
-
-
-#: feature columns that are NaN by design when a run has no dry reference (flagged as reference-free instead)
-_REFERENCE_COLUMNS = ("sg_", "speed_ratio_to_reference")
-
-
-def missing_inputs(X: Any, has_reference: bool) -> list[str]:
-    """Columns of a feature-table input that hold no finite value at all (reference columns aside when
-    the run has no reference); raw-window inputs have none."""
-    if not isinstance(X, pd.DataFrame):
-        return []
-    empty = [str(c) for c in X.columns if not np.isfinite(pd.to_numeric(X[c], errors="coerce")).any()]
-    return empty if has_reference else [c for c in empty if not c.startswith(_REFERENCE_COLUMNS)]
-
-
-def _int_or(value: Any, default: int) -> int:
-    try:
-        f = float(value)
-    except (TypeError, ValueError):
-        return default
-    return int(f) if np.isfinite(f) else default
-
-
 class DatasetSource:
     """Runs and references from ingested datasets (``pipeline.dataset``), for workers.
 
@@ -210,18 +96,43 @@ class DatasetSource:
     """
 
     def __init__(self, dataset: str | Path, references: str | Path | None = None, reference_policy: Any = None,
-                 positions: SectionTable | None = None):
+                 positions: SectionTable | None = None, columns: Sequence[str] | None = None,
+                 cache_key: str | None = None):
         self.dataset = str(dataset)
         self.references = str(references or dataset)
         self.reference_policy = reference_policy
         self.positions = positions
+        #: run-file columns to read (None: all); the GNSS columns are added with a section table
+        self.columns = None if columns is None else tuple(dict.fromkeys([*columns, *((LAT, LON) if positions else ())]))
+        #: identity of the catalogues (and section table): with one, each process keeps them and a few
+        #: references across the tasks of a scoring call, instead of reading them again per task
+        self.cache_key = cache_key
 
     def catalogue(self) -> pd.DataFrame:
         """The runs to score: the latest version of every run in the dataset."""
         return _latest(self.dataset)
 
-    @functools.cached_property
+    def _memo(self) -> dict:
+        if self.cache_key is None:
+            return self.__dict__.setdefault("_own_memo", {})
+        key = (self.dataset, self.references, self.cache_key, self.columns)
+        if key not in _PROCESS_MEMO:
+            while len(_PROCESS_MEMO) >= 2:  # a long-lived Dask worker may serve several calls
+                _PROCESS_MEMO.pop(next(iter(_PROCESS_MEMO)))
+            _PROCESS_MEMO[key] = {}
+        return _PROCESS_MEMO[key]
+
+    def _cached(self, name: str, build: Callable[[], Any]) -> Any:
+        memo = self._memo()
+        if name not in memo:
+            memo[name] = build()
+        return memo[name]
+
+    @property
     def _ref_catalogue(self) -> pd.DataFrame:
+        return self._cached("ref_catalogue", self._build_ref_catalogue)
+
+    def _build_ref_catalogue(self) -> pd.DataFrame:
         cat = _latest(self.references)
         if self.positions is None or cat.empty:
             return cat
@@ -233,32 +144,52 @@ class DatasetSource:
         cat["section"] = section
         return cat
 
-    @functools.cached_property
-    def _run_rows(self) -> pd.DataFrame:
-        return read_catalogue(self.dataset)
+    def _rows(self, dataset: str) -> pd.DataFrame:
+        return self._cached(f"rows:{dataset}", lambda: read_catalogue(dataset))
 
-    @functools.cached_property
-    def _reference_rows(self) -> pd.DataFrame:
-        return read_catalogue(self.references)
+    def _read(self, dataset: str, run_id: str) -> tuple[pd.DataFrame, dict]:
+        rows = self._rows(dataset)
+        columns = None
+        if self.columns is not None and "channels" in rows:
+            have = self._cached(f"channels:{dataset}", lambda: _channels_by_run(rows)).get(run_id)
+            columns = None if have is None else [c for c in self.columns if c in have]
+        df, meta = read_run(dataset, run_id, catalogue=rows, **({} if columns is None else {"columns": columns}))
+        return apply_positions(df, {**meta, "run_id": run_id}, self.positions)
 
     def read_run(self, run_id: str) -> tuple[pd.DataFrame, dict]:
-        df, meta = read_run(self.dataset, run_id, catalogue=self._run_rows)
-        return apply_positions(df, {**meta, "run_id": run_id}, self.positions)
+        return self._read(self.dataset, run_id)
 
     def reference_id(self, run_meta: Mapping[str, Any]) -> str | None:
         policy = self.reference_policy or ReferencePolicy()
         return select_reference(self._ref_catalogue, run_meta, exclude_run_id=run_meta.get("run_id"), policy=policy)
 
     def read_reference(self, ref_id: str) -> tuple[pd.DataFrame, dict]:
-        df, meta = read_run(self.references, ref_id, catalogue=self._reference_rows)
-        return apply_positions(df, {**meta, "run_id": ref_id}, self.positions)
+        kept = self._cached("references", dict)
+        if ref_id not in kept:
+            # runs are sorted by section; a section has one reference per speed band: keep a few
+            while len(kept) >= _REFERENCES_KEPT:
+                kept.pop(next(iter(kept)))
+            kept[ref_id] = self._read(self.references, ref_id)
+        return kept[ref_id]
 
     def __getstate__(self):  # paths only: each worker reads the catalogues once itself
-        return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
+        return {k: v for k, v in self.__dict__.items() if k != "_own_memo"}
 
 
-_CACHED = ("_ref_catalogue", "_run_rows", "_reference_rows")
-_REFERENCES_KEPT = 4  #: references a worker keeps in memory (a 60 s reference is ~6,000 rows)
+#: per process: the catalogues and references of the current scoring call (DatasetSource.cache_key)
+_PROCESS_MEMO: dict[tuple, dict] = {}
+_REFERENCES_KEPT = 16  #: references a process keeps (a 60 s reference of the read columns is ~0.5 MB)
+
+
+def _channels_by_run(rows: pd.DataFrame) -> dict[str, set[str]]:
+    """The run-file channels of each run_id (over its versions) from the catalogue; runs without a list left out."""
+    out: dict[str, set[str]] = {}
+    for rid, ch in zip(rows["run_id"].astype(str), rows["channels"]):
+        if ch is None or (isinstance(ch, float) and np.isnan(ch)):
+            out.pop(rid, None)
+            continue
+        out[rid] = out.get(rid, set()) | set(map(str, ch))
+    return out
 
 
 def _latest(dataset: str) -> pd.DataFrame:
@@ -278,41 +209,43 @@ class ScoreTask:
     featurize_fn: Callable
 
 
-@functools.lru_cache(maxsize=2)
 def load_model_cached(model_dir: str) -> LoadedModel:
-    """A model folder loaded once per process (workers score many partitions with one model)."""
+    """A model folder loaded once per process and kept while its manifest (which hashes its files) is unchanged.
+
+    Workers score many partitions with one model; a long-lived Dask worker that outlives a
+    retrain that rewrote the folder loads the new model instead of scoring with the old one.
+    """
+    manifest = Path(model_dir) / "manifest.json"
+    return _load_model(str(model_dir), file_sha256(manifest) if manifest.exists() else "")
+
+
+@functools.lru_cache(maxsize=2)
+def _load_model(model_dir: str, manifest_sha256: str) -> LoadedModel:
     return LoadedModel.load(model_dir)
 
 
 def score_task(task: ScoreTask) -> dict[str, Any]:
     """Score one partition and write its windows atomically to ``task.out_path``.
 
+    The runs are featurized one by one and predicted together (one model call per partition).
     Returns a small summary (runs, windows, track length) that is also stored in
     the partition file's metadata, so a resumed run can count skipped partitions.
     """
     model = load_model_cached(task.model) if isinstance(task.model, (str, Path)) else task.model
-    frames, track_m, no_ref, missing = [], 0.0, [], {}
-    ref_cache: dict[str, tuple] = {}
+    runs, track_m, no_ref = [], 0.0, []
     for run_id in task.run_ids:
         run_df, meta = task.source.read_run(run_id)
         ref_id = task.source.reference_id(meta)
-        ref = None
-        if ref_id is not None:
-            if ref_id not in ref_cache:
-                # runs are sorted by section; a section has one reference per speed band: keep a few
-                if len(ref_cache) >= _REFERENCES_KEPT:
-                    ref_cache.pop(next(iter(ref_cache)))
-                ref_cache[ref_id] = task.source.read_reference(ref_id)
-            ref = ref_cache[ref_id]
-        else:
+        if ref_id is None:
             no_ref.append(run_id)
-        report: dict = {}
-        frames.append(score_partition(run_df, meta, ref, model, task.cfg, task.featurize_fn, report=report))
-        if report.get("missing_inputs"):
-            missing[run_id] = report["missing_inputs"]
+        ref = task.source.read_reference(ref_id) if ref_id is not None else None
+        runs.append(featurize_one(run_df, meta, ref, task.featurize_fn))
         if "distance_m" in run_df and len(run_df):
             d = run_df["distance_m"].to_numpy(float)
             track_m += float(np.nanmax(d) - np.nanmin(d))
+    reports: list[dict] = [{} for _ in runs]
+    frames = score_runs(runs, model, reports=reports)
+    missing = {rid: r["missing_inputs"] for rid, r in zip(task.run_ids, reports) if r.get("missing_inputs")}
     windows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=WINDOW_COLUMNS)
     summary = {"index": task.index, "runs": len(task.run_ids), "windows": int(len(windows)),
                "track_m": track_m, "runs_without_reference": no_ref, "runs_with_missing_inputs": missing}
@@ -342,3 +275,10 @@ def _featurize_with_configs(features_config: str, vehicle_config: str, sensors_c
                             run_df, run_meta, ref_df, ref_meta, tabular: bool = True):
     fcfg, vehicle = load_featurizer_configs(features_config, vehicle_config, sensors_config)
     return featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle, tabular=tabular)
+
+
+def featurizer_columns(features_config: str | Path, vehicle_config: str | Path, sensors_config: str | Path,
+                       tabular: bool = True) -> list[str]:
+    """The run-file columns the featurizer of :func:`default_featurize_fn` reads (for ``DatasetSource.columns``)."""
+    fcfg, vehicle = load_featurizer_configs(str(features_config), str(vehicle_config), str(sensors_config))
+    return read_columns(fcfg, vehicle, tabular=tabular)

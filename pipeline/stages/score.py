@@ -54,7 +54,7 @@ from pipeline.progress import progress
 from pipeline.report.html import write_report
 from pipeline.score_checks import no_windows_message
 from pipeline.scoring import (DEFAULT_CONFIG, DatasetSource, ScoreConfig, ScoreTask, default_featurize_fn,
-                              load_featurizer_configs, load_model_cached, load_score_config, score_task)
+                              featurizer_columns, load_featurizer_configs, load_model_cached, load_score_config, score_task)
 from pipeline.sections import latest_run_time, run_time_of
 from pipeline.storage import write_json_atomic
 from pipeline.tracking import resolve_model
@@ -160,9 +160,15 @@ def run_cli(args: argparse.Namespace) -> int:
     # imports of this stage, so forked local workers inherit them instead of each importing
     # them again (~1.5 s per worker, the bulk of the fixed start-up).
     positions = load_section_table(repo_path(cfg.sections_table)) if cfg.sections_table else None
-    source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference, positions=positions)
-    featurize_fn = default_featurize_fn(fcfg_path, repo_path(cfg.vehicle_config), repo_path(cfg.sensors_config),
-                                        tabular=loaded.input.kind != "raw")
+    configs = (fcfg_path, repo_path(cfg.vehicle_config), repo_path(cfg.sensors_config))
+    tabular = loaded.input.kind != "raw"
+    # Workers read only the columns the featurizer reads, and keep the catalogues and a few
+    # references across partitions while these files are the same (docs/scoring.md, throughput).
+    data_id = ":".join(file_digest(Path(d) / "catalogue.parquet") for d in (args.dataset, args.references or args.dataset))
+    source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference, positions=positions,
+                           columns=featurizer_columns(*configs, tabular=tabular),
+                           cache_key=data_id + ":" + (file_digest(repo_path(cfg.sections_table)) if positions else "-"))
+    featurize_fn = default_featurize_fn(*configs, tabular=tabular)
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
                      timeout_s=cfg.scheduler_timeout_s) as engine:
         result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,

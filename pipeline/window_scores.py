@@ -1,0 +1,183 @@
+"""The pure core of scoring: featurized runs in, their window scores out (no I/O).
+
+:func:`score_partition` scores one run: featurize against its reference (the featurizer the
+model was trained on), build the model's input from its contract (:mod:`pipeline.model_io`),
+tabulate the class probabilities. :func:`score_runs` does the same for several runs with one
+model call for all their windows (what a partition of :mod:`pipeline.scoring` does).
+Columns: :data:`WINDOW_COLUMNS` (docs/scoring.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from models.labels import LEVEL_NAMES
+from pipeline.model_io import model_input
+from pipeline.sections import PROBA_COLUMNS, run_time_of
+from railsim.params import AdhesionLevel
+
+#: columns of windows.parquet, in order (docs/scoring.md)
+WINDOW_COLUMNS = [
+    "run_id", "source", "vehicle", "section", "pass_index", "run_time",
+    "window_start_s", "window_end_s", "window_start_m", "window_end_m",
+    "has_reference", "reference_run_id", "predicted_level", "predicted_label", "confidence",
+    *PROBA_COLUMNS, "label",
+]
+
+
+def _split_features(result: Any) -> tuple[pd.DataFrame, np.ndarray | None]:
+    if hasattr(result, "table"):
+        return result.table, getattr(result, "raw", None)
+    table, raw = result
+    return table, raw
+
+
+def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
+                    ref: tuple[pd.DataFrame, Mapping[str, Any]] | None, model: Any, cfg: Any,
+                    featurize_fn: Callable, report: dict | None = None) -> pd.DataFrame:
+    """Window scores of one run: featurize against its reference, predict, tabulate.
+
+    Parameters
+    ----------
+    run_df : DataFrame
+        The run in the docs/contracts.md run-file format (100 Hz).
+    run_meta : mapping
+        Its metadata (run_id, source, vehicle, section, pass_index, ...).
+    ref : (DataFrame, mapping) or None
+        The section's dry reference run and its metadata; None scores with the
+        reference-free features only (rows get ``has_reference`` False).
+    model : LoadedModel
+        ``predict_proba``, ``classes_`` (adhesion levels 0-3) and ``input``, the model's
+        input contract (:class:`pipeline.model_io.ModelInput`).
+    cfg : pipeline.scoring.ScoreConfig
+        (unused by the per-run core; kept so that every scorer has one signature)
+    featurize_fn : callable
+        ``featurize_fn(run_df, run_meta, ref_df, ref_meta)`` returning the
+        feature table and raw windows (``pipeline.feature_table.featurize_run`` with
+        its config and vehicle bound).
+    report : dict, optional
+        Filled with ``missing_inputs``: the model's input columns that are NaN in every window
+        of the run for a reason other than a missing reference (e.g. the KBF columns of a run
+        whose logger lacks the wheelset sensors), so the summary can flag them.
+
+    Returns
+    -------
+    DataFrame
+        One row per window with the columns :data:`WINDOW_COLUMNS`.
+    """
+    return score_runs([featurize_one(run_df, run_meta, ref, featurize_fn)], model,
+                      reports=None if report is None else [report])[0]
+
+
+@dataclass
+class RunWindows:
+    """One run featurized and not yet predicted: what :func:`score_runs` needs of it (not the run itself)."""
+
+    meta: Mapping[str, Any]
+    has_ref: bool
+    ref_meta: Mapping[str, Any] | None
+    features: pd.DataFrame
+    raw: np.ndarray | None
+    window_section: np.ndarray | None  #: a map-matched run's section per window, else None
+
+
+def featurize_one(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
+                  ref: tuple[pd.DataFrame, Mapping[str, Any]] | None, featurize_fn: Callable) -> RunWindows:
+    """A run's features against its reference (``featurize_fn``, see :func:`score_partition`)."""
+    ref_df, ref_meta = ref if ref is not None else (None, None)
+    try:
+        features, raw = _split_features(featurize_fn(run_df, run_meta, ref_df, ref_meta))
+    except KeyError as exc:
+        raise ValueError(f"run {run_meta.get('run_id')}: missing channel {exc}") from None
+    section = None
+    if "matched_section" in run_df and len(features):  # a map-matched run (pipeline.positions): section per window
+        centre_s = 0.5 * (features["window_start_s"].to_numpy(float) + features["window_end_s"].to_numpy(float))
+        t = run_df["time_s"].to_numpy(float)
+        section = run_df["matched_section"].to_numpy(object)[np.clip(np.searchsorted(t, centre_s), 0, len(t) - 1)]
+    return RunWindows(run_meta, ref is not None, ref_meta, features, raw, section)
+
+
+def score_runs(runs: Sequence[RunWindows], model: Any, reports: Sequence[dict] | None = None) -> list[pd.DataFrame]:
+    """Window scores of several featurized runs, with one ``predict_proba`` call for all their windows.
+
+    The same rows as :func:`score_partition` run by run (one model call per run costs ~25 ms of
+    fixed overhead in the CNN, more than its 100 windows); ``reports[i]`` as its ``report``.
+    """
+    inputs = [model_input(model.input, r.features, r.raw) if len(r.features) else None for r in runs]
+    for i, (r, X) in enumerate(zip(runs, inputs)):
+        if reports is not None and X is not None:
+            has_ref = r.features["has_reference"].to_numpy(bool) if "has_reference" in r.features else [r.has_ref]
+            reports[i]["missing_inputs"] = missing_inputs(X, has_reference=bool(np.any(has_ref)))
+    todo = [X for X in inputs if X is not None]
+    proba = np.zeros((0, len(LEVEL_NAMES)))
+    if todo:
+        X = pd.concat(todo, ignore_index=True) if isinstance(todo[0], pd.DataFrame) else np.concatenate(todo)
+        proba = _class_probabilities(model, X)
+    bounds = np.cumsum([0] + [len(r.features) for r in runs])
+    return [_window_table(r, proba[bounds[i]:bounds[i + 1]]) for i, r in enumerate(runs)]
+
+
+def _class_probabilities(model: Any, X: Any) -> np.ndarray:
+    """(n, 4) probabilities of the adhesion levels from the model's ``classes_`` order."""
+    p = np.asarray(model.predict_proba(X), dtype=float)
+    proba = np.zeros((p.shape[0], len(LEVEL_NAMES)))
+    classes = [int(c) for c in getattr(model, "classes_", range(p.shape[1]))]
+    for j, c in enumerate(classes):
+        if not 0 <= c < len(LEVEL_NAMES):
+            raise ValueError(f"model class {c} is not an adhesion level 0-3")
+        proba[:, c] = p[:, j]
+    return proba
+
+
+_LABELS = np.array([AdhesionLevel(i).label for i in range(len(LEVEL_NAMES))], dtype=object)
+
+
+def _window_table(r: RunWindows, proba: np.ndarray) -> pd.DataFrame:
+    """The :data:`WINDOW_COLUMNS` rows of one run (one DataFrame constructor: column assignment cost ~15 ms a run)."""
+    features, meta, n = r.features, r.meta, len(r.features)
+    cols: dict[str, Any] = {c: features[c].to_numpy(float) if n else np.zeros(0)
+                            for c in ("window_start_s", "window_end_s", "window_start_m", "window_end_m")}
+    section = np.full(n, str(meta.get("section", "") or ""), dtype=object)
+    if r.window_section is not None:
+        section = np.where(r.window_section != "", r.window_section, section)
+    cols["has_reference"] = (features["has_reference"].to_numpy(bool) if "has_reference" in features
+                             else np.full(n, r.has_ref))
+    cols["reference_run_id"] = (features["reference_run_id"].astype(str).to_numpy() if "reference_run_id" in features
+                                else np.full(n, str((r.ref_meta or {}).get("run_id", "")), dtype=object))
+    level = proba.argmax(axis=1).astype("int8")
+    cols.update(predicted_level=level, predicted_label=_LABELS[level],
+                confidence=proba.max(axis=1) if n else np.zeros(0))
+    cols.update({col: proba[:, j] for j, col in enumerate(PROBA_COLUMNS)})
+    label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
+    cols["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
+    return pd.DataFrame({
+        "run_id": np.full(n, str(meta.get("run_id")), dtype=object), "source": str(meta.get("source", "")),
+        "vehicle": str(meta.get("vehicle", "")), "section": section, "pass_index": _int_or(meta.get("pass_index"), -1),
+        "run_time": run_time_of(meta), **cols})[WINDOW_COLUMNS]
+
+
+#: feature columns that are NaN by design when a run has no dry reference (flagged as reference-free instead)
+_REFERENCE_COLUMNS = ("sg_", "speed_ratio_to_reference")
+
+
+def missing_inputs(X: Any, has_reference: bool) -> list[str]:
+    """Columns of a feature-table input that hold no finite value at all (reference columns aside when
+    the run has no reference); raw-window inputs have none."""
+    if not isinstance(X, pd.DataFrame):
+        return []
+    empty = [str(c) for c in X.columns if not np.isfinite(pd.to_numeric(X[c], errors="coerce")).any()]
+    return empty if has_reference else [c for c in empty if not c.startswith(_REFERENCE_COLUMNS)]
+
+
+def _int_or(value: Any, default: int) -> int:
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        return default
+    return int(f) if np.isfinite(f) else default
+
+
