@@ -33,8 +33,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
-import skops.io as sio
-
 from models.factory import family_of, model_class
 from pipeline.storage import atomic_path, code_version, file_sha256, write_json_atomic
 
@@ -185,7 +183,7 @@ def save_model(model, directory: str | Path, input_spec: ModelInput | None = Non
         files = _save_cnn(model, directory)
     else:
         with atomic_path(directory / "model.skops") as tmp:
-            sio.dump(model, tmp)
+            _skops().dump(model, tmp)
         files = ["model.skops"]
     # The columns the fitted model reads (the threshold baseline reads one of the columns it was given);
     # recorded once, at the top level, and used as the contract's feature columns when loading.
@@ -290,14 +288,22 @@ def check_feature_schema(manifest_or_model, columns: Sequence[str], source: str 
                          f"that the feature table lacks ({len(needed)} needed, {len(missing)} missing)")
 
 
+def _skops():
+    """``skops.io``, imported on first use: its import walks every scikit-learn estimator module and with
+    them torch and dask.array (~8 s on the 2-core machine), which scoring with the CNN never needs."""
+    import skops.io as sio  # noqa: PLC0415 (lazy: ~8 s of imports, see above)
+
+    return sio
+
+
 def _load_skops(path: Path):
     try:
-        untrusted = sorted(set(sio.get_untrusted_types(file=path)) - set(SKOPS_TRUSTED_TYPES))
+        untrusted = sorted(set(_skops().get_untrusted_types(file=path)) - set(SKOPS_TRUSTED_TYPES))
     except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:  # a skops file is a zip archive
         raise ValueError(f"{path}: not a skops file (a pickle?); refusing to load it ({type(exc).__name__})") from None
     if untrusted:
         raise ValueError(f"{path}: refusing to load untrusted type(s) {', '.join(untrusted)}")
-    return sio.load(path, trusted=list(SKOPS_TRUSTED_TYPES))
+    return _skops().load(path, trusted=list(SKOPS_TRUSTED_TYPES))
 
 
 def _save_cnn(model, directory: Path) -> list[str]:
