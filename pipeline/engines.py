@@ -10,6 +10,12 @@ what ends up on disk; the caller re-orders by ``index`` where it matters.
 - :class:`DaskEngine`: ``dask.distributed``; a running scheduler at ``ADDRESS``
   or a ``LocalCluster`` bound to 127.0.0.1 when none is given.
 
+Every engine runs ``setup(*setup_args)`` once per worker before its first task (a
+Dask worker plugin; a pool initializer), so workers keep what it loads (a model, a
+featurizer's filters) between tasks. Local workers, and on Linux the workers of a
+LocalCluster, are forked from this process: they inherit its imports and what it has
+loaded, so one machine pays the start-up once, not once per worker.
+
 The task function and its arguments must be picklable: module-level functions,
 ``functools.partial`` of them, and plain dataclasses. Scripts that start a
 ``LocalEngine`` or a ``DaskEngine`` with processes need an
@@ -163,6 +169,11 @@ class LocalEngine(Engine):
                 fut.cancel()
 
 
+#: settings of the LocalCluster this engine starts: the worker's statistical profiler samples every task
+#: thread's stack each 10 ms for the dashboard (which is off), at a cost measured in CPU seconds per task
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 class DaskEngine(Engine):
     """``dask.distributed``: a scheduler at ``scheduler`` or a new ``LocalCluster``.
 
@@ -185,8 +196,10 @@ class DaskEngine(Engine):
     name = "dask"
 
     def __init__(self, scheduler: str | None = None, n_workers: int | None = None,
-                 processes: bool = True, timeout_s: float = 10.0, worker_timeout_s: float | None = None):
+                 processes: bool = True, timeout_s: float = 10.0, worker_timeout_s: float | None = None,
+                 setup: Callable | None = None, setup_args: tuple = ()):
         try:
+            import dask  # noqa: PLC0415 (lazy: dask only for --engine dask)
             from distributed import Client, LocalCluster  # noqa: PLC0415 (lazy: dask only for --engine dask)
         except ImportError as exc:  # pragma: no cover - dask is a dependency
             raise EngineError(f"--engine dask needs dask.distributed: {exc}") from None
@@ -212,12 +225,19 @@ class DaskEngine(Engine):
             self.n_workers = max(1, len(info.get("workers", {})))
         else:
             self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
-            self._cluster = LocalCluster(
-                n_workers=self.n_workers, threads_per_worker=1, processes=processes,
-                host="127.0.0.1", protocol="tcp", dashboard_address=None,
-                silence_logs=logging.WARNING,
-            )
+            # Forked, not spawned (distributed's default): a spawned worker imports pandas, scipy, torch
+            # and the pipeline again (~4 s each, the two at once on two cores) before its first task.
+            method = "fork" if processes and sys.platform.startswith("linux") else None
+            with dask.config.set({**LOCAL_CLUSTER_CONFIG,
+                                  **({"distributed.worker.multiprocessing-method": method} if method else {})}):
+                self._cluster = LocalCluster(
+                    n_workers=self.n_workers, threads_per_worker=1, processes=processes,
+                    host="127.0.0.1", protocol="tcp", dashboard_address=None,
+                    silence_logs=logging.WARNING,
+                )
             self._client = Client(self._cluster, set_as_default=False)
+        if setup is not None:  # once per worker, now and on every worker that joins later
+            self._client.register_plugin(_setup_plugin(setup, tuple(setup_args), processes or self._cluster is None))
 
     def close(self) -> None:
         self._client.close()
@@ -240,17 +260,39 @@ class DaskEngine(Engine):
                     fut.cancel()
 
 
+def _setup_plugin(fn: Callable, args: tuple, limit_threads: bool):
+    """A Dask worker plugin that runs ``fn(*args)`` once per worker (pickled by value by distributed)."""
+    from distributed import WorkerPlugin  # noqa: PLC0415 (lazy: dask only for --engine dask)
+
+    class SetupPlugin(WorkerPlugin):
+        name = "pipeline-engine-setup"
+
+        def setup(self, worker) -> None:
+            if limit_threads:  # a worker process: one native thread, as the local engine's workers
+                _limit_worker_threads()
+            fn(*args)
+
+    return SetupPlugin()
+
+
 def make_engine(name: str, n_workers: int | None = None, scheduler: str | None = None,
-                timeout_s: float = 10.0, processes: bool = True) -> Engine:
-    """Engine by name (``local`` or ``dask``); ``local`` with one worker runs serially."""
+                timeout_s: float = 10.0, processes: bool = True,
+                setup: Callable | None = None, setup_args: tuple = ()) -> Engine:
+    """Engine by name (``local`` or ``dask``); ``local`` with one worker runs serially.
+
+    ``setup(*setup_args)`` runs once in each worker before its first task (in this process for serial).
+    """
     if name == "local":
         if scheduler:
             raise ValueError("--scheduler only applies to --engine dask")
         if n_workers is not None and n_workers <= 1:
+            if setup is not None:
+                setup(*setup_args)
             return SerialEngine()
-        return LocalEngine(n_workers)
+        return LocalEngine(n_workers, setup=setup, setup_args=setup_args)
     if name == "dask":
-        return DaskEngine(scheduler=scheduler, n_workers=n_workers, processes=processes, timeout_s=timeout_s)
+        return DaskEngine(scheduler=scheduler, n_workers=n_workers, processes=processes, timeout_s=timeout_s,
+                          setup=setup, setup_args=setup_args)
     raise ValueError(f"unknown engine {name!r}: expected one of {', '.join(ENGINES)}")
 
 

@@ -22,7 +22,7 @@ import pandas as pd
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle
 from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.feature_config import load_featurize_config, with_noise_densities
-from pipeline.feature_table import featurize_run, read_columns
+from pipeline.feature_table import estimator_model, featurize_run, read_columns, steady_state_filter
 from pipeline.model_io import LoadedModel
 from pipeline.positions import LAT, LON, SectionTable, apply_positions
 from pipeline.references import ReferencePolicy, reference_mask, select_reference
@@ -32,7 +32,8 @@ from pipeline.window_scores import (WINDOW_COLUMNS, RunWindows, featurize_one, m
 
 __all__ = ["WINDOW_COLUMNS", "RunWindows", "ScoreConfig", "ScoreTask", "DatasetSource", "featurize_one",
            "missing_inputs", "score_partition", "score_runs", "score_task", "load_model_cached",
-           "load_score_config", "default_featurize_fn", "featurizer_columns", "load_featurizer_configs"]
+           "load_score_config", "default_featurize_fn", "featurizer_columns", "load_featurizer_configs",
+           "warm_worker"]
 
 DEFAULT_CONFIG = CONFIG_DIR / "score.yaml"
 
@@ -282,3 +283,14 @@ def featurizer_columns(features_config: str | Path, vehicle_config: str | Path, 
     """The run-file columns the featurizer of :func:`default_featurize_fn` reads (for ``DatasetSource.columns``)."""
     fcfg, vehicle = load_featurizer_configs(str(features_config), str(vehicle_config), str(sensors_config))
     return read_columns(fcfg, vehicle, tabular=tabular)
+
+
+def warm_worker(model_dir: str | None, features_config: str, vehicle_config: str, sensors_config: str,
+                tabular: bool = True) -> None:
+    """Load once per process what every partition needs: the model, the featurizer's configs and, for a
+    feature-table model, its KBF (discretisation and Riccati solution, ~0.5 s). An engine's ``setup``."""
+    if model_dir is not None:
+        load_model_cached(model_dir)
+    fcfg, vehicle = load_featurizer_configs(str(features_config), str(vehicle_config), str(sensors_config))
+    if tabular:
+        steady_state_filter(estimator_model(vehicle, fcfg), 1.0 / fcfg.sample_rate_Hz, fcfg.kbf_estimator)

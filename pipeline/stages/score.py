@@ -54,7 +54,8 @@ from pipeline.progress import progress
 from pipeline.report.html import write_report
 from pipeline.score_checks import no_windows_message
 from pipeline.scoring import (DEFAULT_CONFIG, DatasetSource, ScoreConfig, ScoreTask, default_featurize_fn,
-                              featurizer_columns, load_featurizer_configs, load_model_cached, load_score_config, score_task)
+                              featurizer_columns, load_featurizer_configs, load_model_cached, load_score_config, score_task,
+                              warm_worker)
 from pipeline.sections import latest_run_time, run_time_of
 from pipeline.storage import write_json_atomic
 from pipeline.tracking import resolve_model
@@ -169,8 +170,11 @@ def run_cli(args: argparse.Namespace) -> int:
                            columns=featurizer_columns(*configs, tabular=tabular),
                            cache_key=data_id + ":" + (file_digest(repo_path(cfg.sections_table)) if positions else "-"))
     featurize_fn = default_featurize_fn(*configs, tabular=tabular)
+    # Warm here (forked workers inherit it) and in every worker that is not forked from this process.
+    warm = (str(model_dir), *map(str, configs), tabular)
+    warm_worker(*warm)
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
-                     timeout_s=cfg.scheduler_timeout_s) as engine:
+                     timeout_s=cfg.scheduler_timeout_s, setup=warm_worker, setup_args=warm) as engine:
         result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,
                      model_id=":".join([model_identity(str(model_dir)), file_digest(fcfg_path),
                                         file_digest(repo_path(cfg.vehicle_config)),
