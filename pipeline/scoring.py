@@ -150,11 +150,14 @@ class DatasetSource:
 
     def _read(self, dataset: str, run_id: str) -> tuple[pd.DataFrame, dict]:
         rows = self._rows(dataset)
+        # each run's own catalogue rows: read_run's lookup in the whole catalogue cost ~10 ms a run
+        by_run = self._cached(f"by_run:{dataset}", lambda: {str(k): g for k, g in rows.groupby("run_id", sort=False)})
         columns = None
         if self.columns is not None and "channels" in rows:
             have = self._cached(f"channels:{dataset}", lambda: _channels_by_run(rows)).get(run_id)
             columns = None if have is None else [c for c in self.columns if c in have]
-        df, meta = read_run(dataset, run_id, catalogue=rows, **({} if columns is None else {"columns": columns}))
+        df, meta = read_run(dataset, run_id, catalogue=by_run.get(run_id, rows),
+                            **({} if columns is None else {"columns": columns}))
         return apply_positions(df, {**meta, "run_id": run_id}, self.positions)
 
     def read_run(self, run_id: str) -> tuple[pd.DataFrame, dict]:
@@ -162,7 +165,9 @@ class DatasetSource:
 
     def reference_id(self, run_meta: Mapping[str, Any]) -> str | None:
         policy = self.reference_policy or ReferencePolicy()
-        return select_reference(self._ref_catalogue, run_meta, exclude_run_id=run_meta.get("run_id"), policy=policy)
+        # the eligible rows once, not per run (select_reference masks them again: the same choice)
+        candidates = self._cached("ref_candidates", lambda: self._ref_catalogue[reference_mask(self._ref_catalogue)])
+        return select_reference(candidates, run_meta, exclude_run_id=run_meta.get("run_id"), policy=policy)
 
     def read_reference(self, ref_id: str) -> tuple[pd.DataFrame, dict]:
         kept = self._cached("references", dict)
@@ -290,7 +295,13 @@ def warm_worker(model_dir: str | None, features_config: str, vehicle_config: str
     """Load once per process what every partition needs: the model, the featurizer's configs and, for a
     feature-table model, its KBF (discretisation and Riccati solution, ~0.5 s). An engine's ``setup``."""
     if model_dir is not None:
-        load_model_cached(model_dir)
+        model = load_model_cached(model_dir)
+        # the first prediction imports more (torch: use_deterministic_algorithms loads torch._dynamo, ~2 s)
+        spec = model.input
+        n = spec.n_inputs if spec.kind == "raw" else len(spec.feature_columns or ())
+        if n:
+            zeros = np.zeros((1, n))
+            model.predict_proba(zeros if spec.kind == "raw" else pd.DataFrame(zeros, columns=list(spec.feature_columns)))
     fcfg, vehicle = load_featurizer_configs(str(features_config), str(vehicle_config), str(sensors_config))
     if tabular:
         steady_state_filter(estimator_model(vehicle, fcfg), 1.0 / fcfg.sample_rate_Hz, fcfg.kbf_estimator)
