@@ -1,0 +1,120 @@
+"""Scoring's fast paths give the answers of the plain ones: batched predictions, column-projected reads,
+per-process caches, warm workers (issue 14, throughput). Speed itself is measured in bench/score.py."""
+
+import os
+import pickle
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import pipeline.scoring as scoring
+from pipeline.config import CONFIG_DIR, load_vehicle
+from pipeline.engines import make_engine
+from pipeline.feature_config import load_featurize_config, with_noise_densities
+from pipeline.feature_table import featurize_run
+from pipeline.scoring import DatasetSource, featurize_one, featurizer_columns, score_partition, score_runs
+from test_score_e2e import _write_run
+from test_score_fakes import FakeModel, FakeSource, featurizer
+
+CONFIGS = (CONFIG_DIR / "features.yaml", CONFIG_DIR / "vehicles" / "mk3.yaml", CONFIG_DIR / "sensors.yaml")
+
+
+class CountingModel(FakeModel):
+    calls = 0
+
+    def predict_proba(self, X):
+        self.calls += 1
+        return super().predict_proba(X)
+
+
+def test_one_model_call_for_several_runs_gives_the_rows_of_one_call_per_run():
+    source, model = FakeSource(n_runs=6), CountingModel()
+    items = []
+    for rid in ("r000", "r001", "r002", "r003", "r004", "r005"):  # r002 and r005: section S03, no reference
+        df, meta = source.read_run(rid)
+        ref_id = source.reference_id(meta)
+        items.append((df, meta, source.read_reference(ref_id) if ref_id else None))
+    batched = score_runs([featurize_one(df, meta, ref, featurizer()) for df, meta, ref in items], model)
+    assert model.calls == 1
+    for (df, meta, ref), got in zip(items, batched):
+        want = score_partition(df, meta, ref, FakeModel(), None, featurizer())
+        pd.testing.assert_frame_equal(got, want, check_exact=True)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    from pipeline import ingestion
+
+    root = tmp_path_factory.mktemp("paths")
+    (root / "raw").mkdir()
+    for i, (rid, scen, lvl, pi) in enumerate([("S01_ref", "constant_dry", 0, 0), ("S01_b", "constant_very_low", 3, 2)]):
+        _write_run(root / "raw", rid, "S01", scen, lvl, pi, seed=i)
+    ingestion.run(ingestion.load_ingest_config(), [root / "raw"], root / "ds")
+    return root / "ds"
+
+
+def test_reading_only_the_featurizer_columns_gives_the_same_features(dataset):
+    fcfg = with_noise_densities(load_featurize_config(CONFIGS[0]), CONFIGS[2])
+    vehicle = load_vehicle(CONFIGS[1])
+    full = DatasetSource(dataset)
+    cols = featurizer_columns(*CONFIGS, tabular=True)
+    part = DatasetSource(dataset, columns=cols, cache_key="test")
+    df_full, meta_full = full.read_run("S01_b")
+    df_part, meta_part = part.read_run("S01_b")
+    assert set(df_part.columns) < set(df_full.columns) and set(df_part.columns) <= set(cols)
+    pd.testing.assert_frame_equal(df_part, df_full[list(df_part.columns)], check_exact=True)
+    assert meta_part == meta_full
+    assert part.reference_id(meta_part) == full.reference_id(meta_full) == "S01_ref"
+    feats = [featurize_run(df, meta, *src.read_reference("S01_ref"), fcfg, vehicle)
+             for src, df, meta in ((full, df_full, meta_full), (part, df_part, meta_part))]
+    pd.testing.assert_frame_equal(feats[0].table, feats[1].table, check_exact=True)
+    np.testing.assert_array_equal(feats[0].raw, feats[1].raw)
+
+
+def test_a_process_reads_a_reference_once_across_pickled_tasks(dataset, monkeypatch):
+    reads = []
+    real = scoring.read_run
+    monkeypatch.setattr(scoring, "read_run", lambda ds, rid, **kw: reads.append(rid) or real(ds, rid, **kw))
+    source = DatasetSource(dataset, columns=featurizer_columns(*CONFIGS), cache_key="once")
+    for _ in range(3):  # as three tasks: each gets its own unpickled copy of the source
+        pickle.loads(pickle.dumps(source)).read_reference("S01_ref")
+    assert reads == ["S01_ref"]
+    no_key = DatasetSource(dataset)
+    for _ in range(2):
+        pickle.loads(pickle.dumps(no_key)).read_reference("S01_ref")
+    assert reads == ["S01_ref"] * 3  # without a cache key, nothing is kept beyond the instance
+
+
+def test_a_cached_model_is_reloaded_when_its_folder_is_rewritten(tmp_path):
+    from models.factory import make_model
+    from pipeline.model_io import save_model
+
+    X = pd.DataFrame({"sg_magnitude__bogie1_lateral_acc_m_s2": np.linspace(0.0, 1.0, 40)})
+    y = np.repeat([0, 1, 2, 3], 10)
+    save_model(make_model("gradient_boosting", random_state=0, max_iter=3).fit(X, y), tmp_path / "m")
+    first = scoring.load_model_cached(str(tmp_path / "m"))
+    assert scoring.load_model_cached(str(tmp_path / "m")) is first
+    save_model(make_model("gradient_boosting", random_state=0, max_iter=5).fit(X, y), tmp_path / "m")
+    second = scoring.load_model_cached(str(tmp_path / "m"))
+    assert second is not first and second.model.max_iter == 5
+
+
+_SETUP = []
+
+
+def _remember(tag):
+    _SETUP.append((tag, os.getpid()))
+
+
+def _setup_seen(_):
+    return os.getpid(), list(_SETUP)
+
+
+@pytest.mark.parametrize("name, kwargs", [("local", {}), ("dask", {"processes": True})])
+def test_setup_runs_once_in_every_worker_before_its_tasks(name, kwargs):
+    with make_engine(name, n_workers=2, setup=_remember, setup_args=("warm",), **kwargs) as engine:
+        seen = [r for _, r in engine.map_unordered(_setup_seen, list(range(6)))]
+    for pid, setup in seen:
+        assert pid != os.getpid()
+        assert [tag for tag, p in setup if p == pid] == ["warm"]  # once in this worker, inherited runs aside
