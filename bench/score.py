@@ -1,29 +1,30 @@
-"""Benchmark of batch scoring (`adhesion score`): throughput, peak memory, engines.
+"""Benchmark of batch scoring (`adhesion score`), end to end, side by side in one run (issue 14).
 
-    .venv/bin/python bench/score.py --seed-runs DIR [--runs 8] [--tile 10] [--work /tmp/bench_score]
+    .venv/bin/python bench/score.py [--dataset data/dataset] [--model artifacts/models/cnn]
+                                    [--long-runs 8] [--tile 10] [--work /tmp/bench_score]
 
-``--seed-runs`` holds simulated run files (``adhesion simulate``, 200 km/h): at
-least one constant-dry run (the reference) and one other. The fleet is built by
-tiling each seed run ``--tile`` times end to end (time and distance continued)
-under new run ids, so featurisation sees real simulator signals at a length
-that matters; the 4x fleet has four times as many runs.
+Every measurement runs ``python -m pipeline score`` in a fresh subprocess, so imports, the
+model load, the worker pool and the final merge are included, as an operator sees them:
 
-Prints, all measured in this run (numbers are noisy on a shared 2-core machine):
+- the default grid (``--dataset``, e.g. 212 runs of 60 s, 529 track-km): local engine on 2
+  workers with and without the report, and a Dask LocalCluster of 2 workers (without the
+  report, as the local run it is compared with): track-km/min end to end and the
+  ratio Dask / local; windows.parquet and sections.parquet compared across the engines;
+- long runs: ``--long-runs`` runs of ``--tile`` x 60 s (a dry run and a low-adhesion run of
+  one section tiled end to end, time and distance continued), local and Dask: the same
+  throughput for long runs as for short ones is the goal;
+- one 60 s run against the grid as reference library (``--references``): its wall time, the
+  scoring loop (``elapsed_s``) and the start-up (the rest; goal: under 2 s).
 
-- track-km per minute with the local engine on 2 processes, against a serial
-  loop (the obvious alternative): ratio and absolute;
-- peak RSS of the scoring process and of its largest worker at 1x and 4x
-  dataset size (the goal: flat);
-- the Dask engine on a 2-worker LocalCluster against the local engine.
-
-Each measurement runs ``adhesion score`` in a fresh subprocess (``--child``),
-so imports and pool start-up are included, as an operator would see them.
+Wall times on a shared machine move with its load: each line prints the 1-minute load
+average before it and the CPU seconds of the whole process tree (less load-sensitive).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import shutil
 import subprocess
@@ -31,159 +32,154 @@ import sys
 import time
 from pathlib import Path
 
-
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+GOAL_KM_MIN = 10_000.0
 
-def build_fleet(seed_files: list[Path], n_runs: int, tile: int, raw_dir: Path) -> None:
-    """Write ``n_runs`` tiled copies of the seed runs as simulator run files into ``raw_dir``."""
+
+def _children_cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def score(dataset: Path, model: Path, out: Path, engine: str = "local", report: bool = False,
+          references: Path | None = None, workers: int = 2) -> dict:
+    """One `python -m pipeline score` in a subprocess: wall, CPU of the process tree, its summary."""
+    if out.exists():
+        shutil.rmtree(out)
+    cmd = [sys.executable, "-m", "pipeline", "score", "--dataset", str(dataset), "--model", str(model),
+           "--out", str(out), "--engine", engine, "--workers", str(workers)]
+    cmd += [] if report else ["--no-report"]
+    cmd += ["--references", str(references)] if references else []
+    load = os.getloadavg()[0]
+    cpu0, t0 = _children_cpu_s(), time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)})
+    wall = time.perf_counter() - t0
+    if res.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{res.stderr[-3000:]}")
+    s = json.loads((out / "summary.json").read_text())
+    return {"wall_s": wall, "cpu_s": _children_cpu_s() - cpu0, "load": load, "track_km": s["track_km"],
+            "runs": s["runs"], "windows": s["windows"], "elapsed_s": s["elapsed_s"], "out": out}
+
+
+def rate(r: dict) -> float:
+    return r["track_km"] / (r["wall_s"] / 60.0)
+
+
+def line(name: str, r: dict) -> str:
+    return (f"{name}: {rate(r):,.0f} track-km/min end to end ({r['runs']} runs, {r['track_km']:.0f} km, "
+            f"{r['wall_s']:.1f} s wall, {r['elapsed_s']:.1f} s in the run, {r['cpu_s']:.1f} CPU-s; load {r['load']:.1f})")
+
+
+def same_outputs(a: Path, b: Path) -> bool:
     import pandas as pd
 
-    from pipeline.storage import read_parquet_metadata, write_parquet_atomic
+    return all(pd.read_parquet(a / f).equals(pd.read_parquet(b / f)) for f in ("windows.parquet", "sections.parquet"))
 
-    raw_dir.mkdir(parents=True, exist_ok=True)
-    seeds = [(pd.read_parquet(f), read_parquet_metadata(f)) for f in seed_files]
-    dry = [i for i, (_, m) in enumerate(seeds) if m.get("scenario") == "constant_dry"]
-    if not dry:
-        raise SystemExit("--seed-runs needs a constant_dry run (the reference)")
-    order = dry[:1] + [i for i in range(len(seeds)) if i != dry[0]]
+
+def make_long_fleet(dataset: Path, n_runs: int, tile: int, work: Path) -> Path:
+    """An ingested dataset of ``n_runs`` runs of ``tile`` x 60 s: a dry reference and low-adhesion runs."""
+    import pandas as pd
+
+    from pipeline import ingestion
+    from pipeline.dataset import latest_runs, read_catalogue, read_run
+    from pipeline.references import select_reference
+    from pipeline.storage import write_parquet_atomic
+
+    ds = work / f"long_{n_runs}x{tile}"
+    if (ds / "catalogue.parquet").exists():
+        return ds
+    cat = latest_runs(read_catalogue(dataset))
+    low = cat[cat["scenario"] == "constant_low"].sort_values("run_id").iloc[-1]  # a 200 km/h run
+    dry = select_reference(cat, low.to_dict())  # and its dry reference
+    raw = work / f"raw_{n_runs}x{tile}"
+    raw.mkdir(parents=True, exist_ok=True)
     for k in range(n_runs):
-        df, meta = seeds[order[k % len(order)]]
+        df, meta = read_run(dataset, dry if k == 0 else str(low["run_id"]))
+        df = df.drop(columns=[c for c in ("run_id",) if c in df])
         dt = float(df["time_s"].iloc[1] - df["time_s"].iloc[0])
         span_t = dt * len(df)
         span_d = float(df["distance_m"].iloc[-1] - df["distance_m"].iloc[0]) + float(df["speed_m_s"].iloc[0]) * dt
-        parts = []
-        for j in range(tile):
-            part = df.copy()
-            part["time_s"] = df["time_s"].to_numpy() + j * span_t
-            part["distance_m"] = df["distance_m"].to_numpy() + j * span_d
-            parts.append(part)
-        run = pd.concat(parts, ignore_index=True)
-        run_id = f"b{k:04d}_{meta.get('scenario', 'run')}"
-        m = {**meta, "run_id": run_id, "pass_index": k, "duration_s": span_t * tile}
-        write_parquet_atomic(run, raw_dir / f"{run_id}.parquet", metadata=m)
-
-
-def make_dataset(seed_files, n_runs, tile, work: Path) -> Path:
-    from pipeline import ingestion as ingest
-
-    ds = work / f"dataset_{n_runs}"
-    if (ds / "catalogue.parquet").exists():
-        return ds
-    raw = work / f"raw_{n_runs}"
-    build_fleet(seed_files, n_runs, tile, raw)
-    summary = ingest.run(ingest.load_ingest_config(), [raw], ds)
+        run = pd.concat([df.assign(time_s=df["time_s"] + j * span_t, distance_m=df["distance_m"] + j * span_d)
+                         for j in range(tile)], ignore_index=True)
+        run_id = f"long{k:03d}_{meta['scenario']}"
+        keep = ("source", "vehicle", "section", "scenario", "speed_m_s", "irregularity_scale", "sample_rate_Hz",
+                "track_seed", "noise_seed", "speed_kmh")
+        m = {**{key: meta[key] for key in keep if key in meta}, "run_id": run_id, "pass_index": k,
+             "duration_s": span_t * tile}
+        write_parquet_atomic(run, raw / f"{run_id}.parquet", metadata=m)
+    summary = ingestion.run(ingestion.load_ingest_config(), [raw], ds)
     if summary.rejected:
         raise SystemExit(f"ingest rejected {summary.rejected[:1]}")
     shutil.rmtree(raw)
     return ds
 
 
-def make_model(dataset: Path, features_config: Path, work: Path) -> Path:
-    """A gradient-boosting model fitted on the fleet's own features (speed matters, accuracy does not)."""
-    from models.factory import make_model as factory
-    from pipeline import feature_config, feature_table, training
-    from pipeline.config import load_vehicle
-    from pipeline.model_io import save_model
+def make_one_run(dataset: Path, work: Path) -> Path:
+    """An ingested dataset holding one 60 s low-adhesion run of the grid (scored against the grid's references)."""
+    import pandas as pd
 
-    out = work / "model"
-    if (out / "manifest.json").exists():
-        return out
-    fcfg = feature_config.with_noise_densities(feature_config.load_featurize_config(features_config),
-                                          REPO / "configs" / "sensors.yaml")
-    table = feature_table.featurize_dataset(fcfg, dataset, load_vehicle()).table
-    cols = training.feature_columns(table, training.TrainConfig())
-    model = factory("gradient_boosting", random_state=0, max_iter=50)
-    model.fit(table[cols], table["label"].astype(int))
-    save_model(model, out)
-    return out
+    from pipeline import ingestion
+    from pipeline.dataset import latest_runs, read_catalogue, read_run
+    from pipeline.storage import write_parquet_atomic
 
-
-def child(args) -> None:
-    from pipeline.cli import main
-
-    t0 = time.perf_counter()
-    argv = ["score", "--dataset", str(args.dataset), "--model", str(args.model), "--out", str(args.out),
-            "--config", str(args.config), "--engine", args.engine, "--workers", str(args.workers), "--no-report"]
-    rc = main(argv)
-    if rc != 0:
-        raise SystemExit(rc)
-    elapsed = time.perf_counter() - t0
-    summary = json.loads((Path(args.out) / "summary.json").read_text())
-    print(json.dumps({
-        "rc": rc, "elapsed_s": elapsed, "track_km": summary["track_km"], "windows": summary["windows"],
-        "maxrss_main_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "maxrss_worker_MB": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
-    }))
-
-
-def measure(dataset, model, config, engine, workers, out: Path) -> dict:
-    if out.exists():
-        shutil.rmtree(out)
-    cmd = [sys.executable, __file__, "--child", "--dataset", str(dataset), "--model", str(model), "--config",
-           str(config), "--engine", engine, "--workers", str(workers), "--out", str(out)]
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
-    if res.returncode != 0:
-        raise SystemExit(f"child failed: {res.stderr[-3000:]}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    ds = work / "one_run"
+    if (ds / "catalogue.parquet").exists():
+        return ds
+    cat = latest_runs(read_catalogue(dataset))
+    rid = cat[cat["scenario"] == "constant_low"]["run_id"].sort_values().iloc[0]
+    df, meta = read_run(dataset, rid)
+    raw = work / "raw_one"
+    raw.mkdir(parents=True, exist_ok=True)
+    keep = ("source", "vehicle", "section", "scenario", "speed_m_s", "irregularity_scale", "sample_rate_Hz",
+            "track_seed", "noise_seed", "speed_kmh", "pass_index", "duration_s")
+    write_parquet_atomic(df.drop(columns=[c for c in ("run_id",) if c in df]), raw / f"new_{rid}.parquet",
+                         metadata={**{k: meta[k] for k in keep if k in meta}, "run_id": f"new_{rid}"})
+    ingestion.run(ingestion.load_ingest_config(), [raw], ds)
+    shutil.rmtree(raw)
+    assert not pd.read_parquet(ds / "catalogue.parquet").empty
+    return ds
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seed-runs", type=Path)
-    p.add_argument("--runs", type=int, default=8, help="runs in the 1x fleet")
-    p.add_argument("--tile", type=int, default=10, help="copies of a seed run end to end per fleet run")
+    p.add_argument("--dataset", type=Path, default=REPO / "data" / "dataset", help="the default grid, ingested")
+    p.add_argument("--model", type=Path, default=REPO / "artifacts" / "models" / "cnn")
+    p.add_argument("--long-runs", type=int, default=8, help="runs of the long-run fleet")
+    p.add_argument("--tile", type=int, default=10, help="60 s seed runs end to end per long run")
     p.add_argument("--work", type=Path, default=Path("/tmp/bench_score"))
-    p.add_argument("--features-config", type=Path, default=REPO / "configs" / "features.yaml")
     p.add_argument("--skip-dask", action="store_true")
-    p.add_argument("--model-dir", type=Path, default=None,
-                   help="score with this trained model folder (e.g. artifacts/models/cnn) instead of a quick "
-                        "gradient-boosting fit on the fleet")
-    p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
-    for name in ("--dataset", "--model", "--out", "--config", "--engine"):
-        p.add_argument(name, help=argparse.SUPPRESS)
-    p.add_argument("--workers", type=int, default=2, help=argparse.SUPPRESS)
     args = p.parse_args()
-    if args.child:
-        return child(args)
-    if args.seed_runs is None:
-        p.error("--seed-runs DIR is required")
-    seed_files = sorted(args.seed_runs.glob("*.parquet"))
     args.work.mkdir(parents=True, exist_ok=True)
-    config = args.work / "score.yaml"
-    config.write_text(f"runs_per_partition: 2\nn_workers: 2\nfeatures_config: {args.features_config.resolve()}\n")
+    ds, model, w = args.dataset.resolve(), args.model.resolve(), args.work
+    long_ds = make_long_fleet(ds, args.long_runs, args.tile, w)
+    one_ds = make_one_run(ds, w)
+    print(f"model {model}; {os.cpu_count()} CPUs; load before {os.getloadavg()}", flush=True)
 
-    ds1 = make_dataset(seed_files, args.runs, args.tile, args.work)
-    ds4 = make_dataset(seed_files, 4 * args.runs, args.tile, args.work)
-    model = args.model_dir.resolve() if args.model_dir else make_model(ds1, args.features_config, args.work)
-
-    serial = measure(ds1, model, config, "local", 1, args.work / "out_serial")
-    local1 = measure(ds1, model, config, "local", 2, args.work / "out_local1")
-    local4 = measure(ds4, model, config, "local", 2, args.work / "out_local4")
-    rate = lambda r: r["track_km"] / (r["elapsed_s"] / 60.0)  # noqa: E731
-    print(f"fleet 1x: {args.runs} runs, {local1['track_km']:.0f} track-km, {local1['windows']} windows "
-          f"(200 km/h, {args.tile} x tiled seed runs)")
-    print(f"local engine, 2 processes: {rate(local1):,.0f} track-km/min ({local1['elapsed_s']:.1f} s) | "
-          f"serial loop: {rate(serial):,.0f} track-km/min ({serial['elapsed_s']:.1f} s) | "
-          f"ratio local/serial = {rate(local1) / rate(serial):.2f}x | goal >= 10,000 track-km/min")
-    marginal = (local4["track_km"] - local1["track_km"]) / ((local4["elapsed_s"] - local1["elapsed_s"]) / 60.0)
-    print(f"local engine at 4x ({4 * args.runs} runs, {local4['track_km']:.0f} km): {rate(local4):,.0f} track-km/min; "
-          f"steady state (4x minus 1x, start-up excluded): {marginal:,.0f} track-km/min; "
-          f"fixed start-up ~{local1['elapsed_s'] - local1['track_km'] / marginal * 60:.0f} s per call")
-    print(f"peak RSS main/worker: 1x {local1['maxrss_main_MB']:.0f}/{local1['maxrss_worker_MB']:.0f} MB, "
-          f"4x {local4['maxrss_main_MB']:.0f}/{local4['maxrss_worker_MB']:.0f} MB "
-          f"(ratio 4x/1x worker {local4['maxrss_worker_MB'] / local1['maxrss_worker_MB']:.2f}, "
-          f"main {local4['maxrss_main_MB'] / local1['maxrss_main_MB']:.2f}; flat = 1.0)")
+    grid = score(ds, model, w / "grid_local")
+    print(line("default grid, local engine, 2 workers, no report", grid), flush=True)
+    grid_r = score(ds, model, w / "grid_local_report", report=True)
+    print(line("default grid, local engine, 2 workers, with the report", grid_r), flush=True)
+    long_l = score(long_ds, model, w / "long_local")
+    print(line(f"long runs ({args.tile} x 60 s), local engine, 2 workers, no report", long_l), flush=True)
+    one = score(one_ds, model, w / "one_run_out", references=ds)
+    print(f"one 60 s run against the grid's references: {one['wall_s']:.1f} s wall, {one['elapsed_s']:.1f} s in the "
+          f"run, start-up {one['wall_s'] - one['elapsed_s']:.1f} s (goal < 2 s), {one['cpu_s']:.1f} CPU-s; "
+          f"load {one['load']:.1f}", flush=True)
+    print(f"short vs long runs (local): {rate(grid):,.0f} vs {rate(long_l):,.0f} track-km/min "
+          f"(goal >= {GOAL_KM_MIN:,.0f} for both)")
     if not args.skip_dask:
-        dask1 = measure(ds1, model, config, "dask", 2, args.work / "out_dask1")
-        print(f"dask LocalCluster, 2 workers: {rate(dask1):,.0f} track-km/min ({dask1['elapsed_s']:.1f} s) | "
-              f"ratio dask/local = {rate(dask1) / rate(local1):.2f}x")
-        import pandas as pd
-
-        same = pd.read_parquet(args.work / "out_dask1" / "windows.parquet").equals(
-            pd.read_parquet(args.work / "out_local1" / "windows.parquet"))
-        print(f"dask windows.parquet identical to local: {same}")
+        grid_d = score(ds, model, w / "grid_dask", engine="dask")
+        print(line("default grid, Dask LocalCluster, 2 workers, no report", grid_d), flush=True)
+        long_d = score(long_ds, model, w / "long_dask", engine="dask")
+        print(line("long runs, Dask LocalCluster, 2 workers, no report", long_d), flush=True)
+        print(f"Dask / local: default grid {rate(grid_d) / rate(grid):.2f}x, long runs "
+              f"{rate(long_d) / rate(long_l):.2f}x (goal >= 0.9x); CPU-s Dask / local "
+              f"{grid_d['cpu_s'] / grid['cpu_s']:.2f}x, {long_d['cpu_s'] / long_l['cpu_s']:.2f}x")
+        print(f"identical windows.parquet and sections.parquet across engines: grid "
+              f"{same_outputs(grid['out'], grid_d['out'])}, long runs {same_outputs(long_l['out'], long_d['out'])}")
+    print(f"load after {os.getloadavg()}")
 
 
 if __name__ == "__main__":
