@@ -171,7 +171,8 @@ class LocalEngine(Engine):
 
 #: settings of the LocalCluster this engine starts: the worker's statistical profiler samples every task
 #: thread's stack each 10 ms for the dashboard (which is off), at a cost measured in CPU seconds per task
-LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False}
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                        "distributed.admin.system-monitor.interval": "2s"}
 
 
 class DaskEngine(Engine):
