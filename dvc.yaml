@@ -70,20 +70,27 @@ stages:
       - configs/features.yaml:
     outs:
       - data/features
+  # One model per family and sensor set (configs/sensor_sets.yaml). The paper_full models keep their
+  # folder names; other sets are <family>-<set>. body_imu joins once the simulator records
+  # body_yaw_rate_rad_s (`adhesion train --sensors body_imu` refuses in one line until then).
   train:
     foreach:
-      - threshold
-      - gradient_boosting
-      - cnn
+      threshold: {model: threshold, sensors: paper_full}
+      gradient_boosting: {model: gradient_boosting, sensors: paper_full}
+      cnn: {model: cnn, sensors: paper_full}
+      gradient_boosting-bogie_acc: {model: gradient_boosting, sensors: bogie_acc}
     do:
       cmd: >-
-        adhesion train --model ${item} --features data/features/features.parquet
-        --raw data/features/raw_windows.npz --out artifacts/models/${item}
+        adhesion train --model ${item.model} --sensors ${item.sensors} --features data/features/features.parquet
+        --raw data/features/raw_windows.npz --out artifacts/models/${key}
       deps:
         - data/features
         - models
+        - features/kbf_model.py
         - pipeline/stages/train.py
         - pipeline/training.py
+        - pipeline/feature_config.py
+        - pipeline/references.py
         - pipeline/splits.py
         - pipeline/model_io.py
         - pipeline/tracking.py
@@ -91,6 +98,7 @@ stages:
         - pipeline/storage.py
         - pipeline/config.py
         - railsim/params.py
+        - configs/sensor_sets.yaml
       params:
         - configs/splits.yaml:
         - configs/train.yaml:
@@ -99,9 +107,10 @@ stages:
             - extra_features
             - min_label_fraction
             - register
-            - ${item}
+            - ood
+            - ${item.model}
       outs:
-        - artifacts/models/${item}
+        - artifacts/models/${key}
   evaluate:
     cmd: >-
       adhesion evaluate --features data/features/features.parquet --raw data/features/raw_windows.npz
@@ -111,6 +120,7 @@ stages:
       - artifacts/models/threshold
       - artifacts/models/gradient_boosting
       - artifacts/models/cnn
+      - artifacts/models/gradient_boosting-bogie_acc
       - models
       - pipeline/stages/evaluate.py
       - pipeline/evaluation.py
@@ -134,6 +144,8 @@ stages:
           cache: false
       - metrics/summary/cnn.json:
           cache: false
+      - metrics/summary/gradient_boosting-bogie_acc.json:
+          cache: false
     outs:
       - metrics/evaluate.json:
           cache: false
@@ -143,6 +155,8 @@ stages:
       - plots/confusion_threshold.png:
           cache: false
       - plots/confusion_cnn.png:
+          cache: false
+      - plots/confusion_gradient_boosting-bogie_acc.png:
           cache: false
       - plots/sg_magnitude_thresholds.png:
           cache: false

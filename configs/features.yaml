@@ -6,11 +6,16 @@ shared_lag: true         # one lag per window, found on the first sg channel, fo
 max_lag_s: 1.2           # cross-correlation search for the residual lag per window (covers the paper's 1 s delay, Fig. 7)
 # S&G channels against the section's dry reference; each also low-passed at every lowpass_Hz
 # (docs/design.md 4 "What to expect": below ~2 Hz the levels stay ordered).
+# The table holds the union of every sensor set's columns (configs/sensor_sets.yaml); a run computes
+# the columns its channels allow (NaN otherwise) and each set's model reads its own subset.
 sg_channels:
   - bogie1_lateral_acc_m_s2      # the paper's S&G channel
   - bogie1_yaw_rate_rad_s
   - ws1_yaw_rate_rad_s
   - ws1_lateral_disp_m
+  - bogie2_lateral_acc_m_s2      # bogie_acc: the rear bogie frame's accelerometer (instability monitoring)
+  - body_lateral_acc_m_s2        # body_imu: a body-mounted IMU (the ETH logger, configs/channels/eth_modena.yaml)
+  - body_yaw_rate_rad_s          # body_imu: its yaw-rate gyro
 lowpass_Hz: [2.0]
 # signal statistics (no reference needed)
 stat_channels:
@@ -18,6 +23,12 @@ stat_channels:
   - bogie1_yaw_rate_rad_s
   - ws1_yaw_rate_rad_s
   - body_lateral_acc_m_s2
+  - bogie2_lateral_acc_m_s2
+  - body_yaw_rate_rad_s
+# window RMS and band-power ratios [a, b] = a / b (both among stat_channels): a common gain of the vehicle,
+# sensor or track cancels [assumed: our choice, not from the paper]
+ratio_pairs:
+  - [bogie1_lateral_acc_m_s2, bogie2_lateral_acc_m_s2]
 band_halfwidth_Hz: 1.0   # band power around the bogie kinematic frequency V / Klingel wavelength
 kbf_sensor_set: full     # full (paper eq. 11) | reduced (features/kbf_model.py REDUCED_MEASUREMENTS)
 # filter (causal, the paper's real-time KBF) | smoother (fixed-interval RTS over the whole run: features are

@@ -20,7 +20,7 @@ import pandas as pd
 from models import metrics
 from models.labels import is_low_adhesion
 from pipeline.config import CONFIG_DIR, load_config
-from pipeline.model_io import ModelInput, load_model, model_input, read_manifest
+from pipeline.model_io import LoadedModel, ModelInput, model_input
 from pipeline.splits import SplitConfig, split_views
 
 log = logging.getLogger(__name__)
@@ -85,6 +85,7 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
     """All split metrics of one model (pure: no files); its input is built from its manifest's contract."""
     X = model_input(ModelInput.from_manifest(manifest), table, raw)
     proba = np.asarray(model.predict_proba(X), dtype=float)
+    ood = model.ood_scores(X) if hasattr(model, "ood_scores") else None  # a LoadedModel with a detector
     classes = np.asarray(model.classes_)
     pred = classes[np.argmax(proba, axis=1)]
     views = split_views(table, splits)
@@ -95,6 +96,8 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
         if len(rows) == 0:
             continue
         result[split] = split_metrics(y[rows].astype(int), proba[rows], classes, cfg)
+        if ood is not None:  # share of the split's windows its OOD detector flags (models/ood.py)
+            result[split]["ood_flag_rate"] = float(np.mean(ood[1][rows]))
     eval_rows = np.unique(np.concatenate([views[k] for k in ("repeat_track", "unseen_track") if k in views]
                                          or [np.zeros(0, dtype=int)]))
     delays = step_delays(table, pred, cfg, eval_rows)
@@ -180,8 +183,8 @@ def run(cfg: EvaluateConfig, splits: SplitConfig, table: pd.DataFrame, raw: np.n
         if not folder.exists():
             log.warning("model %s: %s not found, skipped", name, folder)
             continue
-        model = load_model(folder)
-        evals.append(evaluate_model(name, model, read_manifest(folder), table, raw, splits, cfg))
+        model = LoadedModel.load(folder)
+        evals.append(evaluate_model(name, model, model.manifest, table, raw, splits, cfg))
     if not evals:
         raise ValueError(f"{models_dir}: no trained model folder among {', '.join(cfg.models)}")
     return evals

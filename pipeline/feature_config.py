@@ -11,11 +11,15 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Iterable, Mapping
 
-from pipeline.config import CONFIG_DIR, load_config, read_yaml
+from features.kbf_model import FULL_MEASUREMENTS, REDUCED_MEASUREMENTS
+from pipeline.config import CONFIG_DIR, ConfigError, load_config, read_yaml
 from pipeline.references import ReferencePolicy
 
 DEFAULT_CONFIG = CONFIG_DIR / "features.yaml"
+DEFAULT_SENSOR_SETS = CONFIG_DIR / "sensor_sets.yaml"
+DEFAULT_SET = "paper_full"  #: the set of the models before sensor sets (and of `adhesion retrain`)
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,7 @@ class FeaturizeConfig:
     kbf_wheelsets: list[int] = field(default_factory=lambda: [1, 2])
     raw_channels: list[str] = field(default_factory=lambda: ["bogie1_lateral_acc_m_s2"])
     raw_decimate: int = 2
+    ratio_pairs: list[list[str]] = field(default_factory=list)  #: [a, b]: window RMS and band power of a over b
     kbf_q_diag: list[float] = field(default_factory=list)
     kbf_r_source: str = "paper"
     noise_density: dict[str, float] = field(default_factory=dict)
@@ -56,6 +61,9 @@ class FeaturizeConfig:
                              f"over the whole run), got {self.kbf_estimator!r}")
         if any(k not in (1, 2) for k in self.kbf_wheelsets):
             raise ValueError("kbf_wheelsets: the half-vehicle estimator covers wheelsets 1 and 2 only")
+        for pair in self.ratio_pairs:
+            if len(pair) != 2 or any(c not in self.stat_channels for c in pair):
+                raise ValueError(f"ratio_pairs: {pair!r} must be two of the stat_channels")
         if self.raw_decimate < 1:
             raise ValueError("raw_decimate must be >= 1")
         if self.kbf_q_diag and len(self.kbf_q_diag) != 18:
@@ -92,3 +100,90 @@ def with_noise_densities(cfg: FeaturizeConfig, sensors_path: str | Path) -> Feat
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{sensors_path}: every sensor kind needs a numeric noise_density ({exc})") from None
     return dataclasses.replace(cfg, noise_density=dens)
+
+
+# --------------------------------------------------------------------------- which channels a column needs
+SPEED_CHANNEL = "speed_m_s"
+
+
+def kbf_channels(fc: Mapping[str, Any]) -> tuple[str, ...]:
+    """Run channels the KBF columns need: the estimator's measurements plus the wheelsets' creepage inputs."""
+    names = FULL_MEASUREMENTS if fc.get("kbf_sensor_set", "full") == "full" else REDUCED_MEASUREMENTS
+    ws = [f"ws{k}_{q}" for k in fc.get("kbf_wheelsets", [1, 2]) for q in ("lateral_disp_m", "yaw_rate_rad_s")]
+    return tuple(dict.fromkeys([*names, *ws]))
+
+
+def column_channels(fc: Mapping[str, Any]) -> dict[str, tuple[str, ...]]:
+    """Every feature column a features config (``asdict(FeaturizeConfig)``) builds, and the run channels it needs.
+
+    S&G columns need their channel (in the run and in its dry reference); statistics their channel;
+    ratios both channels; KBF and effective creep coefficient columns the estimator's measurements
+    (:func:`kbf_channels`); ``speed_m_s`` and ``speed_ratio_to_reference`` the speed. This is what
+    :func:`pipeline.feature_table.featurize_run` computes when the run has those channels, and
+    what a sensor set (``configs/sensor_sets.yaml``) selects its model's columns by.
+    """
+    out: dict[str, tuple[str, ...]] = {}
+    for ch in fc.get("sg_channels", []):
+        for suffix in [""] + [f"__lp{f:g}Hz" for f in fc.get("lowpass_Hz", [])]:
+            for kind in ("magnitude", "phase", "combined"):
+                out[f"sg_{kind}__{ch}{suffix}"] = (ch,)
+    for ch in fc.get("stat_channels", []):
+        out[f"rms__{ch}"] = (ch,)
+        out[f"band_power__{ch}"] = (ch, SPEED_CHANNEL)  # the band sits at the kinematic frequency of the speed
+    for a, b in fc.get("ratio_pairs", []):
+        out[f"rms_ratio__{a}__{b}"] = (a, b)
+        out[f"band_power_ratio__{a}__{b}"] = (a, b, SPEED_CHANNEL)
+    kbf = kbf_channels(fc)
+    for k in fc.get("kbf_wheelsets", [1, 2]):
+        for col in (f"kbf_F_rms__ws{k}_N", f"kbf_M_rms__ws{k}_Nm", f"creep_coeff_eff__ws{k}_N"):
+            out[col] = (*kbf, SPEED_CHANNEL)
+    out["speed_m_s"] = (SPEED_CHANNEL,)
+    out["speed_ratio_to_reference"] = (SPEED_CHANNEL,)
+    return out
+
+
+def channels_of_columns(columns: Iterable[str], fc: Mapping[str, Any]) -> tuple[str, ...]:
+    """The run channels a list of feature columns needs (sorted); a column the config does not build is an error."""
+    needs = column_channels(fc)
+    unknown = [c for c in columns if c not in needs]
+    if unknown:
+        raise ValueError(f"feature column(s) {', '.join(unknown[:5])} are not built by the features config")
+    return tuple(sorted({ch for c in columns for ch in needs[c]}))
+
+
+@dataclass(frozen=True)
+class SensorSet:
+    """A named set of run channels a fleet can record (``configs/sensor_sets.yaml``)."""
+
+    name: str
+    channels: tuple[str, ...]
+    description: str = ""
+
+    def columns(self, candidates: Iterable[str], fc: Mapping[str, Any]) -> list[str]:
+        """The ``candidates`` (feature columns, in order) computable from this set's channels alone."""
+        needs = column_channels(fc)
+        have = set(self.channels)
+        return [c for c in candidates if c in needs and set(needs[c]) <= have]
+
+    def missing(self, channels: Iterable[str]) -> list[str]:
+        """This set's channels that are not among ``channels`` (sorted)."""
+        return sorted(set(self.channels) - set(channels))
+
+
+def load_sensor_sets(path: str | Path = DEFAULT_SENSOR_SETS) -> dict[str, SensorSet]:
+    """The sensor sets, richest first (the order of the file), by name; errors name the file and the set."""
+    data = read_yaml(path)
+    sets = data.get("sets")
+    unknown = sorted(set(data) - {"sets"})
+    if unknown or not isinstance(sets, dict) or not sets:
+        raise ConfigError(f"{path}: expected one top-level key 'sets' mapping names to sets"
+                          + (f" (unknown key(s) {', '.join(unknown)})" if unknown else ""))
+    out = {}
+    for name, spec in sets.items():
+        if not isinstance(spec, dict) or not isinstance(spec.get("channels"), list) or not spec["channels"]:
+            raise ConfigError(f"{path}: sets.{name}: needs a non-empty list 'channels'")
+        bad = sorted(set(spec) - {"channels", "description"})
+        if bad:
+            raise ConfigError(f"{path}: sets.{name}: unknown key(s) {', '.join(bad)}")
+        out[str(name)] = SensorSet(str(name), tuple(map(str, spec["channels"])), str(spec.get("description", "")))
+    return out

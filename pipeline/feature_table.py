@@ -16,7 +16,7 @@ Columns: docs/contracts.md section 3. Settings: :class:`pipeline.feature_config.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -27,7 +27,7 @@ from features import align, kbf, kbf_model, sprague_geers, windows
 from pipeline.bandwidth import refuse_unsupported
 from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.engines import Engine, SerialEngine
-from pipeline.feature_config import FeaturizeConfig
+from pipeline.feature_config import SPEED_CHANNEL, FeaturizeConfig, kbf_channels
 from pipeline.progress import progress
 from pipeline.references import plan_references
 from railsim.params import VehicleParams
@@ -65,7 +65,8 @@ def _lowpass(x: np.ndarray, cutoff_Hz: float, fs_Hz: float) -> np.ndarray:
 
 def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.DataFrame | None,
                   ref_meta: Mapping[str, Any] | None, cfg: FeaturizeConfig, vehicle: VehicleParams,
-                  ref_delay_s: float = 0.0, tabular: bool = True) -> RunFeatures:
+                  ref_delay_s: float = 0.0, tabular: bool = True,
+                  channels: Iterable[str] | None = None) -> RunFeatures:
     """Window features of one run against its aligned dry reference (None: reference-free only).
 
     Parameters
@@ -84,14 +85,25 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
         False skips the S&G, statistics and KBF columns (the table then has only the
         window geometry, ids, reference and label columns) for models that read the
         raw windows alone (scoring with the CNN).
+    channels : iterable of str, optional
+        The run channels to use (a sensor set, or what a run has). Only the columns computable from
+        them are computed (:func:`pipeline.feature_config.column_channels`); the others are NaN and
+        raw channels outside them are zeros. Every one of them must be in the run (a missing one is
+        an error naming it). None: the configured channels the run has (the table of a dataset is
+        the union of every sensor set's columns, each run filling those it can).
     """
     fs = cfg.sample_rate_Hz
     win, step = cfg.window_samples, cfg.step_samples
     n = len(run_df)
-    missing = [c for c in cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + ["time_s", "distance_m"]
-               if c not in run_df.columns]
+    if channels is None:
+        channels = [c for c in used_channels(cfg, vehicle) if c in run_df.columns]
+    missing = [c for c in [*channels, "time_s", "distance_m"] if c not in run_df.columns]
     if missing:
         raise ValueError(f"run {run_meta.get('run_id')}: missing channel(s) {', '.join(sorted(set(missing)))}")
+    avail: set[str] | None = set(channels) | {SPEED_CHANNEL}  # speed: the metadata's, else the column's
+
+    def usable(*chs: str) -> bool:
+        return avail is None or all(c in avail for c in chs)
     if cfg.remove_run_mean:
         used = used_channels(cfg, vehicle)
         run_df = remove_sensor_bias(run_df, used)
@@ -110,12 +122,10 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     has_ref = ref_df is not None and nw > 0
     ref_aligned: dict[str, np.ndarray] = {}
     if has_ref:
-        chans = sorted(set(cfg.sg_channels) | set(cfg.raw_channels))
-        lacking = [c for c in chans if c not in ref_df.columns]
-        if lacking:
-            raise ValueError(f"reference {ref_meta.get('run_id') if ref_meta else '?'}: missing channel(s) "
-                             f"{', '.join(lacking)}")
-        ref_values = np.column_stack([ref_df[c].to_numpy(float) for c in chans])
+        chans = sorted(c for c in set(cfg.sg_channels) | set(cfg.raw_channels) if usable(c))
+        lacking = [c for c in chans if c not in ref_df.columns]  # their S&G columns stay NaN
+        chans = [c for c in chans if c not in lacking]  # given channels: S&G needs them in the reference too
+        ref_values = np.column_stack([ref_df[c].to_numpy(float) for c in chans] or [np.zeros(len(ref_df))])
         # Delaying the reference by ref_delay_s = reading it speed * delay metres behind.
         aligned = align.align_by_distance(ref_df["distance_m"].to_numpy(float), ref_values,
                                           dist_m - speed * ref_delay_s)
@@ -125,15 +135,16 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     # The residual lag is the run's misalignment, common to every channel: it is found once per
     # window on the first (broadband) S&G channel, unless shared_lag is off.
     shared_lags = None
-    if has_ref and cfg.shared_lag and tabular:
-        first = cfg.sg_channels[0]
+    sg_ok = [ch for ch in cfg.sg_channels if ch in ref_aligned]
+    if has_ref and cfg.shared_lag and tabular and sg_ok:
+        first = sg_ok[0]  # the first usable S&G channel (the configured first one when the run has it)
         shared_lags = align.windowed_lags(ref_aligned[first], run_df[first].to_numpy(float), win, step,
                                           cfg.max_lag_samples)
     for ch in (cfg.sg_channels if tabular else []):
         variants = [("", None)] + [(f"__lp{f:g}Hz", f) for f in cfg.lowpass_Hz]
         for suffix, cutoff in variants:
             key = f"{ch}{suffix}"
-            if has_ref:
+            if ch in ref_aligned and has_ref:
                 c = run_df[ch].to_numpy(float)
                 m = ref_aligned[ch]
                 if cutoff is not None:
@@ -150,13 +161,22 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     # Reference-free signal statistics.
     f_kin = speed / vehicle.kinematic_wavelength_m
     for ch in (cfg.stat_channels if tabular else []):
+        if not usable(ch):
+            out[f"rms__{ch}"] = out[f"band_power__{ch}"] = np.full(nw, np.nan)
+            continue
         x = run_df[ch].to_numpy(float)
         out[f"rms__{ch}"] = windows.window_rms(x, win, step)[:nw]
         out[f"band_power__{ch}"] = windows.band_power(x, win, step, fs, f_kin - cfg.band_halfwidth_Hz,
                                                       f_kin + cfg.band_halfwidth_Hz)[:nw]
+    # Ratios of two channels' window statistics (e.g. bogie 1 over bogie 2: the front bogie meets the
+    # contamination first, and a common scale factor of the vehicle or track cancels).
+    for a, b in (cfg.ratio_pairs if tabular else []):
+        out[f"rms_ratio__{a}__{b}"] = out[f"rms__{a}"] / out[f"rms__{b}"]
+        out[f"band_power_ratio__{a}__{b}"] = out[f"band_power__{a}"] / out[f"band_power__{b}"]
 
     # Kalman-Bucy creep force / moment estimates (reference-free).
-    kbf_cols = _kbf_features(run_df, speed, cfg, vehicle, win, step, nw) if tabular else {}
+    kbf_cols = _kbf_features(run_df, speed, cfg, vehicle, win, step, nw,
+                             skip=not usable(*kbf_channels(asdict(cfg)))) if tabular else {}
     out.update(kbf_cols)
     has_kbf = bool(kbf_cols) and np.isfinite(next(iter(kbf_cols.values()))).any()
 
@@ -183,7 +203,7 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     order = [c for c in META_COLUMNS if c in columns] + [c for c in columns if c not in META_COLUMNS]
     table = pd.DataFrame({c: columns[c] for c in order})
 
-    raw = _raw_windows(run_df, ref_aligned, len(starts), cfg)
+    raw = _raw_windows(run_df, ref_aligned, len(starts), cfg, usable)
     return RunFeatures(table=table, raw=raw)
 
 
@@ -215,14 +235,19 @@ def used_channels(cfg: FeaturizeConfig, vehicle: VehicleParams) -> list[str]:
 
 
 def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], n_windows: int,
-                 cfg: FeaturizeConfig) -> np.ndarray:
-    """Channel-major raw windows: each raw channel, then its aligned reference (zeros without one)."""
+                 cfg: FeaturizeConfig, usable=lambda ch: True) -> np.ndarray:
+    """Channel-major raw windows: each raw channel, then its aligned reference (zeros without one).
+
+    A channel that is not ``usable`` (outside the channels given to :func:`featurize_run`) is zeros.
+    """
     win, step, dec = cfg.window_samples, cfg.step_samples, cfg.raw_decimate
     length = len(range(0, win, dec))
     raw = np.zeros((n_windows, 2 * len(cfg.raw_channels), length), dtype=np.float32)
     if not n_windows:
         return raw
     for i, ch in enumerate(cfg.raw_channels):
+        if not usable(ch):
+            continue
         raw[:, 2 * i] = windows.frames(run_df[ch].to_numpy(float), win, step)[:n_windows, ::dec]
         if ch in ref_aligned:
             raw[:, 2 * i + 1] = np.nan_to_num(windows.frames(ref_aligned[ch], win, step)[:n_windows, ::dec])
@@ -245,8 +270,8 @@ def kbf_estimates(run_df: pd.DataFrame, vehicle: VehicleParams, cfg: FeaturizeCo
 
 
 def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, vehicle: VehicleParams,
-                  win: int, step: int, nw: int) -> dict[str, np.ndarray]:
-    est = kbf_estimates(run_df, vehicle, cfg)
+                  win: int, step: int, nw: int, skip: bool = False) -> dict[str, np.ndarray]:
+    est = None if skip else kbf_estimates(run_df, vehicle, cfg)
     cols: dict[str, np.ndarray] = {}
     if est is None:
         for k in cfg.kbf_wheelsets:
@@ -332,6 +357,7 @@ def _featurize_task(task: _RunTask) -> list[RunFeatures]:
     if task.ref_id is not None:
         ref_df, ref_meta = read_run(task.dataset, task.ref_id)
         ref_meta = {**ref_meta, "run_id": task.ref_id}
+    # The table is the union of every sensor set's columns: a run computes those its channels allow.
     results = [featurize_run(run_df, run_meta, ref_df, ref_meta, cfg, vehicle)]
     if ref_df is not None and run_meta.get("pass_index") in cfg.misalign_passes:
         for delay in cfg.misalignments_s:

@@ -1,12 +1,11 @@
 """Trained classifiers: what they consume, and their safe persistence (a folder, never a pickle).
 
-The model-input contract: each model class declares ``input_kind`` (``features``:
-columns of the feature table; ``raw``: the raw windows). :class:`ModelInput`
-adds what the featurizer must reproduce (window, stride, sample rate, raw
-channels, sensor set); it is written into the manifest at training, and
-:func:`model_input` builds X from it for training, evaluation, scoring and
-retraining alike. :meth:`ModelInput.mismatches` is how scoring refuses features
-built differently from the model's training features.
+The model-input contract: each model class declares ``input_kind`` (``features``: columns of the
+feature table; ``raw``: the raw windows). :class:`ModelInput` adds what the featurizer must reproduce
+(window, stride, sample rate, raw channels, KBF sensors) and the sensor set with its channels; it is
+written into the manifest at training, and :func:`model_input` builds X from it for training,
+evaluation, scoring and retraining alike. :meth:`ModelInput.mismatches` is how scoring refuses
+features built differently from the model's training features.
 
 Layout of a model folder::
 
@@ -14,11 +13,12 @@ Layout of a model folder::
     DIR/model.skops     threshold / gradient_boosting: skops, loaded with an explicit trusted-types list
     DIR/weights.pt      cnn: tensors only (torch.save of a dict of tensors; torch.load(weights_only=True))
     DIR/cnn.json        cnn: hyper-parameters and learned non-tensor attributes
+    DIR/ood.npz         the out-of-distribution detector (models.ood, plain arrays; optional)
 
-Loading never unpickles arbitrary objects: skops refuses any type outside
-:data:`SKOPS_TRUSTED_TYPES` (and its own default safe set), and torch's
-``weights_only=True`` loader admits tensors and plain containers only. Every
-file's SHA-256 is in the manifest and checked on load.
+Loading never unpickles arbitrary objects: skops refuses any type outside :data:`SKOPS_TRUSTED_TYPES`
+(and its own default safe set), torch's ``weights_only=True`` loader admits tensors and plain
+containers only, and ``ood.npz`` is read with ``allow_pickle=False``. Every file's SHA-256 is in the
+manifest and checked on load.
 """
 
 from __future__ import annotations
@@ -36,14 +36,16 @@ import pandas as pd
 import skops.io as sio
 
 from models.factory import family_of, model_class
+from models.ood import MahalanobisOOD
 from pipeline.storage import atomic_path, code_version, file_sha256, write_json_atomic
 
 log = logging.getLogger(__name__)
 
-#: 2 added the ``input`` contract; version 1 folders still load (their contract is partly unknown)
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+#: 2 added the ``input`` contract, 3 its sensor set and channels and ood.npz; older folders still load
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 MANIFEST = "manifest.json"
+OOD_FILE = "ood.npz"
 INPUT_KINDS = ("features", "raw")
 
 #: types beyond skops' default safe set that our sklearn-based models contain (checked in tests)
@@ -62,12 +64,10 @@ _CNN_SCALARS = ("n_features_in_", "window_len_", "n_epochs_", "best_epoch_")
 # --------------------------------------------------------------------------- the input contract
 @dataclass(frozen=True)
 class ModelInput:
-    """What a model consumes, and the featurizer settings that produced it at training.
+    """What a model consumes, the featurizer settings that produced it at training, its sensor set.
 
-    ``kind`` is the model class's ``input_kind``. The featurizer fields are None when
-    unknown (a version-1 manifest, or a feature table without its config); unknown
-    fields are not checked.
-    """
+    ``kind`` is the model class's ``input_kind``. A field is None when unknown (an older manifest,
+    or a feature table without its config); unknown fields are not checked."""
 
     kind: str
     feature_columns: tuple[str, ...] | None = None  #: features: the columns, in order
@@ -79,6 +79,8 @@ class ModelInput:
     raw_decimate: int | None = None                 #: raw: decimation of the window samples [-]
     sensor_set: str | None = None                   #: the KBF sensor set of the features config
     kbf_estimator: str | None = None                #: features: the KBF filter or smoother behind kbf_* columns
+    sensor_set_name: str | None = None              #: the sensor set trained for (configs/sensor_sets.yaml)
+    channels: tuple[str, ...] | None = None         #: the run channels the inputs need (None: not recorded)
 
     def __post_init__(self) -> None:
         if self.kind not in INPUT_KINDS:
@@ -86,12 +88,14 @@ class ModelInput:
 
     @classmethod
     def for_family(cls, family: str, feature_columns: Sequence[str] | None = None,
-                   feature_config: Mapping[str, Any] | None = None, n_inputs: int | None = None) -> "ModelInput":
+                   feature_config: Mapping[str, Any] | None = None, n_inputs: int | None = None,
+                   sensor_set_name: str | None = None, channels: Sequence[str] | None = None) -> "ModelInput":
         """The contract of a model of ``family`` trained on features built with ``feature_config``."""
         kind = model_class(family).input_kind
         raw = kind == "raw"
         return cls(kind=kind, n_inputs=int(n_inputs) if raw and n_inputs is not None else None,
                    feature_columns=None if raw or feature_columns is None else tuple(map(str, feature_columns)),
+                   sensor_set_name=sensor_set_name, channels=None if channels is None else tuple(channels),
                    **_featurizer_fields(kind, feature_config or {}))
 
     @classmethod
@@ -170,11 +174,12 @@ def feature_columns_of(model) -> list[str] | None:
     return None if names is None else [str(n) for n in names]
 
 
-def save_model(model, directory: str | Path, input_spec: ModelInput | None = None) -> Path:
+def save_model(model, directory: str | Path, input_spec: ModelInput | None = None, ood: Any = None) -> Path:
     """Write a fitted model of a known family to ``directory`` (created); returns the manifest path.
 
     ``input_spec`` is the model's input contract (:class:`ModelInput`); without it, the one
-    derivable from the model alone (kind and feature columns) is recorded.
+    derivable from the model alone (kind and feature columns) is recorded. ``ood``: its fitted
+    :class:`models.ood.MahalanobisOOD`, written as plain arrays to ``ood.npz`` (hashed like the rest).
     """
     family = family_of(model)
     if not hasattr(model, "classes_"):
@@ -187,6 +192,10 @@ def save_model(model, directory: str | Path, input_spec: ModelInput | None = Non
         with atomic_path(directory / "model.skops") as tmp:
             sio.dump(model, tmp)
         files = ["model.skops"]
+    if ood is not None:
+        with atomic_path(directory / OOD_FILE, suffix=".npz") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **ood.to_arrays())
+        files.append(OOD_FILE)
     # The columns the fitted model reads (the threshold baseline reads one of the columns it was given);
     # recorded once, at the top level, and used as the contract's feature columns when loading.
     columns = feature_columns_of(model)
@@ -362,15 +371,23 @@ def _plain(value):
 class LoadedModel:
     """A model folder's estimator with its manifest and input contract (what scoring needs)."""
 
-    def __init__(self, model: Any, manifest: Mapping[str, Any], where: str = ""):
-        self.model, self.manifest, self.where = model, dict(manifest), where
+    def __init__(self, model: Any, manifest: Mapping[str, Any], where: str = "", ood: Any = None):
+        self.model, self.manifest, self.where, self.ood = model, dict(manifest), where, ood
         self.classes_ = np.asarray(model.classes_)
         self.input = ModelInput.from_manifest(self.manifest)
 
     @classmethod
     def load(cls, directory: str | Path) -> "LoadedModel":
-        """Load and check a model folder (:func:`load_model`)."""
-        return cls(load_model(directory), read_manifest(directory), where=str(directory))
+        """Load and check a model folder (:func:`load_model`; with its OOD detector when it has one)."""
+        model, manifest = load_model(directory), read_manifest(directory)  # hashes checked, ood.npz's too
+        if OOD_FILE not in manifest["files"]:
+            return cls(model, manifest, where=str(directory))
+        with np.load(Path(directory) / OOD_FILE, allow_pickle=False) as arrays:
+            return cls(model, manifest, where=str(directory), ood=MahalanobisOOD.from_arrays(arrays))
+
+    def ood_scores(self, X) -> tuple[np.ndarray, np.ndarray] | None:
+        """(distance, flagged) per window of model input ``X`` (:mod:`models.ood`); None without a detector."""
+        return None if self.ood is None else self.ood.flag(X)
 
     def check_features(self, feature_config: Mapping[str, Any], source: str = "the features config") -> None:
         """Raise ValueError (one line) when ``feature_config`` builds other features than the model's."""

@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 
 from models.labels import LEVEL_NAMES
 from pipeline.scoring import ScoreConfig
-from pipeline.sections import SectionAccumulator
+from pipeline.sections import MOSTLY_OOD, SectionAccumulator
 from pipeline.storage import (atomic_path, file_sha256, read_parquet_metadata, write_json_atomic,
                               write_parquet_atomic)
 
@@ -99,6 +99,7 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
     no_ref: list[str] = []
     missing: dict[str, list[str]] = {}
     level_counts = np.zeros(len(LEVEL_NAMES), dtype=np.int64)
+    ood_windows, mostly_ood = 0, []  # windows flagged out of distribution; runs mostly so (sections.MOSTLY_OOD)
     windows_path = out / "windows.parquet"
     writer = None
     pending: list[pd.DataFrame] = []  # partitions not yet folded into the accumulator
@@ -120,6 +121,10 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
                     acc.add(pd.concat(pending, ignore_index=True))
                     pending = []
                 level_counts += np.bincount(df["predicted_level"].to_numpy(int), minlength=len(LEVEL_NAMES))
+                if "ood" in df and len(df):
+                    ood_windows += int(df["ood"].sum())
+                    frac = df.groupby("run_id", sort=True)["ood"].mean()
+                    mostly_ood.extend(map(str, frac.index[frac.to_numpy() > MOSTLY_OOD]))
                 if writer is None:
                     writer = pq.ParquetWriter(tmp, table.schema, compression="zstd")
                 writer.write_table(table.cast(writer.schema) if table.schema != writer.schema else table)
@@ -140,6 +145,8 @@ def finalize(out: Path, part_paths: Sequence[Path], cfg: ScoreConfig, as_of: Any
         "runs_without_reference": sorted(no_ref),
         "runs_with_missing_inputs": dict(sorted(missing.items())),
         "windows_by_level": {LEVEL_NAMES[i]: int(c) for i, c in enumerate(level_counts)},
+        "ood_windows": ood_windows, "runs_mostly_ood": sorted(mostly_ood),
+        "bins_mostly_ood": int(sections["mostly_ood"].sum()) if len(sections) else 0,
         "bins_by_worst_level": {LEVEL_NAMES[i]: int((sections["worst_level"] == i).sum()) for i in range(len(LEVEL_NAMES))}
         if len(sections) else {},
         "stale_bins": int(sections["stale"].sum()) if len(sections) else 0,
@@ -176,6 +183,14 @@ def format_summary(s: Mapping[str, Any]) -> str:
     if "as_of" in s:
         lines.append(f"current state as of {s['as_of']} (window {s.get('state_window_h')} h, half-life "
                      f"{s.get('state_half_life_h')} h): {s.get('stale_bins', 0)} bin(s) without a recent pass")
+    if s.get("ood_windows"):
+        lines.append(f"out of distribution: {s['ood_windows']} of {s['windows']} windows flagged, "
+                     f"{s.get('bins_mostly_ood', 0)} bin(s) mostly so")
+    if s.get("runs_mostly_ood"):
+        mo = s["runs_mostly_ood"]
+        lines.append(f"FLAG: {len(mo)} run(s) look like nothing the model was trained on (over {MOSTLY_OOD:.0%} of "
+                     f"their windows out of distribution): their levels are not to be trusted, dry included: "
+                     + ", ".join(mo[:5]) + (" ..." if len(mo) > 5 else ""))
     if s["runs_without_reference"]:
         nr = s["runs_without_reference"]
         lines.append(f"FLAG: {len(nr)} run(s) scored without a dry reference (reference-free features only): "

@@ -38,7 +38,7 @@ WINDOW_COLUMNS = [
     "run_id", "source", "vehicle", "section", "pass_index", "run_time",
     "window_start_s", "window_end_s", "window_start_m", "window_end_m",
     "has_reference", "reference_run_id", "predicted_level", "predicted_label", "confidence",
-    *PROBA_COLUMNS, "label",
+    *PROBA_COLUMNS, "ood_score", "ood", "label",
 ]
 
 
@@ -157,11 +157,15 @@ def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
     out["reference_run_id"] = (features["reference_run_id"].astype(str).to_numpy() if "reference_run_id" in features
                                else np.full(n, str((ref_meta or {}).get("run_id", "")), dtype=object))
     proba = np.zeros((n, len(LEVEL_NAMES)))
+    ood_score, ood = np.full(n, np.nan), np.zeros(n, dtype=bool)  # NaN / False: the model has no detector
     if n:
         X = model_input(model.input, features, raw)
         if report is not None:
             report["missing_inputs"] = missing_inputs(X, has_reference=bool(has_ref.any()))
         p = np.asarray(model.predict_proba(X), dtype=float)
+        flags = model.ood_scores(X) if hasattr(model, "ood_scores") else None  # models/ood.py
+        if flags is not None:
+            ood_score, ood = flags
         classes = [int(c) for c in getattr(model, "classes_", range(p.shape[1]))]
         for j, c in enumerate(classes):
             if not 0 <= c < len(LEVEL_NAMES):
@@ -173,6 +177,7 @@ def score_partition(run_df: pd.DataFrame, run_meta: Mapping[str, Any],
     out["confidence"] = proba.max(axis=1) if n else np.zeros(0)
     for j, col in enumerate(PROBA_COLUMNS):
         out[col] = proba[:, j]
+    out["ood_score"], out["ood"] = ood_score, ood
     label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
     out["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
     return out[WINDOW_COLUMNS]
@@ -321,14 +326,16 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
 
 
 def default_featurize_fn(features_config: str | Path, vehicle_config: str | Path,
-                         sensors_config: str | Path, tabular: bool = True) -> Callable:
+                         sensors_config: str | Path, tabular: bool = True,
+                         channels: tuple[str, ...] | None = None) -> Callable:
     """``pipeline.feature_table.featurize_run`` with its configs and vehicle bound (picklable).
 
     ``tabular=False`` builds only the raw windows (and window geometry): enough for a
-    raw-window model such as the CNN, at a fraction of the cost.
+    raw-window model such as the CNN, at a fraction of the cost. ``channels``: the model's
+    (its manifest's), so only the columns it reads are computed (None: what each run has).
     """
     return functools.partial(_featurize_with_configs, str(features_config), str(vehicle_config), str(sensors_config),
-                             tabular=tabular)
+                             tabular=tabular, channels=channels)
 
 
 @functools.lru_cache(maxsize=4)
@@ -339,6 +346,7 @@ def load_featurizer_configs(features_config: str, vehicle_config: str, sensors_c
 
 
 def _featurize_with_configs(features_config: str, vehicle_config: str, sensors_config: str,
-                            run_df, run_meta, ref_df, ref_meta, tabular: bool = True):
+                            run_df, run_meta, ref_df, ref_meta, tabular: bool = True,
+                            channels: tuple[str, ...] | None = None):
     fcfg, vehicle = load_featurizer_configs(features_config, vehicle_config, sensors_config)
-    return featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle, tabular=tabular)
+    return featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle, tabular=tabular, channels=channels)

@@ -19,6 +19,9 @@ run's start time, in hours.
 - ``passes`` / ``vehicles``: distinct recent runs / vehicles; ``passes_total`` and
   ``n_windows``: every pass up to ``as_of``; ``reference_free_fraction``: share of
   those windows scored without a reference;
+- ``n_ood_windows`` / ``ood_fraction``: those windows flagged out of distribution (``ood`` of
+  windows.parquet, :mod:`models.ood`) and their share; ``mostly_ood``: the share is above
+  :data:`MOSTLY_OOD`, so the bin's level is not to be trusted (the report says so instead of a level);
 - ``last_seen`` / ``last_seen_run_id`` / ``last_level``: the latest pass, its start time
   and its most likely level (argmax of its mean probabilities in the bin). Ties and
   undated runs (NaT) are ordered by run_id, undated before dated.
@@ -54,12 +57,14 @@ _TIME_KEYS = ("start_time_utc", "start_time", "recorded_at", "date")
 _HOUR_NS = 3_600_000_000_000
 _KEYS = ["section", "bin_index"]
 _LAST = ["lp_time", "lp_run", "lp_worst", *[f"lp_{c}" for c in PROBA_COLUMNS]]
-_SUMS = ["n_windows", "n_noref", "passes_total", "passes", "sw", *[f"sp_{c}" for c in PROBA_COLUMNS]]
+#: share of a bin's (or run's) windows flagged OOD above which it "looks like nothing we trained on" [assumed]
+MOSTLY_OOD = 0.5
+_SUMS = ["n_windows", "n_noref", "n_ood", "passes_total", "passes", "sw", *[f"sp_{c}" for c in PROBA_COLUMNS]]
 
 SECTION_COLUMNS = [
     "section", "bin_index", "bin_start_m", "bin_end_m", "as_of", "stale", "most_likely_level", "most_likely_label",
     "confidence", "worst_level", "worst_label", "passes", "vehicles", "passes_total", "n_windows",
-    "reference_free_fraction", "last_seen", "last_seen_run_id", "last_level", "last_label",
+    "reference_free_fraction", "n_ood_windows", "ood_fraction", "mostly_ood", "last_seen", "last_seen_run_id", "last_level", "last_label",
     *[f"mean_{c}" for c in PROBA_COLUMNS],
 ]
 TIMELINE_COLUMNS = [
@@ -164,6 +169,7 @@ class SectionAccumulator:
             "level": windows["predicted_level"].to_numpy(np.int64),
             "recent_level": np.where(recent, windows["predicted_level"].to_numpy(np.int64), -1),
             "n_noref": (~windows["has_reference"].to_numpy(bool)).astype(np.int64),
+            "n_ood": windows["ood"].to_numpy(bool).astype(np.int64) if "ood" in windows else np.zeros(len(t), np.int64),
             "sw": np.where(recent, w, 0.0),
             "period": np.where(nat, -1, np.floor_divide(t_ns, int(round(self.period_h * _HOUR_NS)))),
         })
@@ -181,7 +187,8 @@ class SectionAccumulator:
         if not len(df):
             return
         g = df.groupby(_KEYS, sort=True)
-        part = g.agg(n_windows=("run_id", "size"), n_noref=("n_noref", "sum"), passes_total=("run_id", "nunique"),
+        part = g.agg(n_windows=("run_id", "size"), n_noref=("n_noref", "sum"), n_ood=("n_ood", "sum"),
+                     passes_total=("run_id", "nunique"),
                      passes=("recent_run", "nunique"), worst_recent=("recent_level", "max"), sw=("sw", "sum"),
                      **{f"sp_{c}": (f"sp_{c}", "sum") for c in PROBA_COLUMNS})
         runs = df.groupby([*_KEYS, "run_id"], sort=True).agg(
@@ -231,9 +238,12 @@ class SectionAccumulator:
             "vehicles": vehicles.astype(np.int64), "passes_total": red["passes_total"].astype(np.int64),
             "n_windows": red["n_windows"].astype(np.int64),
             "reference_free_fraction": red["n_noref"].to_numpy(float) / red["n_windows"].to_numpy(float),
+            "n_ood_windows": red["n_ood"].astype(np.int64),
+            "ood_fraction": red["n_ood"].to_numpy(float) / red["n_windows"].to_numpy(float),
             "last_seen": pd.to_datetime(red["lp_time"]), "last_seen_run_id": red["lp_run"].astype(str),
             "last_level": last.astype("int8"), "last_label": [LEVEL_NAMES[i] for i in last],
         })
+        out["mostly_ood"] = out["ood_fraction"].to_numpy(float) > MOSTLY_OOD
         for j, c in enumerate(PROBA_COLUMNS):
             out[f"mean_{c}"] = mean_p[:, j]
         return out[SECTION_COLUMNS].reset_index(drop=True)

@@ -9,6 +9,7 @@ from the family's input contract, and a fit grouped by run. Settings:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import asdict, dataclass, field
@@ -18,9 +19,11 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-from models.factory import FAMILIES, make_model
+from models.factory import FAMILIES, make_model, model_class
+from models.ood import MahalanobisOOD
 from pipeline.config import CONFIG_DIR, load_config
-from pipeline.model_io import ModelInput, model_input
+from pipeline.feature_config import SPEED_CHANNEL, SensorSet, channels_of_columns, column_channels
+from pipeline.model_io import ModelInput, feature_columns_of, model_input
 from pipeline.splits import SplitConfig, assign_splits
 
 log = logging.getLogger(__name__)
@@ -55,6 +58,18 @@ class CNNSettings:
 
 
 @dataclass(frozen=True)
+class OODSettings:
+    """The out-of-distribution detector fitted beside every model (models/ood.py)."""
+
+    quantile: float = 0.99             # threshold: this quantile of the validation windows' distances
+    validation_fraction: float = 0.2   # share of the training runs held out to set it
+
+    def __post_init__(self) -> None:
+        if not 0.5 <= self.quantile < 1.0 or not 0.0 < self.validation_fraction < 1.0:
+            raise ValueError(f"ood: quantile must be in [0.5, 1) and validation_fraction in (0, 1), got {self!r}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     random_state: int = 0
     feature_prefixes: list[str] = field(default_factory=lambda: ["sg_magnitude__", "kbf_"])
@@ -64,6 +79,7 @@ class TrainConfig:
     threshold: ThresholdSettings = field(default_factory=ThresholdSettings)
     gradient_boosting: GradientBoostingSettings = field(default_factory=GradientBoostingSettings)
     cnn: CNNSettings = field(default_factory=CNNSettings)
+    ood: OODSettings = field(default_factory=OODSettings)
 
     def __post_init__(self) -> None:
         if not 0.5 <= self.min_label_fraction <= 1.0:
@@ -122,16 +138,50 @@ class TrainResult:
     n_train: int
     fit_seconds: float
     train_accuracy: float
+    ood: MahalanobisOOD | None = None  #: the out-of-distribution detector (None: not fitted)
+
+
+def set_columns(name: str, columns: list[str], sensor_set: SensorSet, feature_config: Mapping[str, Any] | None,
+                table: pd.DataFrame) -> list[str]:
+    """The feature columns of ``columns`` that ``sensor_set``'s channels compute; ValueError when it cannot train.
+
+    A set whose columns hold no finite value (its channels are not in the training runs, e.g.
+    ``body_imu`` before the simulator records a body yaw rate) is refused in one line.
+    """
+    if feature_config is None:
+        raise ValueError(f"sensor set {sensor_set.name}: the feature table records no features config "
+                         f"(rebuild it with `adhesion features`)")
+    if model_class(name).input_kind == "raw":
+        lacking = [c for c in feature_config.get("raw_channels") or [] if c not in sensor_set.channels]
+        if lacking:
+            raise ValueError(f"{name} for sensor set {sensor_set.name}: its raw channels {', '.join(lacking)} "
+                             f"are not in the set (configs/features.yaml raw_channels)")
+        return columns
+    cols = sensor_set.columns(columns, feature_config)
+    needs = column_channels(feature_config)
+    filled = {ch for c in cols if np.isfinite(pd.to_numeric(table[c], errors="coerce")).any() for ch in needs[c]}
+    absent = [ch for ch in sensor_set.channels if ch != SPEED_CHANNEL and ch not in filled]
+    if absent or not cols:
+        raise ValueError(f"sensor set {sensor_set.name}: no training run records {', '.join(absent) or 'its channels'} "
+                         f"(every feature column of it is NaN): cannot train a model for this set")
+    return cols
 
 
 def run(name: str, cfg: TrainConfig, splits: SplitConfig, table: pd.DataFrame,
-        raw: np.ndarray | None = None, feature_config: Mapping[str, Any] | None = None) -> TrainResult:
+        raw: np.ndarray | None = None, feature_config: Mapping[str, Any] | None = None,
+        sensor_set: SensorSet | None = None) -> TrainResult:
     """Fit model ``name`` on the training rows of ``table`` (pure: no files, no MLflow).
 
     ``feature_config`` (``asdict`` of the :class:`pipeline.feature_config.FeaturizeConfig` that
     built ``table``) goes into the model's input contract, so scoring can refuse other features.
+    ``sensor_set``: fit on the columns its channels compute (None: every feature column); the
+    set's name and the channels the model reads go into the contract. An out-of-distribution
+    detector (:mod:`models.ood`) is fitted on the same inputs: on the training runs less a held-out
+    ``cfg.ood.validation_fraction`` of them, whose distances set its threshold.
     """
     columns = feature_columns(table, cfg)
+    if sensor_set is not None:
+        columns = set_columns(name, columns, sensor_set, feature_config, table)
     idx = training_rows(table, splits, cfg, name)
     n_inputs = int(np.prod(raw.shape[1:])) if raw is not None else None
     spec = ModelInput.for_family(name, columns, feature_config, n_inputs=n_inputs)
@@ -147,5 +197,28 @@ def run(name: str, cfg: TrainConfig, splits: SplitConfig, table: pd.DataFrame,
     model.fit(X, y, groups=groups)
     fit_s = time.perf_counter() - t0
     acc = float(np.mean(model.predict(X) == y))
+    if feature_config is not None:  # the set and the channels the fitted model reads
+        used = list(feature_config.get("raw_channels") or []) if spec.kind == "raw" else \
+            list(channels_of_columns(feature_columns_of(model) or columns, feature_config))
+        spec = dataclasses.replace(spec, sensor_set_name=sensor_set.name if sensor_set else None,
+                                   channels=tuple(used))
+    # the detector reads what the model reads (its manifest records those columns: the threshold reads one)
+    X_ood = X[feature_columns_of(model)] if isinstance(X, pd.DataFrame) and feature_columns_of(model) else X
+    ood = fit_ood(np.asarray(X_ood, dtype=float), groups, cfg,
+                  n_raw_channels=raw.shape[1] if spec.kind == "raw" else 0)
     return TrainResult(model=model, name=name, input=spec, n_train=len(idx), fit_seconds=fit_s,
-                       train_accuracy=acc)
+                       train_accuracy=acc, ood=ood)
+
+
+def fit_ood(X: np.ndarray, groups: np.ndarray, cfg: TrainConfig, n_raw_channels: int = 0) -> MahalanobisOOD | None:
+    """The OOD detector on ``X`` (training windows): fitted on most runs, threshold on the held-out rest.
+
+    Runs are held out whole (seeded by ``random_state``); None when there are fewer than two runs.
+    """
+    runs = np.unique(groups)
+    if len(runs) < 2:
+        return None
+    rng = np.random.default_rng(cfg.random_state)
+    n_val = min(len(runs) - 1, max(1, int(round(cfg.ood.validation_fraction * len(runs)))))
+    val = np.isin(groups, rng.permutation(runs)[:n_val])
+    return MahalanobisOOD.fit(X[~val], X[val], quantile=cfg.ood.quantile, n_raw_channels=n_raw_channels)

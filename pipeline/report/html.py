@@ -109,6 +109,14 @@ def build_report(sections: pd.DataFrame, summary: Mapping[str, Any], max_section
         "</style></head><body><h1>Low-adhesion scoring report</h1>",
         f"<h2>Summary</h2><table>{rows}</table>",
     ]
+    mostly = summary.get("runs_mostly_ood") or []
+    if mostly:  # a run unlike the training data must not read as "dry"
+        parts.append(f"<p class='flag'>{len(mostly)} run(s) look like nothing the model was trained on (most of "
+                     f"their windows out of distribution): their levels are not to be trusted, dry included: "
+                     f"{e(', '.join(mostly[:10]))}{' ...' if len(mostly) > 10 else ''}.</p>")
+    if summary.get("ood_windows"):
+        parts.append(f"<p class='flag'>{summary['ood_windows']} of {summary.get('windows', '?')} windows were out of "
+                     f"distribution (their features far from the training windows; models/ood.py).</p>")
     noref = summary.get("runs_without_reference") or []
     if noref:
         parts.append(f"<p class='flag'>{len(noref)} run(s) had no dry reference for their section and were "
@@ -131,20 +139,26 @@ def build_report(sections: pd.DataFrame, summary: Mapping[str, Any], max_section
             imgs.append(_img(timeline_figure(tl, name), f"timeline of section {name}"))
         worst = sec.sort_values(["most_likely_level", "worst_level", "confidence"], ascending=False).head(5)
         trs = "".join(
-            f"<tr><td>{r.bin_start_m / 1000:.2f}-{r.bin_end_m / 1000:.2f}</td><td>{e(r.most_likely_label)}"
-            f"{' (stale)' if getattr(r, 'stale', False) else ''}</td>"
+            f"<tr><td>{r.bin_start_m / 1000:.2f}-{r.bin_end_m / 1000:.2f}</td><td>"
+            + ("<span class='flag'>out of distribution</span>" if getattr(r, "mostly_ood", False)
+               else e(r.most_likely_label)) + f"{' (stale)' if getattr(r, 'stale', False) else ''}</td>"
             f"<td>{r.confidence:.2f}</td><td>{e(r.worst_label)}</td><td>{r.passes}</td>"
             f"<td>{getattr(r, 'vehicles', '')}</td><td>{e(_fmt(r.last_seen))}</td>"
-            f"<td>{e(str(getattr(r, 'last_label', '')))}</td><td>{r.reference_free_fraction:.0%}</td></tr>"
+            f"<td>{e(str(getattr(r, 'last_label', '')))}</td><td>{r.reference_free_fraction:.0%}</td>"
+            f"<td>{getattr(r, 'ood_fraction', 0.0):.0%}</td></tr>"
             for r in worst.itertuples())
         ref_free = float((sec["reference_free_fraction"] * sec["n_windows"]).sum() / max(sec["n_windows"].sum(), 1))
         note = (f"<p class='flag'>{ref_free:.0%} of this section's windows were scored without a dry reference."
                 f"</p>" if ref_free > 0 else "")
+        n_ood = int(sec["n_ood_windows"].sum()) if "n_ood_windows" in sec else 0
+        if n_ood:
+            note += (f"<p class='flag'>{n_ood} of {int(sec['n_windows'].sum())} windows here were out of distribution"
+                     f"{' (most of the section: its levels are not to be trusted)' if n_ood > 0.5 * sec['n_windows'].sum() else ''}.</p>")
         parts.append(
             f"<h2>Section {e(str(name))}</h2>{note}<div class='pair'>{''.join(imgs)}</div>"
             f"<table><tr><th>km</th><th>now: most likely</th><th>confidence</th><th>worst</th>"
             f"<th>recent passes</th><th>vehicles</th><th>last pass</th><th>its level</th>"
-            f"<th>without reference</th></tr>{trs}</table>")
+            f"<th>without reference</th><th>out of distribution</th></tr>{trs}</table>")
     parts.append("</body></html>")
     return "\n".join(parts)
 

@@ -63,7 +63,7 @@ from pipeline.dataset import latest_runs, read_catalogue, read_feature_table, wr
 from pipeline.engines import make_engine
 from pipeline.evaluation import evaluate_model, load_evaluate_config
 from pipeline.events import apply_events, read_events
-from pipeline.feature_config import load_featurize_config, with_noise_densities
+from pipeline.feature_config import DEFAULT_SET, load_featurize_config, load_sensor_sets, with_noise_densities
 from pipeline.feature_table import featurize_dataset
 from pipeline.ingestion import load_ingest_config
 from pipeline.ingestion import run as ingest_run
@@ -154,8 +154,9 @@ class Steps:
     def train(self, table: pd.DataFrame, raw: np.ndarray | None, out_dir: Path) -> Path:
         tcfg = training.load_train_config(repo_path(self.cfg.train_config))
         splits = load_splits(repo_path(self.cfg.splits_config))
-        result = training.run(self.cfg.model, tcfg, splits, table, raw, feature_config=asdict(self.feature_config()))
-        save_model(result.model, out_dir, input_spec=result.input)
+        result = training.run(self.cfg.model, tcfg, splits, table, raw, feature_config=asdict(self.feature_config()),
+                              sensor_set=load_sensor_sets()[DEFAULT_SET])  # the champion's set
+        save_model(result.model, out_dir, input_spec=result.input, ood=result.ood)
         return out_dir
 
     def evaluate(self, model_dir: Path, table: pd.DataFrame, raw: np.ndarray | None) -> dict[str, Any]:

@@ -45,8 +45,10 @@ from pipeline.adapters import load_channel_map
 from pipeline.config import repo_path
 from pipeline.dataset import read_catalogue
 from pipeline.engines import SerialEngine, make_engine
+from pipeline.feature_config import DEFAULT_SENSOR_SETS, DEFAULT_SET, load_sensor_sets
 from pipeline.ingestion import load_ingest_config
 from pipeline.ingestion import run as ingest_run
+from pipeline.model_choice import choose_model
 from pipeline.partitions import (ScoreResult, file_digest, fingerprint, finalize, format_summary, model_identity,
                                  plan_partitions, prepare_work)
 from pipeline.positions import load_section_table
@@ -117,8 +119,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ingest", nargs="+", type=Path, default=None, metavar="FILE",
                    help="input files to ingest into --dataset before scoring")
     p.add_argument("--channel-map", type=Path, default=None, help="channel map for --ingest vehicle files")
-    p.add_argument("--model", required=True,
-                   help="model folder or MLflow URI (e.g. models:/adhesion-classifier@champion)")
+    p.add_argument("--model", required=True, nargs="+", metavar="MODEL",
+                   help="model folder(s) or MLflow URI(s) (e.g. models:/adhesion-classifier@champion); of several, "
+                        "the first of the richest sensor set (configs/sensor_sets.yaml) that the runs' channels "
+                        "cover scores the dataset")
+    p.add_argument("--sensor-sets", type=Path, default=DEFAULT_SENSOR_SETS,
+                   help="sensor sets config (default: %(default)s)")
     p.add_argument("--references", type=Path, default=None,
                    help="reference library: ingested dataset with the dry runs by section (default: --dataset)")
     p.add_argument("--out", required=True, type=Path, help="output folder (windows.parquet, sections.parquet, ...)")
@@ -148,13 +154,19 @@ def run_cli(args: argparse.Namespace) -> int:
               f"{len(summary.rejected)} rejected (see {args.dataset / 'rejects.jsonl'})")
     if not (args.dataset / "catalogue.parquet").exists():
         raise FileNotFoundError(f"dataset {args.dataset}: no catalogue.parquet (run `adhesion ingest` first)")
-    model_dir = resolve_model(args.model, dst=args.out / "model" if ":/" in str(args.model) else None)
     fcfg_path = repo_path(cfg.features_config)
     fcfg, _ = load_featurizer_configs(str(fcfg_path), str(repo_path(cfg.vehicle_config)),
                                       str(repo_path(cfg.sensors_config)))  # fail early on a bad config
-    # Load the model here: a bad model folder fails before any worker starts, and forked local
+    # Load the models here: a bad model folder fails before any worker starts, and forked local
     # workers inherit the loaded model (and its imports) instead of each paying for them.
-    loaded = load_model_cached(str(model_dir))
+    uris = list(args.model)
+    dirs = [resolve_model(u, dst=(args.out / ("model" if len(uris) == 1 else f"model-{i}")) if ":/" in str(u) else None)
+            for i, u in enumerate(uris)]
+    candidates = [load_model_cached(str(d)) for d in dirs]
+    loaded = choose_model(candidates, read_catalogue(args.dataset), asdict(fcfg), load_sensor_sets(args.sensor_sets))
+    model_dir = dirs[candidates.index(loaded)]
+    if len(candidates) > 1:
+        print(f"model: {uris[candidates.index(loaded)]} (sensor set {loaded.input.sensor_set_name or DEFAULT_SET})")
     loaded.check_features(asdict(fcfg), source=str(fcfg_path))
     # The featurizer's numerics (features.align, .kbf, .windows, scipy.signal) are module-level
     # imports of this stage, so forked local workers inherit them instead of each importing
@@ -162,7 +174,7 @@ def run_cli(args: argparse.Namespace) -> int:
     positions = load_section_table(repo_path(cfg.sections_table)) if cfg.sections_table else None
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference, positions=positions)
     featurize_fn = default_featurize_fn(fcfg_path, repo_path(cfg.vehicle_config), repo_path(cfg.sensors_config),
-                                        tabular=loaded.input.kind != "raw")
+                                        tabular=loaded.input.kind != "raw", channels=loaded.input.channels)
     with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
                      timeout_s=cfg.scheduler_timeout_s) as engine:
         result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,

@@ -66,9 +66,13 @@ def test_without_reference_only_reference_free_features(runs, cfg):
 
 
 def test_missing_channel_is_a_clear_error(runs, cfg):
+    # the channels asked for (a sensor set's) must be in the run; without channels, a run fills what it can
     vlow, vmeta = runs["r_very_low"]
     with pytest.raises(ValueError, match="missing channel.*bogie1_lateral_acc_m_s2"):
-        featurize_run(vlow.drop(columns=["bogie1_lateral_acc_m_s2"]), vmeta, None, None, cfg, load_vehicle())
+        featurize_run(vlow.drop(columns=["bogie1_lateral_acc_m_s2"]), vmeta, None, None, cfg, load_vehicle(),
+                      channels=["bogie1_lateral_acc_m_s2", "bogie2_lateral_acc_m_s2"])
+    t = featurize_run(vlow.drop(columns=["bogie1_lateral_acc_m_s2"]), vmeta, None, None, cfg, load_vehicle()).table
+    assert t["rms__bogie1_lateral_acc_m_s2"].isna().all() and np.isfinite(t["rms__bogie2_lateral_acc_m_s2"]).all()
 
 
 def test_kbf_estimator_smoother_or_filter(runs, cfg):

@@ -1,0 +1,126 @@
+"""Out-of-distribution score of a window: its Mahalanobis distance from the training windows.
+
+Method (issue 10 item 4). Each input column is transformed to ``log`` when it was strictly
+positive on every training window (RMS, band power and KBF RMS are log-normal-like), then
+standardized by the training mean and standard deviation. The covariance of the standardized
+training windows is estimated with Ledoit-Wolf shrinkage (Ledoit & Wolf, "A well-conditioned
+estimator for large-dimensional covariance matrices", J. Multivariate Anal. 88, 2004;
+``sklearn.covariance.LedoitWolf``), which keeps the inverse well conditioned although S&G
+magnitude, phase and combined are strongly correlated. The score of a window is
+
+    d = sqrt(z^T P z),   z = (t(x) - mean) / std,   P = the shrunk precision matrix,
+
+the Mahalanobis distance [-] (in training standard deviations along the data's principal
+directions). A missing input (NaN: no reference, no sensor) is set to its training mean, so it
+adds nothing to ``d``. The threshold is a quantile of ``d`` on held-out validation windows;
+a window with ``d`` above it is flagged out of distribution.
+
+For a raw-window model (the CNN) the inputs are a summary per channel: the log RMS of the
+window and of its first difference (:func:`raw_summary`), so the detector is small either way.
+
+Pure numerics: arrays in, arrays out; :meth:`MahalanobisOOD.to_arrays` / :meth:`from_arrays`
+are plain float arrays for a weights-only ``.npz``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.covariance import LedoitWolf
+
+_EPS = 1e-12
+
+
+def raw_summary(raw: np.ndarray, n_channels: int | None = None) -> np.ndarray:
+    """(windows, 2 * channels): log10 RMS of each channel and of its first difference.
+
+    ``raw`` is (windows, channels, samples), or flattened (windows, channels * samples) with
+    ``n_channels`` given. Channels that are all zero (no reference) give log10 of a tiny floor,
+    identical on every such window.
+    """
+    raw = np.asarray(raw, dtype=float)
+    if n_channels:
+        raw = raw.reshape(len(raw), n_channels, -1)
+    rms = np.sqrt(np.mean(raw ** 2, axis=2))
+    drms = np.sqrt(np.mean(np.diff(raw, axis=2) ** 2, axis=2))
+    return np.log10(np.concatenate([rms, drms], axis=1) + 1e-9)
+
+
+@dataclass
+class MahalanobisOOD:
+    """A fitted out-of-distribution detector (module docstring)."""
+
+    log_mask: np.ndarray    #: (p,) bool: columns log-transformed
+    mean: np.ndarray        #: (p,) training mean of the transformed columns
+    scale: np.ndarray       #: (p,) training standard deviation (1 where constant)
+    precision: np.ndarray   #: (p, p) Ledoit-Wolf precision of the standardized columns
+    threshold: float        #: distance above which a window is flagged
+    quantile: float         #: the validation quantile the threshold was set at
+    shrinkage: float        #: the Ledoit-Wolf shrinkage that was fitted [-]
+    n_raw_channels: int = 0  #: > 0: the inputs are flattened raw windows of this many channels (raw_summary)
+
+    @classmethod
+    def fit(cls, X_fit: np.ndarray, X_val: np.ndarray, quantile: float = 0.99,
+            n_raw_channels: int = 0) -> "MahalanobisOOD":
+        """Fit on ``X_fit`` (training windows) and set the threshold at ``quantile`` of ``X_val``'s distances.
+
+        ``n_raw_channels`` > 0: ``X`` are flattened raw windows, summarised by :func:`raw_summary` first.
+        """
+        if not 0.5 <= quantile < 1.0:
+            raise ValueError(f"quantile must be in [0.5, 1), got {quantile!r}")
+        X_fit = raw_summary(X_fit, n_raw_channels) if n_raw_channels else np.asarray(X_fit, dtype=float)
+        if X_fit.ndim != 2 or len(X_fit) < 2 or len(np.asarray(X_val)) < 1:
+            raise ValueError("MahalanobisOOD.fit needs >= 2 training windows and >= 1 validation window (2-D)")
+        finite = np.isfinite(X_fit)
+        positive = np.where(finite, X_fit > 0, True).all(axis=0) & finite.any(axis=0)
+        T = _transform(X_fit, positive)
+        mean = np.nanmean(np.where(np.isfinite(T), T, np.nan), axis=0)
+        mean = np.where(np.isfinite(mean), mean, 0.0)
+        scale = np.nanstd(np.where(np.isfinite(T), T, np.nan), axis=0)
+        scale = np.where(np.isfinite(scale) & (scale > _EPS), scale, 1.0)
+        Z = _standardize(T, mean, scale)
+        lw = LedoitWolf(assume_centered=True).fit(Z)
+        det = cls(positive, mean, scale, np.asarray(lw.precision_), np.inf, float(quantile), float(lw.shrinkage_),
+                  int(n_raw_channels))
+        det.threshold = float(np.quantile(det.score(X_val), quantile))
+        return det
+
+    def score(self, X: np.ndarray) -> np.ndarray:
+        """Mahalanobis distance of each row of ``X`` (module docstring) [-]."""
+        X = raw_summary(X, self.n_raw_channels) if self.n_raw_channels else np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != len(self.mean):
+            raise ValueError(f"OOD detector expects {len(self.mean)} inputs per window, got shape {X.shape}")
+        Z = _standardize(_transform(X, self.log_mask), self.mean, self.scale)
+        return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Z, self.precision, Z), 0.0))
+
+    def flag(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance, flagged) of each row: flagged where the distance exceeds the threshold."""
+        d = self.score(X)
+        return d, d > self.threshold
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Plain arrays (for ``np.savez``; no objects)."""
+        return {"log_mask": self.log_mask.astype(bool), "mean": self.mean, "scale": self.scale,
+                "precision": self.precision,
+                "params": np.array([self.threshold, self.quantile, self.shrinkage, self.n_raw_channels], dtype=float)}
+
+    @classmethod
+    def from_arrays(cls, arrays) -> "MahalanobisOOD":
+        threshold, quantile, shrinkage, n_raw = (float(v) for v in np.asarray(arrays["params"], dtype=float))
+        return cls(np.asarray(arrays["log_mask"], dtype=bool), np.asarray(arrays["mean"], dtype=float),
+                   np.asarray(arrays["scale"], dtype=float), np.asarray(arrays["precision"], dtype=float),
+                   threshold, quantile, shrinkage, int(n_raw))
+
+
+def _transform(X: np.ndarray, log_mask: np.ndarray) -> np.ndarray:
+    """log of the masked columns; a finite value <= 0 there (never seen in training) is log(1e-30), far out."""
+    T = np.array(X, dtype=float, copy=True)
+    with np.errstate(invalid="ignore"):
+        T[:, log_mask] = np.log(np.maximum(T[:, log_mask], 1e-30))  # NaN stays NaN
+    return T
+
+
+def _standardize(T: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    Z = (T - mean) / scale
+    return np.where(np.isfinite(Z), Z, 0.0)  # a missing input sits at the training mean
