@@ -1,7 +1,8 @@
 """Out-of-distribution score of a window: its Mahalanobis distance from the training windows.
 
 Method (issue 10 item 4). Each input column is transformed to ``log`` when it was strictly
-positive on every training window (RMS, band power and KBF RMS are log-normal-like), then
+positive on every training window (RMS, band power and KBF RMS are log-normal-like; a value
+<= 0 there later is taken as half the smallest training value), then
 standardized by the training mean and standard deviation. The covariance of the standardized
 training windows is estimated with Ledoit-Wolf shrinkage (Ledoit & Wolf, "A well-conditioned
 estimator for large-dimensional covariance matrices", J. Multivariate Anal. 88, 2004;
@@ -59,6 +60,7 @@ class MahalanobisOOD:
     quantile: float         #: the validation quantile the threshold was set at
     shrinkage: float        #: the Ledoit-Wolf shrinkage that was fitted [-]
     n_raw_channels: int = 0  #: > 0: the inputs are flattened raw windows of this many channels (raw_summary)
+    floor: np.ndarray | None = None  #: (p,) half the smallest training value of each log column (else 0)
 
     @classmethod
     def fit(cls, X_fit: np.ndarray, X_val: np.ndarray, quantile: float = 0.99,
@@ -73,8 +75,10 @@ class MahalanobisOOD:
         if X_fit.ndim != 2 or len(X_fit) < 2 or len(np.asarray(X_val)) < 1:
             raise ValueError("MahalanobisOOD.fit needs >= 2 training windows and >= 1 validation window (2-D)")
         finite = np.isfinite(X_fit)
-        positive = np.where(finite, X_fit > 0, True).all(axis=0) & finite.any(axis=0)
-        T = _transform(X_fit, positive)
+        positive = np.where(finite, X_fit > 0, True).all(axis=0) & finite.any(axis=0) & (n_raw_channels == 0)
+        floor = np.where(positive, 0.5 * np.nanmin(np.where(finite, X_fit, np.nan), axis=0, initial=np.inf,
+                                                     where=finite), 0.0)
+        T = _transform(X_fit, positive, floor)
         mean = np.nanmean(np.where(np.isfinite(T), T, np.nan), axis=0)
         mean = np.where(np.isfinite(mean), mean, 0.0)
         scale = np.nanstd(np.where(np.isfinite(T), T, np.nan), axis=0)
@@ -82,7 +86,7 @@ class MahalanobisOOD:
         Z = _standardize(T, mean, scale)
         lw = LedoitWolf(assume_centered=True).fit(Z)
         det = cls(positive, mean, scale, np.asarray(lw.precision_), np.inf, float(quantile), float(lw.shrinkage_),
-                  int(n_raw_channels))
+                  int(n_raw_channels), floor)
         det.threshold = float(np.quantile(det.score(X_val), quantile))
         return det
 
@@ -91,7 +95,7 @@ class MahalanobisOOD:
         X = raw_summary(X, self.n_raw_channels) if self.n_raw_channels else np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != len(self.mean):
             raise ValueError(f"OOD detector expects {len(self.mean)} inputs per window, got shape {X.shape}")
-        Z = _standardize(_transform(X, self.log_mask), self.mean, self.scale)
+        Z = _standardize(_transform(X, self.log_mask, self.floor), self.mean, self.scale)
         return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Z, self.precision, Z), 0.0))
 
     def flag(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,6 +107,7 @@ class MahalanobisOOD:
         """Plain arrays (for ``np.savez``; no objects)."""
         return {"log_mask": self.log_mask.astype(bool), "mean": self.mean, "scale": self.scale,
                 "precision": self.precision,
+                "floor": self.floor if self.floor is not None else np.zeros(len(self.mean)),
                 "params": np.array([self.threshold, self.quantile, self.shrinkage, self.n_raw_channels], dtype=float)}
 
     @classmethod
@@ -110,14 +115,15 @@ class MahalanobisOOD:
         threshold, quantile, shrinkage, n_raw = (float(v) for v in np.asarray(arrays["params"], dtype=float))
         return cls(np.asarray(arrays["log_mask"], dtype=bool), np.asarray(arrays["mean"], dtype=float),
                    np.asarray(arrays["scale"], dtype=float), np.asarray(arrays["precision"], dtype=float),
-                   threshold, quantile, shrinkage, int(n_raw))
+                   threshold, quantile, shrinkage, int(n_raw), np.asarray(arrays["floor"], dtype=float))
 
 
-def _transform(X: np.ndarray, log_mask: np.ndarray) -> np.ndarray:
-    """log of the masked columns; a finite value <= 0 there (never seen in training) is log(1e-30), far out."""
+def _transform(X: np.ndarray, log_mask: np.ndarray, floor: np.ndarray | None) -> np.ndarray:
+    """log of the masked columns; a value <= 0 there (never seen in training) is taken as ``floor``."""
     T = np.array(X, dtype=float, copy=True)
+    lo = floor[log_mask] if floor is not None else np.full(int(log_mask.sum()), 1e-30)
     with np.errstate(invalid="ignore"):
-        T[:, log_mask] = np.log(np.maximum(T[:, log_mask], 1e-30))  # NaN stays NaN
+        T[:, log_mask] = np.log(np.where(T[:, log_mask] <= 0, lo, T[:, log_mask]))  # NaN stays NaN
     return T
 
 

@@ -100,10 +100,7 @@ class ModelInput:
 
     @classmethod
     def from_manifest(cls, manifest: Mapping[str, Any]) -> "ModelInput":
-        """The contract recorded in a manifest (version 1: derived from family and feature columns).
-
-        The feature columns are the manifest's top-level ``feature_columns`` (recorded once).
-        """
+        """The contract recorded in a manifest (version 1: derived), with its top-level ``feature_columns``."""
         rec = manifest.get("input")
         cols = manifest.get("feature_columns")
         if rec is None:

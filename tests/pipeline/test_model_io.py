@@ -136,7 +136,8 @@ def test_manifest_records_the_input_contract_and_score_refuses_other_features(rn
     save_model(model, tmp_path / "m", input_spec=spec)
     rec = read_manifest(tmp_path / "m")["input"]
     assert rec == {"kind": "features", "n_inputs": None, "window_s": 5.0, "step_s": 0.5, "sample_rate_Hz": 100.0,
-                   "raw_channels": None, "raw_decimate": None, "sensor_set": "full", "kbf_estimator": "smoother"}
+                   "raw_channels": None, "raw_decimate": None, "sensor_set": "full", "kbf_estimator": "smoother",
+                   "sensor_set_name": None, "channels": None}  # format 3: the sensor set, not given here
     assert read_manifest(tmp_path / "m")["feature_columns"] == [SG, M]  # recorded once, at the top level
     loaded = LoadedModel.load(tmp_path / "m")
     assert loaded.input == spec
