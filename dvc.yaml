@@ -108,6 +108,7 @@ stages:
             - min_label_fraction
             - register
             - ood
+            - gradient_boosting_by_set
             - ${item.model}
       outs:
         - artifacts/models/${key}

@@ -14,6 +14,11 @@ gradient_boosting:
   l2_regularization: 1.0
   calibration: isotonic
   n_threads: 1         # OpenMP spin-waiting made fits ~15x slower on the shared 2-core machine (docs/models.md)
+# Per sensor set (configs/sensor_sets.yaml), the gradient_boosting keys that differ for its model.
+# bogie_acc: 150 iterations halve its fit (20 against ~45 CPU-s) for macro-F1 0.795 / 0.663 on
+# repeat / unseen track against 0.800 / 0.672 with 300 (measured on the default grid, issue 10).
+gradient_boosting_by_set:
+  bogie_acc: {max_iter: 150}
 cnn:
   max_epochs: 25
   batch_size: 128
@@ -21,3 +26,7 @@ cnn:
   patience: 4
   validation_fraction: 0.15
   n_threads: 1         # 2 torch threads ran at 0.29x the speed of 1 under load (docs/models.md)
+# The out-of-distribution detector fitted beside every model (models/ood.py, docs/models.md).
+ood:
+  quantile: 0.99             # flag above the 99th percentile of held-out in-distribution windows (issue 10's example)
+  validation_fraction: 0.2   # share of the training runs held out, whole, to set that threshold [assumed]

@@ -80,8 +80,15 @@ class TrainConfig:
     gradient_boosting: GradientBoostingSettings = field(default_factory=GradientBoostingSettings)
     cnn: CNNSettings = field(default_factory=CNNSettings)
     ood: OODSettings = field(default_factory=OODSettings)
+    #: per sensor set, keys of ``gradient_boosting`` that differ for that set's model
+    gradient_boosting_by_set: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        known = {f.name for f in dataclasses.fields(GradientBoostingSettings)}
+        for name, over in self.gradient_boosting_by_set.items():
+            if not isinstance(over, dict) or set(over) - known:
+                raise ValueError(f"gradient_boosting_by_set.{name}: expected a mapping of gradient_boosting keys "
+                                 f"({', '.join(sorted(known))}), got {over!r}")
         if not 0.5 <= self.min_label_fraction <= 1.0:
             raise ValueError(f"min_label_fraction must be in [0.5, 1], got {self.min_label_fraction!r}")
 
@@ -114,8 +121,9 @@ def training_rows(table: pd.DataFrame, splits: SplitConfig, cfg: TrainConfig, na
     return idx
 
 
-def build_model(name: str, cfg: TrainConfig, n_channels: int | None = None, columns: list[str] | None = None):
-    """A fresh, unfitted estimator of family ``name`` with the configured settings.
+def build_model(name: str, cfg: TrainConfig, n_channels: int | None = None, columns: list[str] | None = None,
+                sensor_set: str | None = None):
+    """A fresh, unfitted estimator of family ``name`` with the configured settings (for ``sensor_set``).
 
     ``columns`` fixes the gradient-boosting model's inputs to the feature columns chosen by
     :func:`feature_columns` (its own default would drop the extras such as ``speed_m_s``).
@@ -123,6 +131,8 @@ def build_model(name: str, cfg: TrainConfig, n_channels: int | None = None, colu
     if name not in MODEL_NAMES:
         raise ValueError(f"unknown model {name!r}: expected one of {', '.join(MODEL_NAMES)}")
     params: dict[str, Any] = asdict(getattr(cfg, name))
+    if name == "gradient_boosting" and sensor_set in cfg.gradient_boosting_by_set:
+        params = asdict(dataclasses.replace(cfg.gradient_boosting, **cfg.gradient_boosting_by_set[sensor_set]))
     if name == "cnn":
         params["n_channels"] = n_channels
     if name == "gradient_boosting" and columns is not None:
@@ -189,7 +199,8 @@ def run(name: str, cfg: TrainConfig, splits: SplitConfig, table: pd.DataFrame,
     X = X_all.iloc[idx] if isinstance(X_all, pd.DataFrame) else X_all[idx]
     y = table["label"].to_numpy()[idx].astype(int)
     n_channels = raw.shape[1] if (name == "cnn" and raw is not None) else None
-    model = build_model(name, cfg, n_channels=n_channels, columns=columns)
+    model = build_model(name, cfg, n_channels=n_channels, columns=columns,
+                        sensor_set=sensor_set.name if sensor_set else None)
     t0 = time.perf_counter()
     # Windows of one run are correlated: calibration folds and the CNN's early-stopping
     # split must keep whole runs on one side.

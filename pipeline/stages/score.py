@@ -4,13 +4,16 @@ Inputs: an ingested dataset (``--dataset DIR``; or input files ingested on the
 way with ``--ingest FILE...``), a model (``--model``: a local model folder or an
 MLflow URI such as ``models:/adhesion-classifier@champion``), the reference
 library (``--references DIR``: an ingested dataset holding the dry runs by
-section; default: the scored dataset itself) and ``configs/score.yaml``.
+section; default: the scored dataset itself) and ``configs/score.yaml``. Of several
+``--model`` values, the first of the richest sensor set (``configs/sensor_sets.yaml``) that
+every run's channels cover scores the dataset (:mod:`pipeline.model_choice`); none: one line
+naming the missing channels per set.
 
 Outputs under ``--out DIR``:
 
 - ``windows.parquet``: one row per run and window (run_id, section, window start
   and end in time and distance, predicted level, per-class probabilities,
-  ``has_reference``);
+  ``has_reference``, ``ood_score`` and ``ood``: out of distribution, :mod:`models.ood`);
 - ``sections.parquet``: the current state at ``--as-of`` (default: the latest dated
   run) per section and distance bin (most likely and worst level, confidence, recent
   passes and vehicles, last pass and its level; definitions in :mod:`pipeline.sections`);
