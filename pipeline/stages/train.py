@@ -58,7 +58,9 @@ def run_cli(args: argparse.Namespace) -> int:
     if not args.no_mlflow:
         info.update(log_training(args, cfg, splits, result, table, raw))
     write_json_atomic(info, args.out / "mlflow.json")
-    print(f"train {args.model} ({args.sensors}, {len(feature_columns_of(result.model) or ())} columns): "
+    inputs = (f"{len(result.input.raw_channels or ())} raw channels" if result.input.kind == "raw"
+              else f"{len(feature_columns_of(result.model) or ())} columns")
+    print(f"train {args.model} ({args.sensors}, {inputs}): "
           f"{result.n_train} windows, {result.fit_seconds:.1f} s, "
           f"train accuracy {result.train_accuracy:.3f} -> {args.out}"
           + (f" (MLflow run {info.get('mlflow_run_id')}, version {info.get('registry_version')})"

@@ -14,13 +14,10 @@ def _gaussian(rng, n, p=6):
 
 
 def test_threshold_is_the_chi_quantile_and_in_distribution_rate_is_one_percent():
-    rng = np.random.default_rng(0)
     p = 6
-    X_fit, X_val, X_new = _gaussian(np.random.default_rng(1), 20000, p), None, None
-    A_rng = np.random.default_rng(1)
-    A = A_rng.standard_normal((p, p))  # the same mixing for every sample (same seed, same first draw)
-    X_val = rng.standard_normal((20000, p)) @ A.T + np.arange(p)
-    X_new = rng.standard_normal((20000, p)) @ A.T + np.arange(p)
+    A = np.random.default_rng(1).standard_normal((p, p))  # one correlated, offset distribution
+    rng = np.random.default_rng(0)
+    X_fit, X_val, X_new = (rng.standard_normal((20000, p)) @ A.T + np.arange(p) for _ in range(3))
     det = MahalanobisOOD.fit(X_fit, X_val, quantile=0.99)
     # for Gaussian data d^2 ~ chi^2(p): the 99th percentile of d is sqrt(chi2.ppf(0.99, p)) = 4.10 for p = 6
     assert det.threshold == pytest.approx(np.sqrt(stats.chi2.ppf(0.99, p)), rel=0.03)

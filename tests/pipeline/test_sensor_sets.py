@@ -180,3 +180,11 @@ def test_cli_scores_with_the_covered_model_and_counts_ood_windows(fleet, fc, cap
                "--workers", "1"])
     err = capsys.readouterr().err
     assert rc != 0 and "body_imu" in err and "body_lateral_acc_m_s2" in err and len(err.strip().splitlines()) == 1
+
+
+def test_per_set_gradient_boosting_overrides():
+    cfg = training.load_train_config()
+    assert training.build_model("gradient_boosting", cfg, sensor_set="bogie_acc").max_iter == 150  # configs/train.yaml
+    assert training.build_model("gradient_boosting", cfg, sensor_set="paper_full").max_iter == cfg.gradient_boosting.max_iter
+    with pytest.raises(ValueError, match="gradient_boosting_by_set.bogie_acc: expected a mapping"):
+        dataclasses.replace(cfg, gradient_boosting_by_set={"bogie_acc": {"max_iters": 1}})
