@@ -13,6 +13,9 @@ sets:
                ws2_lateral_disp_m, ws2_lateral_vel_m_s, ws2_yaw_rad, ws2_yaw_rate_rad_s,
                bogie1_lateral_disp_m, bogie1_lateral_vel_m_s, bogie1_yaw_rad,
                body_lateral_disp_m, body_lateral_vel_m_s]
+    # the columns of the models before sensor sets: the body accelerometer's S&G (added for body_imu) stays
+    # out, which keeps these models, their metrics and their fit time as they were
+    exclude_columns: [sg_magnitude__body_, sg_phase__body_, sg_combined__body_]
   bogie_acc:
     description: >-
       Lateral accelerometers on both bogie frames plus speed: the instability-monitoring sensors of

@@ -158,12 +158,14 @@ class SensorSet:
     name: str
     channels: tuple[str, ...]
     description: str = ""
+    exclude_columns: tuple[str, ...] = ()  #: column-name prefixes left out although computable
 
     def columns(self, candidates: Iterable[str], fc: Mapping[str, Any]) -> list[str]:
         """The ``candidates`` (feature columns, in order) computable from this set's channels alone."""
         needs = column_channels(fc)
         have = set(self.channels)
-        return [c for c in candidates if c in needs and set(needs[c]) <= have]
+        return [c for c in candidates if c in needs and set(needs[c]) <= have
+                and not (self.exclude_columns and c.startswith(self.exclude_columns))]
 
     def missing(self, channels: Iterable[str]) -> list[str]:
         """This set's channels that are not among ``channels`` (sorted)."""
@@ -182,8 +184,9 @@ def load_sensor_sets(path: str | Path = DEFAULT_SENSOR_SETS) -> dict[str, Sensor
     for name, spec in sets.items():
         if not isinstance(spec, dict) or not isinstance(spec.get("channels"), list) or not spec["channels"]:
             raise ConfigError(f"{path}: sets.{name}: needs a non-empty list 'channels'")
-        bad = sorted(set(spec) - {"channels", "description"})
+        bad = sorted(set(spec) - {"channels", "description", "exclude_columns"})
         if bad:
             raise ConfigError(f"{path}: sets.{name}: unknown key(s) {', '.join(bad)}")
-        out[str(name)] = SensorSet(str(name), tuple(map(str, spec["channels"])), str(spec.get("description", "")))
+        out[str(name)] = SensorSet(str(name), tuple(map(str, spec["channels"])), str(spec.get("description", "")),
+                                   tuple(map(str, spec.get("exclude_columns") or ())))
     return out

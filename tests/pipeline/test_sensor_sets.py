@@ -86,6 +86,10 @@ def test_every_built_column_is_tied_to_its_channels(fleet, fc):
     bogie = sets["bogie_acc"].columns(built + ["speed_m_s"], asdict(fc))
     assert "rms_ratio__bogie1_lateral_acc_m_s2__bogie2_lateral_acc_m_s2" in bogie
     assert not any("body" in c or c.startswith(("kbf_", "creep_")) for c in bogie)
+    # paper_full keeps the columns of the models before sensor sets: no S&G of the body accelerometer
+    full = sets["paper_full"].columns(list(needs), asdict(fc))
+    assert "rms__body_lateral_acc_m_s2" in full and "sg_magnitude__bogie1_lateral_acc_m_s2" in full
+    assert not any(c.startswith("sg_") and "body" in c for c in full) and "kbf_M_rms__ws1_Nm" in full
 
 
 def test_a_set_s_channels_give_the_same_columns_as_the_union(fleet, fc):
