@@ -1,4 +1,4 @@
-# The pipeline: simulate -> ingest -> features -> train (x3) -> evaluate.
+# The pipeline: simulate -> ingest -> features -> train (x4: three families on paper_full, gradient boosting on bogie_acc) -> evaluate.
 # Every stage lists the project modules it imports (tests/test_architecture.py
 # checks this against the import graph) and the config keys it reads, so
 # `dvc repro` reruns exactly what a change touches. MLflow stores (mlflow.db,
