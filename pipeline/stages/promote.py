@@ -32,11 +32,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--version", help="registry version to promote")
     g.add_argument("--model-dir", type=Path, help="a trained model folder (its mlflow.json names the version)")
-    p.add_argument("--name", default=tracking.REGISTERED_MODEL, help="registered model (default: %(default)s)")
+    p.add_argument("--name", default=None,
+                   help=f"registered model (default: the one --model-dir's mlflow.json names, else "
+                        f"{tracking.REGISTERED_MODEL}; a sensor set's model is {tracking.REGISTERED_MODEL}-<set>)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    version = args.version
+    version, name = args.version, args.name
     if args.model_dir is not None:
         info_path = args.model_dir / "mlflow.json"
         try:
@@ -46,6 +48,8 @@ def run_cli(args: argparse.Namespace) -> int:
         version = info.get("registry_version")
         if not version:
             raise ValueError(f"{info_path}: no registry_version (was it trained with register: false?)")
-    previous = run(str(version), args.name)
-    print(f"{args.name}@{tracking.CHAMPION_ALIAS}: version {previous or '(none)'} -> {version}")
+        name = name or info.get("registered_model")  # one registered model per sensor set
+    name = name or tracking.REGISTERED_MODEL
+    previous = run(str(version), name)
+    print(f"{name}@{tracking.CHAMPION_ALIAS}: version {previous or '(none)'} -> {version}")
     return 0
