@@ -15,10 +15,13 @@ def _gaussian(rng, n, p=6):
 
 def test_threshold_is_the_chi_quantile_and_in_distribution_rate_is_one_percent():
     p = 6
-    A = np.random.default_rng(1).standard_normal((p, p))  # one correlated, offset distribution
+    # one correlated, offset distribution, well conditioned: Ledoit-Wolf's shrinkage lifts the smallest
+    # eigenvalues, which lowers distances along them (cond(A) ~ 100 gave a threshold 4 % low)
+    A = np.eye(p) + 0.3 * np.random.default_rng(1).standard_normal((p, p))
     rng = np.random.default_rng(0)
-    X_fit, X_val, X_new = (rng.standard_normal((20000, p)) @ A.T + np.arange(p) for _ in range(3))
+    X_fit, X_val, X_new = (rng.standard_normal((20000, p)) @ A.T - 100.0 - np.arange(p) for _ in range(3))
     det = MahalanobisOOD.fit(X_fit, X_val, quantile=0.99)
+    assert not det.log_mask.any()  # negative columns stay linear: the distance is the plain Gaussian one
     # for Gaussian data d^2 ~ chi^2(p): the 99th percentile of d is sqrt(chi2.ppf(0.99, p)) = 4.10 for p = 6
     assert det.threshold == pytest.approx(np.sqrt(stats.chi2.ppf(0.99, p)), rel=0.03)
     assert 0.005 < det.flag(X_new)[1].mean() < 0.015
