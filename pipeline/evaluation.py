@@ -26,7 +26,7 @@ from models import metrics
 from models.labels import is_low_adhesion, low_adhesion_score
 from pipeline.config import CONFIG_DIR, load_config, repo_path
 from pipeline.folds import FoldPrediction, run_folds
-from pipeline.model_io import ModelInput, load_model, model_input, read_manifest
+from pipeline.model_io import LoadedModel, ModelInput, model_input
 from pipeline.splits import (FAMILY_PREFIX, TEST_SPLITS, Fold, SplitConfig, assign_splits, breakdowns, family_folds,
                              split_views)
 from pipeline.training import load_train_config
@@ -162,6 +162,7 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
     """
     X = model_input(ModelInput.from_manifest(manifest), table, raw)
     proba = np.asarray(model.predict_proba(X), dtype=float)
+    ood = model.ood_scores(X) if hasattr(model, "ood_scores") else None  # a LoadedModel with a detector
     classes = np.asarray(model.classes_)
     pred = classes[np.argmax(proba, axis=1)]
     views = split_views(table, splits)
@@ -169,6 +170,11 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
     val = np.flatnonzero((assign_splits(table, splits) == "validation").to_numpy())
     decision = fix_threshold(y[val], proba[val], classes, cfg)
     result = _score_views(views, y, proba, classes, cfg, decision["threshold"])
+    if ood is not None:  # share of each split's windows its OOD detector flags (models/ood.py)
+        for split in result:
+            if split in views:
+                rows = views[split][~pd.isna(y[views[split]])]
+                result[split]["ood_flag_rate"] = float(np.mean(ood[1][rows])) if len(rows) else float("nan")
     eval_rows = np.unique(np.concatenate([views[k] for k in TEST_SPLITS if k in views] or [np.zeros(0, dtype=int)]))
     delays = step_delays(table, pred, cfg, eval_rows)
     finite = delays["delay_s"].dropna() if len(delays) else pd.Series(dtype=float)
@@ -348,7 +354,8 @@ def run(cfg: EvaluateConfig, splits: SplitConfig, table: pd.DataFrame, raw: np.n
     evals = []
     for name in present:
         folder = models_dir / name
-        evals.append(evaluate_model(name, load_model(folder), read_manifest(folder), table, raw, splits, cfg,
+        model = LoadedModel.load(folder)  # with its OOD detector, where the folder has one
+        evals.append(evaluate_model(name, model, model.manifest, table, raw, splits, cfg,
                                     folds=folds, fold_predictions=preds.get(name, {})))
     return evals
 

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline import training
+from pipeline.feature_config import DEFAULT_SET, SensorSet, load_sensor_sets
 from pipeline.engines import make_engine
 from pipeline.model_io import model_input
 from pipeline.splits import Fold, SplitConfig
@@ -31,7 +32,7 @@ log = logging.getLogger(__name__)
 class FoldTask:
     """Everything one fold training needs (picklable: it goes to a worker process)."""
 
-    model: str
+    model: str  #: the evaluated model folder's name: ``<family>`` (paper_full) or ``<family>-<sensor set>``
     fold: str
     train_config: training.TrainConfig
     splits: SplitConfig
@@ -40,6 +41,16 @@ class FoldTask:
     feature_config: Mapping[str, Any] | None
     predict_table: pd.DataFrame  #: the fold's test rows, then its validation rows
     predict_raw: np.ndarray | None
+    sensor_set: SensorSet | None = None  #: the set the model folder was trained for (dvc.yaml train)
+
+
+def family_and_set(model: str, sets: Mapping[str, SensorSet]) -> tuple[str, SensorSet | None]:
+    """``gradient_boosting-bogie_acc`` -> (``gradient_boosting``, the bogie_acc set); a bare family is paper_full's."""
+    family, _, set_name = model.partition("-")
+    set_name = set_name or DEFAULT_SET
+    if set_name not in sets:
+        raise ValueError(f"fold model {model!r}: no sensor set {set_name!r} (sets: {', '.join(sets)})")
+    return family, sets[set_name]
 
 
 @dataclass
@@ -57,8 +68,9 @@ class FoldPrediction:
 def fit_fold(task: FoldTask) -> FoldPrediction:
     """Train ``task.model`` on ``task.table`` and predict ``task.predict_table`` (the worker's job)."""
     t0 = time.perf_counter()
-    result = training.run(task.model, task.train_config, task.splits, task.table, task.raw,
-                          feature_config=task.feature_config)
+    family = task.model.partition("-")[0]
+    result = training.run(family, task.train_config, task.splits, task.table, task.raw,
+                          feature_config=task.feature_config, sensor_set=task.sensor_set)
     X = model_input(result.input, task.predict_table, task.predict_raw)
     proba = np.asarray(result.model.predict_proba(X), dtype=float)
     return FoldPrediction(task.model, task.fold, np.asarray(result.model.classes_), proba, result.n_train,
@@ -70,7 +82,10 @@ def fold_tasks(model: str, folds: list[Fold], train_config: training.TrainConfig
                feature_config: Mapping[str, Any] | None) -> Iterator[FoldTask]:
     """One task per fold, made when the engine asks for it (each holds a copy of the table); raw
     windows travel only for a model that takes them (the CNN)."""
-    needs_raw = model == "cnn"
+    family, sensor_set = family_and_set(model, load_sensor_sets())
+    if feature_config is None:  # a table without its features config (test fixtures): every feature column
+        sensor_set = None
+    needs_raw = family == "cnn"
     if needs_raw and raw is None:
         raise ValueError("fold trainings of the cnn need the raw windows (--raw)")
     for f in folds:
@@ -79,7 +94,7 @@ def fold_tasks(model: str, folds: list[Fold], train_config: training.TrainConfig
             model=model, fold=f.name, train_config=train_config, splits=splits,
             table=table[f.keep].reset_index(drop=True), raw=raw[f.keep] if needs_raw else None,
             feature_config=feature_config, predict_table=table.iloc[rows].reset_index(drop=True),
-            predict_raw=raw[rows] if needs_raw else None)
+            predict_raw=raw[rows] if needs_raw else None, sensor_set=sensor_set)
 
 
 def run_folds(models: list[str], folds: list[Fold], train_config: training.TrainConfig, splits: SplitConfig,

@@ -260,14 +260,16 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
 
 
 def default_featurize_fn(features_config: str | Path, vehicle_config: str | Path,
-                         sensors_config: str | Path, tabular: bool = True) -> Callable:
+                         sensors_config: str | Path, tabular: bool = True,
+                         channels: tuple[str, ...] | None = None) -> Callable:
     """``pipeline.feature_table.featurize_run`` with its configs and vehicle bound (picklable).
 
     ``tabular=False`` builds only the raw windows (and window geometry): enough for a
-    raw-window model such as the CNN, at a fraction of the cost.
+    raw-window model such as the CNN, at a fraction of the cost. ``channels``: the model's
+    (its manifest's), so only the columns it reads are computed (None: what each run has).
     """
     return functools.partial(_featurize_with_configs, str(features_config), str(vehicle_config), str(sensors_config),
-                             tabular=tabular)
+                             tabular=tabular, channels=channels)
 
 
 @functools.lru_cache(maxsize=4)
@@ -278,16 +280,20 @@ def load_featurizer_configs(features_config: str, vehicle_config: str, sensors_c
 
 
 def _featurize_with_configs(features_config: str, vehicle_config: str, sensors_config: str,
-                            run_df, run_meta, ref_df, ref_meta, tabular: bool = True):
+                            run_df, run_meta, ref_df, ref_meta, tabular: bool = True,
+                            channels: tuple[str, ...] | None = None):
     fcfg, vehicle = load_featurizer_configs(features_config, vehicle_config, sensors_config)
-    return featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle, tabular=tabular)
+    return featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle, tabular=tabular, channels=channels)
 
 
 def featurizer_columns(features_config: str | Path, vehicle_config: str | Path, sensors_config: str | Path,
-                       tabular: bool = True) -> list[str]:
-    """The run-file columns the featurizer of :func:`default_featurize_fn` reads (for ``DatasetSource.columns``)."""
+                       tabular: bool = True, channels: Sequence[str] | None = None) -> list[str]:
+    """The run-file columns the featurizer of :func:`default_featurize_fn` reads (for ``DatasetSource.columns``);
+    with ``channels`` (a model's sensor set), only those of its sensor channels."""
     fcfg, vehicle = load_featurizer_configs(str(features_config), str(vehicle_config), str(sensors_config))
-    return read_columns(fcfg, vehicle, tabular=tabular)
+    cols = read_columns(fcfg, vehicle, tabular=tabular)
+    keep = {"time_s", "distance_m", "speed_m_s", "adhesion_level", *(channels or ())}
+    return cols if channels is None else [c for c in cols if c in keep]
 
 
 def warm_worker(model_dir: str | None, features_config: str, vehicle_config: str, sensors_config: str,

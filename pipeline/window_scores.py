@@ -25,7 +25,7 @@ WINDOW_COLUMNS = [
     "run_id", "source", "vehicle", "section", "pass_index", "run_time",
     "window_start_s", "window_end_s", "window_start_m", "window_end_m",
     "has_reference", "reference_run_id", "predicted_level", "predicted_label", "confidence",
-    *PROBA_COLUMNS, "label",
+    *PROBA_COLUMNS, "ood_score", "ood", "label",
 ]
 
 
@@ -114,11 +114,16 @@ def score_runs(runs: Sequence[RunWindows], model: Any, reports: Sequence[dict] |
             reports[i]["missing_inputs"] = missing_inputs(X, has_reference=bool(np.any(has_ref)))
     todo = [X for X in inputs if X is not None]
     proba = np.zeros((0, len(LEVEL_NAMES)))
+    ood_score, ood = np.zeros(0), np.zeros(0, dtype=bool)
     if todo:
         X = pd.concat(todo, ignore_index=True) if isinstance(todo[0], pd.DataFrame) else np.concatenate(todo)
         proba = _class_probabilities(model, X)
+        flags = model.ood_scores(X) if hasattr(model, "ood_scores") else None  # models/ood.py
+        # NaN / False: the model has no detector
+        ood_score, ood = flags if flags is not None else (np.full(len(proba), np.nan), np.zeros(len(proba), bool))
     bounds = np.cumsum([0] + [len(r.features) for r in runs])
-    return [_window_table(r, proba[bounds[i]:bounds[i + 1]]) for i, r in enumerate(runs)]
+    return [_window_table(r, proba[bounds[i]:bounds[i + 1]], ood_score[bounds[i]:bounds[i + 1]],
+                          ood[bounds[i]:bounds[i + 1]]) for i, r in enumerate(runs)]
 
 
 def _class_probabilities(model: Any, X: Any) -> np.ndarray:
@@ -136,7 +141,7 @@ def _class_probabilities(model: Any, X: Any) -> np.ndarray:
 _LABELS = np.array([AdhesionLevel(i).label for i in range(len(LEVEL_NAMES))], dtype=object)
 
 
-def _window_table(r: RunWindows, proba: np.ndarray) -> pd.DataFrame:
+def _window_table(r: RunWindows, proba: np.ndarray, ood_score: np.ndarray, ood: np.ndarray) -> pd.DataFrame:
     """The :data:`WINDOW_COLUMNS` rows of one run (one DataFrame constructor: column assignment cost ~15 ms a run)."""
     features, meta, n = r.features, r.meta, len(r.features)
     cols: dict[str, Any] = {c: features[c].to_numpy(float) if n else np.zeros(0)
@@ -152,6 +157,7 @@ def _window_table(r: RunWindows, proba: np.ndarray) -> pd.DataFrame:
     cols.update(predicted_level=level, predicted_label=_LABELS[level],
                 confidence=proba.max(axis=1) if n else np.zeros(0))
     cols.update({col: proba[:, j] for j, col in enumerate(PROBA_COLUMNS)})
+    cols.update(ood_score=np.asarray(ood_score, float), ood=np.asarray(ood, bool))
     label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
     cols["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
     return pd.DataFrame({

@@ -4,13 +4,16 @@ Inputs: an ingested dataset (``--dataset DIR``; or input files ingested on the
 way with ``--ingest FILE...``), a model (``--model``: a local model folder or an
 MLflow URI such as ``models:/adhesion-classifier@champion``), the reference
 library (``--references DIR``: an ingested dataset holding the dry runs by
-section; default: the scored dataset itself) and ``configs/score.yaml``.
+section; default: the scored dataset itself) and ``configs/score.yaml``. Of several
+``--model`` values, the first of the richest sensor set (``configs/sensor_sets.yaml``) that
+every run's channels cover scores the dataset (:mod:`pipeline.model_choice`); none: one line
+naming the missing channels per set.
 
 Outputs under ``--out DIR``:
 
 - ``windows.parquet``: one row per run and window (run_id, section, window start
   and end in time and distance, predicted level, per-class probabilities,
-  ``has_reference``);
+  ``has_reference``, ``ood_score`` and ``ood``: out of distribution, :mod:`models.ood`);
 - ``sections.parquet``: the current state at ``--as-of`` (default: the latest dated
   run) per section and distance bin (most likely and worst level, confidence, recent
   passes and vehicles, last pass and its level; definitions in :mod:`pipeline.sections`);
@@ -45,8 +48,10 @@ from pipeline.adapters import load_channel_map
 from pipeline.config import repo_path
 from pipeline.dataset import read_catalogue
 from pipeline.engines import SerialEngine, make_engine
+from pipeline.feature_config import DEFAULT_SENSOR_SETS, DEFAULT_SET, load_sensor_sets
 from pipeline.ingestion import load_ingest_config
 from pipeline.ingestion import run as ingest_run
+from pipeline.model_choice import choose_model
 from pipeline.partitions import (ScoreResult, file_digest, fingerprint, finalize, format_summary, model_identity,
                                  plan_partitions, prepare_work)
 from pipeline.positions import load_section_table
@@ -118,8 +123,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ingest", nargs="+", type=Path, default=None, metavar="FILE",
                    help="input files to ingest into --dataset before scoring")
     p.add_argument("--channel-map", type=Path, default=None, help="channel map for --ingest vehicle files")
-    p.add_argument("--model", required=True,
-                   help="model folder or MLflow URI (e.g. models:/adhesion-classifier@champion)")
+    p.add_argument("--model", required=True, nargs="+", metavar="MODEL",
+                   help="model folder(s) or MLflow URI(s) (e.g. models:/adhesion-classifier@champion); of several, "
+                        "the first of the richest sensor set (configs/sensor_sets.yaml) that the runs' channels "
+                        "cover scores the dataset")
+    p.add_argument("--sensor-sets", type=Path, default=DEFAULT_SENSOR_SETS,
+                   help="sensor sets config (default: %(default)s)")
     p.add_argument("--references", type=Path, default=None,
                    help="reference library: ingested dataset with the dry runs by section (default: --dataset)")
     p.add_argument("--out", required=True, type=Path, help="output folder (windows.parquet, sections.parquet, ...)")
@@ -149,13 +158,19 @@ def run_cli(args: argparse.Namespace) -> int:
               f"{len(summary.rejected)} rejected (see {args.dataset / 'rejects.jsonl'})")
     if not (args.dataset / "catalogue.parquet").exists():
         raise FileNotFoundError(f"dataset {args.dataset}: no catalogue.parquet (run `adhesion ingest` first)")
-    model_dir = resolve_model(args.model, dst=args.out / "model" if ":/" in str(args.model) else None)
     fcfg_path = repo_path(cfg.features_config)
     fcfg, _ = load_featurizer_configs(str(fcfg_path), str(repo_path(cfg.vehicle_config)),
                                       str(repo_path(cfg.sensors_config)))  # fail early on a bad config
-    # Load the model here: a bad model folder fails before any worker starts, and forked local
+    # Load the models here: a bad model folder fails before any worker starts, and forked local
     # workers inherit the loaded model (and its imports) instead of each paying for them.
-    loaded = load_model_cached(str(model_dir))
+    uris = list(args.model)
+    dirs = [resolve_model(u, dst=(args.out / ("model" if len(uris) == 1 else f"model-{i}")) if ":/" in str(u) else None)
+            for i, u in enumerate(uris)]
+    candidates = [load_model_cached(str(d)) for d in dirs]
+    loaded = choose_model(candidates, read_catalogue(args.dataset), asdict(fcfg), load_sensor_sets(args.sensor_sets))
+    model_dir = dirs[candidates.index(loaded)]
+    if len(candidates) > 1:
+        print(f"model: {uris[candidates.index(loaded)]} (sensor set {loaded.input.sensor_set_name or DEFAULT_SET})")
     loaded.check_features(asdict(fcfg), source=str(fcfg_path))
     # The featurizer's numerics (features.align, .kbf, .windows, scipy.signal) are module-level
     # imports of this stage, so forked local workers inherit them instead of each importing
@@ -163,13 +178,14 @@ def run_cli(args: argparse.Namespace) -> int:
     positions = load_section_table(repo_path(cfg.sections_table)) if cfg.sections_table else None
     configs = (fcfg_path, repo_path(cfg.vehicle_config), repo_path(cfg.sensors_config))
     tabular = loaded.input.kind != "raw"
+    channels = loaded.input.channels  # the chosen model's sensor set: only these are featurized and read
     # Workers read only the columns the featurizer reads, and keep the catalogues and a few
     # references across partitions while these files are the same (docs/scoring.md, throughput).
     data_id = ":".join(file_digest(Path(d) / "catalogue.parquet") for d in (args.dataset, args.references or args.dataset))
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference, positions=positions,
-                           columns=featurizer_columns(*configs, tabular=tabular),
+                           columns=featurizer_columns(*configs, tabular=tabular, channels=channels),
                            cache_key=data_id + ":" + (file_digest(repo_path(cfg.sections_table)) if positions else "-"))
-    featurize_fn = default_featurize_fn(*configs, tabular=tabular)
+    featurize_fn = default_featurize_fn(*configs, tabular=tabular, channels=channels)
     # Warm here (forked workers inherit it) and in every worker that is not forked from this process.
     warm = (str(model_dir), *map(str, configs), tabular)
     warm_worker(*warm)
