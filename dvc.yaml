@@ -129,6 +129,10 @@ stages:
       - pipeline/evaluation.py
       - pipeline/folds.py
       - pipeline/training.py
+      - pipeline/feature_config.py
+      - pipeline/references.py
+      - features/kbf_model.py
+      - configs/sensor_sets.yaml
       - pipeline/engines.py
       - pipeline/dask_probe.py
       - pipeline/report

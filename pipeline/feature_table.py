@@ -236,15 +236,6 @@ def used_channels(cfg: FeaturizeConfig, vehicle: VehicleParams) -> list[str]:
     return list(dict.fromkeys(cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + kbf_names + ws))
 
 
-def read_columns(cfg: FeaturizeConfig, vehicle: VehicleParams, tabular: bool = True) -> list[str]:
-    """The run-file columns :func:`featurize_run` reads with this config (``tabular=False``: not the KBF's).
-
-    A scorer reads only these of a run file's ~80 columns: a whole file costs ~5 times as long.
-    """
-    chans = used_channels(cfg, vehicle) if tabular else cfg.sg_channels + cfg.stat_channels + cfg.raw_channels
-    return list(dict.fromkeys(["time_s", "distance_m", "speed_m_s", "adhesion_level", *chans]))
-
-
 def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], n_windows: int,
                  cfg: FeaturizeConfig, usable=lambda ch: True) -> np.ndarray:
     """Channel-major raw windows: each raw channel, then its aligned reference (zeros without one).

@@ -48,10 +48,8 @@ INPUT_KINDS = ("features", "raw")
 
 #: types beyond skops' default safe set that our sklearn-based models contain (checked in tests)
 SKOPS_TRUSTED_TYPES: tuple[str, ...] = (
-    "models.threshold.ThresholdClassifier",
-    "models.classifier.GradientBoostingAdhesionClassifier",
-    "sklearn.calibration._CalibratedClassifier",
-    "sklearn.calibration._SigmoidCalibration",
+    "models.threshold.ThresholdClassifier", "models.classifier.GradientBoostingAdhesionClassifier",
+    "sklearn.calibration._CalibratedClassifier", "sklearn.calibration._SigmoidCalibration",
     "sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",
 )
 
@@ -295,10 +293,8 @@ def check_feature_schema(manifest_or_model, columns: Sequence[str], source: str 
 
 
 def _skops():
-    """``skops.io``, imported on first use: its import walks every scikit-learn estimator module and with
-    them torch and dask.array (~8 s on the 2-core machine), which scoring with the CNN never needs."""
-    import skops.io as sio  # noqa: PLC0415 (lazy: ~8 s of imports, see above)
-
+    """``skops.io`` on first use: its import walks every sklearn estimator module, torch and dask.array (~8 s)."""
+    import skops.io as sio  # noqa: PLC0415 (lazy: ~8 s of imports that scoring with the CNN never needs)
     return sio
 
 

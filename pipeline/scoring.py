@@ -22,7 +22,7 @@ import pandas as pd
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle
 from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.feature_config import load_featurize_config, with_noise_densities
-from pipeline.feature_table import estimator_model, featurize_run, read_columns, steady_state_filter
+from pipeline.feature_table import estimator_model, featurize_run, steady_state_filter, used_channels
 from pipeline.model_io import LoadedModel
 from pipeline.positions import LAT, LON, SectionTable, apply_positions
 from pipeline.references import ReferencePolicy, reference_mask, select_reference
@@ -291,7 +291,9 @@ def featurizer_columns(features_config: str | Path, vehicle_config: str | Path, 
     """The run-file columns the featurizer of :func:`default_featurize_fn` reads (for ``DatasetSource.columns``);
     with ``channels`` (a model's sensor set), only those of its sensor channels."""
     fcfg, vehicle = load_featurizer_configs(str(features_config), str(vehicle_config), str(sensors_config))
-    cols = read_columns(fcfg, vehicle, tabular=tabular)
+    # a scorer reads only these of a run file's ~80 columns: a whole file costs ~5 times as long
+    chans = used_channels(fcfg, vehicle) if tabular else fcfg.sg_channels + fcfg.stat_channels + fcfg.raw_channels
+    cols = list(dict.fromkeys(["time_s", "distance_m", "speed_m_s", "adhesion_level", *chans]))
     keep = {"time_s", "distance_m", "speed_m_s", "adhesion_level", *(channels or ())}
     return cols if channels is None else [c for c in cols if c in keep]
 
