@@ -72,14 +72,14 @@ stages:
     outs:
       - data/features
   # One model per family and sensor set (configs/sensor_sets.yaml). The paper_full models keep their
-  # folder names; other sets are <family>-<set>. body_imu joins once the simulator records
-  # body_yaw_rate_rad_s (`adhesion train --sensors body_imu` refuses in one line until then).
+  # folder names; other sets are <family>-<set>.
   train:
     foreach:
       threshold: {model: threshold, sensors: paper_full}
       gradient_boosting: {model: gradient_boosting, sensors: paper_full}
       cnn: {model: cnn, sensors: paper_full}
       gradient_boosting-bogie_acc: {model: gradient_boosting, sensors: bogie_acc}
+      gradient_boosting-body_imu: {model: gradient_boosting, sensors: body_imu}
     do:
       cmd: >-
         adhesion train --model ${item.model} --sensors ${item.sensors} --features data/features/features.parquet
@@ -124,6 +124,7 @@ stages:
       - artifacts/models/gradient_boosting
       - artifacts/models/cnn
       - artifacts/models/gradient_boosting-bogie_acc
+      - artifacts/models/gradient_boosting-body_imu
       - models
       - pipeline/stages/evaluate.py
       - pipeline/evaluation.py
@@ -159,6 +160,8 @@ stages:
           cache: false
       - metrics/summary/gradient_boosting-bogie_acc.json:
           cache: false
+      - metrics/summary/gradient_boosting-body_imu.json:
+          cache: false
     outs:
       - metrics/evaluate.json:
           cache: false
@@ -172,6 +175,8 @@ stages:
       - plots/confusion_cnn.png:
           cache: false
       - plots/confusion_gradient_boosting-bogie_acc.png:
+          cache: false
+      - plots/confusion_gradient_boosting-body_imu.png:
           cache: false
       - plots/sg_magnitude_thresholds.png:
           cache: false

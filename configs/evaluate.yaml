@@ -5,7 +5,7 @@ oracle_false_alarm_rate: 0.02     # the "oracle" detection: threshold picked on 
                                   # an upper bound, reported as low_adhesion_detection_oracle, never a result
 sustained_windows: 3              # a step is detected at the first of this many consecutive low-adhesion windows
 # model folders under --models: <family> for the paper_full set, <family>-<set> for the others (dvc.yaml train)
-models: [threshold, gradient_boosting, cnn, gradient_boosting-bogie_acc]
+models: [threshold, gradient_boosting, cnn, gradient_boosting-bogie_acc, gradient_boosting-body_imu]
 champion_metric: macro_f1_worst   # key of metrics/summary/<model>.json ranking the models (higher is better)
 # unseen_family folds: one refit per fold and model (10 folds for the 3 + 2 + 5 families of issue 10).
 # Fit times on the default grid (measured, README): quiet machine threshold 0.2 s, gradient_boosting 57 s,

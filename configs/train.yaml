@@ -8,17 +8,18 @@ register: true                   # create a registry version of adhesion-classif
 threshold:
   feature: sg_magnitude__bogie1_lateral_acc_m_s2   # the paper's S&G channel
 gradient_boosting:
-  max_iter: 300
+  # 150, not 300: on the default grid the bogie_acc model scored 0.795 / 0.663 (repeat / unseen track) with
+  # 150 against 0.800 / 0.672 with 300 at half the fit time; every model and every unseen_family fold refit
+  # pays it (issue 10's 5-minute budget)
+  max_iter: 150
   learning_rate: 0.08
   max_leaf_nodes: 31
   l2_regularization: 1.0
   calibration: isotonic
   n_threads: 1         # OpenMP spin-waiting made fits ~15x slower on the shared 2-core machine (docs/models.md)
-# Per sensor set (configs/sensor_sets.yaml), the gradient_boosting keys that differ for its model.
-# bogie_acc: 150 iterations halve its fit (20 against ~45 CPU-s) for macro-F1 0.795 / 0.663 on
-# repeat / unseen track against 0.800 / 0.672 with 300 (measured on the default grid, issue 10).
-gradient_boosting_by_set:
-  bogie_acc: {max_iter: 150}
+# Per sensor set (configs/sensor_sets.yaml), the gradient_boosting keys that differ for its model (none today:
+# bogie_acc's 150 iterations became everyone's).
+gradient_boosting_by_set: {}
 cnn:
   max_epochs: 25
   batch_size: 128

@@ -187,8 +187,9 @@ def test_cli_scores_with_the_covered_model_and_counts_ood_windows(fleet, fc, cap
 
 
 def test_per_set_gradient_boosting_overrides():
-    cfg = training.load_train_config()
-    assert training.build_model("gradient_boosting", cfg, sensor_set="bogie_acc").max_iter == 150  # configs/train.yaml
+    cfg = dataclasses.replace(training.load_train_config(), gradient_boosting_by_set={"bogie_acc": {"max_iter": 77}})
+    assert training.build_model("gradient_boosting", cfg, sensor_set="bogie_acc").max_iter == 77
     assert training.build_model("gradient_boosting", cfg, sensor_set="paper_full").max_iter == cfg.gradient_boosting.max_iter
+    assert cfg.gradient_boosting.max_iter != 77
     with pytest.raises(ValueError, match="gradient_boosting_by_set.bogie_acc: expected a mapping"):
         dataclasses.replace(cfg, gradient_boosting_by_set={"bogie_acc": {"max_iters": 1}})
