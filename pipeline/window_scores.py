@@ -162,7 +162,8 @@ def _window_table(r: RunWindows, proba: np.ndarray, ood_score: np.ndarray, ood: 
     cols["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
     return pd.DataFrame({
         "run_id": np.full(n, str(meta.get("run_id")), dtype=object), "source": str(meta.get("source", "")),
-        "vehicle": str(meta.get("vehicle", "")), "section": section, "pass_index": _int_or(meta.get("pass_index"), -1),
+        # the individual vehicle (a simulated fleet's vehicle_id; a real run's vehicle), not its class
+        "vehicle": str(meta.get("vehicle_id") or meta.get("vehicle", "")), "section": section, "pass_index": _int_or(meta.get("pass_index"), -1),
         "run_time": run_time_of(meta), **cols})[WINDOW_COLUMNS]
 
 
