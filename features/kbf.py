@@ -298,16 +298,21 @@ def time_varying_filter(Ad, C, Qd, Rd, z, x0=None, P0=None):
     I = np.eye(n)
     K = np.zeros((n, C.shape[0]))
     for k in range(z.shape[0]):
-        x = Ad @ x                                  # x- = Ad x
-        P = Ad @ P @ Ad.T + Qd                      # P- = Ad P Ad' + Qd
-        S = C @ P @ C.T + Rd                        # innovation covariance
-        K = np.linalg.solve(S, C @ P).T             # K = P- C' S^-1 (S, P symmetric)
-        x = x + K @ (z[k] - C @ x)                  # x = x- + K (z - C x-)
-        IKC = I - K @ C
-        P = IKC @ P @ IKC.T + K @ Rd @ K.T          # Joseph form
-        P = 0.5 * (P + P.T)
+        _, _, x, P, K = _predict_update(Ad, C, Qd, Rd, I, x, P, z[k])
         out[k] = x
     return out, P, K
+
+
+def _predict_update(Ad, C, Qd, Rd, I, x, P, z_k):
+    """One Kalman step: (x-, P-, x, P, K) from the estimate ``x``, ``P`` before sample ``z_k``."""
+    xm = Ad @ x                                 # x- = Ad x
+    Pm = Ad @ P @ Ad.T + Qd                     # P- = Ad P Ad' + Qd
+    S = C @ Pm @ C.T + Rd                       # innovation covariance
+    K = np.linalg.solve(S, C @ Pm).T            # K = P- C' S^-1 (S, P symmetric)
+    x = xm + K @ (z_k - C @ xm)                 # x = x- + K (z - C x-)
+    IKC = I - K @ C
+    P = IKC @ Pm @ IKC.T + K @ Rd @ K.T         # Joseph form
+    return xm, Pm, x, 0.5 * (P + P.T), K
 
 
 class LinearRecursion:
@@ -656,15 +661,7 @@ def rts_smoother(Ad, C, Qd, Rd, z, x0=None, P0=None):
     xp, Pp = np.empty((N, n)), np.empty((N, n, n))
     I = np.eye(n)
     for k in range(N):
-        x = Ad @ x
-        P = Ad @ P @ Ad.T + Qd
-        xp[k], Pp[k] = x, P
-        S = C @ P @ C.T + Rd
-        K = np.linalg.solve(S, C @ P).T
-        x = x + K @ (z[k] - C @ x)
-        IKC = I - K @ C
-        P = IKC @ P @ IKC.T + K @ Rd @ K.T
-        P = 0.5 * (P + P.T)
+        xp[k], Pp[k], x, P, _ = _predict_update(Ad, C, Qd, Rd, I, x, P, z[k])
         xf[k], Pf[k] = x, P
     xs, Ps = xf.copy(), Pf.copy()
     for k in range(N - 2, -1, -1):
