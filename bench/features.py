@@ -72,16 +72,22 @@ def bench_windowed(n: int, window: int = 500, step: int = 50) -> None:
           f"ratio {t_slow / t_fast:.0f}x")
 
 
-def bench_kbf(n: int, n_filterpy: int = 5000) -> None:
-    from filterpy.kalman import KalmanFilter
-
+def _kbf_model(dt_s: float = 0.01):
+    """The estimator model of the nominal vehicle, discretised at ``dt_s``, with its steady gain and
+    a priori covariance: (model, Ad, Qd, Rd, Kd, P)."""
     from pipeline.config import load_vehicle
 
     model = km.build_model(load_vehicle())
-    dt = 0.01
-    Ad, Qd = discretize(model.A, model.Q, dt)
-    Rd = model.R / dt
+    Ad, Qd = discretize(model.A, model.Q, dt_s)
+    Rd = model.R / dt_s
     Kd, P = discrete_steady_state_gain(Ad, model.C, Qd, Rd, return_covariance=True)
+    return model, Ad, Qd, Rd, Kd, P
+
+
+def bench_kbf(n: int, n_filterpy: int = 5000) -> None:
+    from filterpy.kalman import KalmanFilter
+
+    model, Ad, Qd, Rd, Kd, P = _kbf_model()
     f = SteadyStateFilter(Ad, model.C, Kd, state_scale=np.sqrt(np.diag(P)))
     rng = np.random.default_rng(2)
     z = rng.standard_normal((n, 14)) * np.sqrt(np.diag(Rd))
@@ -110,13 +116,7 @@ def bench_smoother(n: int, n_filterpy: int = 3000) -> None:
     """Steady-state RTS smoother (forward filter + backward pass) against filterpy's ``rts_smoother``."""
     from filterpy.kalman import KalmanFilter
 
-    from pipeline.config import load_vehicle
-
-    model = km.build_model(load_vehicle())
-    dt = 0.01
-    Ad, Qd = discretize(model.A, model.Q, dt)
-    Rd = model.R / dt
-    Kd, P = discrete_steady_state_gain(Ad, model.C, Qd, Rd, return_covariance=True)
+    model, Ad, Qd, Rd, Kd, P = _kbf_model()
     sm = SteadyStateSmoother(Ad, model.C, Kd, P)
     rng = np.random.default_rng(3)
     z = rng.standard_normal((n, 14)) * np.sqrt(np.diag(Rd))
