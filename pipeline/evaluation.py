@@ -115,13 +115,17 @@ def split_metrics(y_true: np.ndarray, proba: np.ndarray, classes: np.ndarray, cf
 
 
 def _score_views(views: dict[str, np.ndarray], y: np.ndarray, proba: np.ndarray, classes: np.ndarray,
-                 cfg: EvaluateConfig, threshold: float | None) -> dict[str, dict[str, Any]]:
-    """:func:`split_metrics` of every view (rows into ``y`` and ``proba``) with labelled windows."""
+                 cfg: EvaluateConfig, threshold: float | None,
+                 ood_flags: np.ndarray | None = None) -> dict[str, dict[str, Any]]:
+    """:func:`split_metrics` of every view (rows into ``y`` and ``proba``) with labelled windows; with
+    ``ood_flags`` (per row, the model's OOD detector: models/ood.py) also the share of them it flags."""
     out = {}
     for split, rows in views.items():
         rows = rows[~pd.isna(y[rows])]
         if len(rows):
             out[split] = split_metrics(y[rows].astype(int), proba[rows], classes, cfg, threshold)
+            if ood_flags is not None:
+                out[split]["ood_flag_rate"] = float(np.mean(ood_flags[rows]))
     return out
 
 
@@ -169,12 +173,8 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
     y = table["label"].to_numpy()
     val = np.flatnonzero((assign_splits(table, splits) == "validation").to_numpy())
     decision = fix_threshold(y[val], proba[val], classes, cfg)
-    result = _score_views(views, y, proba, classes, cfg, decision["threshold"])
-    if ood is not None:  # share of each split's windows its OOD detector flags (models/ood.py)
-        for split in result:
-            if split in views:
-                rows = views[split][~pd.isna(y[views[split]])]
-                result[split]["ood_flag_rate"] = float(np.mean(ood[1][rows])) if len(rows) else float("nan")
+    result = _score_views(views, y, proba, classes, cfg, decision["threshold"],
+                          ood_flags=None if ood is None else ood[1])
     eval_rows = np.unique(np.concatenate([views[k] for k in TEST_SPLITS if k in views] or [np.zeros(0, dtype=int)]))
     delays = step_delays(table, pred, cfg, eval_rows)
     finite = delays["delay_s"].dropna() if len(delays) else pd.Series(dtype=float)
