@@ -41,6 +41,7 @@ class FoldTask:
     feature_config: Mapping[str, Any] | None
     predict_table: pd.DataFrame  #: the fold's test rows, then its validation rows
     predict_raw: np.ndarray | None
+    family: str  #: the model family ``model`` names (:func:`family_and_set`)
     sensor_set: SensorSet | None = None  #: the set the model folder was trained for (dvc.yaml train)
 
 
@@ -68,8 +69,7 @@ class FoldPrediction:
 def fit_fold(task: FoldTask) -> FoldPrediction:
     """Train ``task.model`` on ``task.table`` and predict ``task.predict_table`` (the worker's job)."""
     t0 = time.perf_counter()
-    family = task.model.partition("-")[0]
-    result = training.run(family, task.train_config, task.splits, task.table, task.raw,
+    result = training.run(task.family, task.train_config, task.splits, task.table, task.raw,
                           feature_config=task.feature_config, sensor_set=task.sensor_set)
     X = model_input(result.input, task.predict_table, task.predict_raw)
     proba = np.asarray(result.model.predict_proba(X), dtype=float)
@@ -94,7 +94,7 @@ def fold_tasks(model: str, folds: list[Fold], train_config: training.TrainConfig
             model=model, fold=f.name, train_config=train_config, splits=splits,
             table=table[f.keep].reset_index(drop=True), raw=raw[f.keep] if needs_raw else None,
             feature_config=feature_config, predict_table=table.iloc[rows].reset_index(drop=True),
-            predict_raw=raw[rows] if needs_raw else None, sensor_set=sensor_set)
+            predict_raw=raw[rows] if needs_raw else None, family=family, sensor_set=sensor_set)
 
 
 def run_folds(models: list[str], folds: list[Fold], train_config: training.TrainConfig, splits: SplitConfig,

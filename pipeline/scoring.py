@@ -293,9 +293,9 @@ def featurizer_columns(features_config: str | Path, vehicle_config: str | Path, 
     fcfg, vehicle = load_featurizer_configs(str(features_config), str(vehicle_config), str(sensors_config))
     # a scorer reads only these of a run file's ~80 columns: a whole file costs ~5 times as long
     chans = used_channels(fcfg, vehicle) if tabular else fcfg.sg_channels + fcfg.stat_channels + fcfg.raw_channels
-    cols = list(dict.fromkeys(["time_s", "distance_m", "speed_m_s", "adhesion_level", *chans]))
-    keep = {"time_s", "distance_m", "speed_m_s", "adhesion_level", *(channels or ())}
-    return cols if channels is None else [c for c in cols if c in keep]
+    if channels is not None:
+        chans = [c for c in chans if c in channels]
+    return list(dict.fromkeys(["time_s", "distance_m", "speed_m_s", "adhesion_level", *chans]))
 
 
 def warm_worker(model_dir: str | None, features_config: str, vehicle_config: str, sensors_config: str,
