@@ -16,6 +16,10 @@ gradient_boosting:
   max_leaf_nodes: 31
   l2_regularization: 1.0
   calibration: isotonic
+  cv: 3                # calibration folds: three boosters, each calibrated (isotonic) on its held-out third of the
+                       # runs, averaged. 1 (one booster on 2/3, calibrated on 1/3) costs a third of the fit (3.8 ->
+                       # 1.5 CPU-s a fit) but measured worse on 2026-12-22: worst split 0.382 -> 0.311 (paper_full),
+                       # 0.163 -> 0.086 (bogie_acc), 0.118 -> 0.102 (body_imu). Fine for a quick `dvc exp run -S`.
   n_threads: 1         # OpenMP spin-waiting made fits ~15x slower on the shared 2-core machine (docs/models.md)
 # Per sensor set (configs/sensor_sets.yaml), the gradient_boosting keys that differ for its model (none today:
 # bogie_acc's 150 iterations became everyone's).

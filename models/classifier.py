@@ -47,7 +47,11 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         Probability calibration of :class:`~sklearn.calibration.CalibratedClassifierCV`;
         "none" fits the booster alone. [-]
     cv : int, default 3
-        Calibration folds (stratified, or grouped when ``groups`` is given). [-]
+        Calibration folds (stratified, or grouped when ``groups`` is given): ``cv``
+        boosters, each fitted on the other folds and calibrated on its own, averaged.
+        1: a single hold-out split, the first of the 3-fold split (one booster
+        fitted on about two thirds of the data, calibrated on the remaining third),
+        at a third of the boosting cost of 3. [-]
     n_threads : int or None, default None
         OpenMP threads of the booster during fit/predict (None: all cores). Set 1
         when several processes share a small machine: OpenMP spin-waiting on
@@ -140,6 +144,11 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
             self.n_iter_ = int(model.n_iter_)
         else:
             n_splits = int(self.cv)
+            if n_splits < 1:
+                raise ValueError(f"GradientBoostingAdhesionClassifier.cv must be >= 1, got {self.cv!r}")
+            hold_out = n_splits == 1  # one split: the first fold of three is the calibration set
+            if hold_out:
+                n_splits = 3
             if groups is not None:  # grouped folds need at least two groups
                 groups = np.asarray(groups)
                 if groups.shape[0] != X.shape[0]:
@@ -151,6 +160,8 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
                 n_splits = max(2, min(n_splits, int(counts.min())))
                 splits = list(StratifiedKFold(n_splits=n_splits, shuffle=True,
                                               random_state=self.random_state).split(X, y))
+            if hold_out:
+                splits = splits[:1]
             model = CalibratedClassifierCV(self._booster(), method=self.calibration, cv=splits)
             model.fit(X, y)
             self.n_iter_ = max(int(c.estimator.n_iter_) for c in model.calibrated_classifiers_)

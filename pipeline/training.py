@@ -44,6 +44,7 @@ class GradientBoostingSettings:
     max_leaf_nodes: int = 31
     l2_regularization: float = 1.0
     calibration: str = "isotonic"
+    cv: int = 3          # calibration folds; 1: one grouped hold-out split (models/classifier.py)
     n_threads: int = 1
 
 

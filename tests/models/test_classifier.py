@@ -87,3 +87,29 @@ def test_grouped_calibration_folds_never_split_a_run(feature_table, monkeypatch)
     assert len(seen) == 3
     for train_idx, test_idx in seen:
         assert set(groups[train_idx]).isdisjoint(groups[test_idx])
+
+
+def test_single_hold_out_calibration_is_the_first_grouped_fold(feature_table, monkeypatch):
+    """cv=1 fits one booster and calibrates it on the first of the three grouped folds (the same split
+    that cv=3 uses first); cv < 1 is refused."""
+    import models.classifier as mc
+
+    seen = {}
+    real = mc.CalibratedClassifierCV
+
+    def spy(estimator, method, cv):
+        seen.setdefault("splits", []).append(list(cv))
+        return real(estimator, method=method, cv=cv)
+
+    monkeypatch.setattr(mc, "CalibratedClassifierCV", spy)
+    groups = feature_table["run_id"].to_numpy()
+    y = feature_table["label"]
+    three = GradientBoostingAdhesionClassifier(**SMALL).fit(feature_table, y, groups=groups)
+    one = GradientBoostingAdhesionClassifier(cv=1, **SMALL).fit(feature_table, y, groups=groups)
+    (splits3, splits1) = seen["splits"]
+    assert len(splits1) == 1
+    assert_allclose(splits1[0][0], splits3[0][0], atol=0)
+    assert_allclose(splits1[0][1], splits3[0][1], atol=0)
+    assert len(one.estimator_.calibrated_classifiers_) == 1 and len(three.estimator_.calibrated_classifiers_) == 3
+    with pytest.raises(ValueError, match="cv must be >= 1"):
+        GradientBoostingAdhesionClassifier(cv=0, **SMALL).fit(feature_table, y, groups=groups)
