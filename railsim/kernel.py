@@ -291,55 +291,54 @@ def rk4_chunk(X, yt, gy, par, invV, lV, h, rec, rec_from, indptr, indices, value
     n, kc = X.shape[1], par.shape[0]
     off, K_gy = sc[11], sc[10]   # per run (n_runs,)
     xs = np.empty((N_STATES, n))
-    k1 = np.empty((N_STATES, n))
-    k2 = np.empty((N_STATES, n))
-    k3 = np.empty((N_STATES, n))
-    k4 = np.empty((N_STATES, n))
-    F = np.empty((8, n))
-    F2 = np.empty((8, n))
+    kk = np.empty((4, N_STATES, n))   # k1..k4 of the step
+    FF = np.empty((2, 8, n))          # forces of the first stage (recorded), of the other three (discarded)
     hh = 0.5 * h
     h6 = h / 6.0
+    # element loops, not slice assignments: numba (0.60+) compiles a slice assignment's shape-mismatch
+    # message formatting (str/join of the shapes), about 6 CPU-s of a fresh compile (issue 11)
     # the per-run constants and 1/V, l/V in one array: fewer arrays in the creep loop, fewer run-time alias
     # checks, so LLVM still vectorises it (with invV and lV apart it did not)
     rc = np.empty((N_SC + 2, n))
-    rc[:N_SC] = sc
-    rc[_SC_INVV] = invV
-    rc[_SC_LV] = lV
+    for r in range(n):
+        for i in range(N_SC):
+            rc[i, r] = sc[i, r]
+        rc[_SC_INVV, r] = invV[r]
+        rc[_SC_LV, r] = lV[r]
     for m in range(kc):
         p = par[m]
-        y0, yh, y1 = yt[2 * m], yt[2 * m + 1], yt[2 * m + 2]
-        g0, gh, g1 = gy[2 * m], gy[2 * m + 1], gy[2 * m + 2]
-        _rhs(X, y0, g0, p, indptr, indices, values, rc, bounds, k1, F)
-        if m >= rec_from:
-            row = rec[m - rec_from]
-            for i in range(_N_COPY):
+        # the four stages in one loop with one call of _rhs: LLVM inlines and optimises one copy of the
+        # right-hand side instead of four (fresh compile, issue 11); the arithmetic is the same
+        for st in range(4):
+            j = 2 * m + (st + 1) // 2        # half-step input of the stage: 2m, 2m+1, 2m+1, 2m+2
+            k = kk[st]
+            F = FF[min(st, 1)]
+            _rhs(X if st == 0 else xs, yt[j], gy[j], p, indptr, indices, values, rc, bounds, k, F)
+            if st == 0 and m >= rec_from:
+                y0 = yt[j]
+                row = rec[m - rec_from]
+                for i in range(_N_COPY):
+                    for r in range(n):
+                        row[i, r] = X[STATE_ROWS[i], r]
                 for r in range(n):
-                    row[i, r] = X[STATE_ROWS[i], r]
-            for r in range(n):
-                for j in range(2):  # accelerometer `off` ahead of the bogie centre: y_b'' + off psi_b''
-                    row[_R_ACC + j, r] = k1[VEL + Y_BOGIE[j], r] + off[r] * k1[VEL + PSI_BOGIE[j], r]
-                row[_R_YB, r] = X[Y_BODY, r]
-                row[_R_VYB, r] = X[VEL + Y_BODY, r]
-                row[_R_AB, r] = k1[VEL + Y_BODY, r]
-                row[_R_YT, r] = y0[0, r]
-                row[_R_VPB, r] = X[VEL + PSI_BODY, r]
-            for w in range(4):
-                for r in range(n):
-                    row[_R_FC + w, r] = F[w, r]
-                    row[_R_MC + w, r] = F[4 + w, r]
-                    row[_R_FG + w, r] = -K_gy[r] * (X[_YW0 + w, r] - y0[w, r])
-        for i in range(N_STATES):
-            for r in range(n):
-                xs[i, r] = X[i, r] + hh * k1[i, r]
-        _rhs(xs, yh, gh, p, indptr, indices, values, rc, bounds, k2, F2)
-        for i in range(N_STATES):
-            for r in range(n):
-                xs[i, r] = X[i, r] + hh * k2[i, r]
-        _rhs(xs, yh, gh, p, indptr, indices, values, rc, bounds, k3, F2)
-        for i in range(N_STATES):
-            for r in range(n):
-                xs[i, r] = X[i, r] + h * k3[i, r]
-        _rhs(xs, y1, g1, p, indptr, indices, values, rc, bounds, k4, F2)
+                    for jb in range(2):  # accelerometer `off` ahead of the bogie centre: y_b'' + off psi_b''
+                        row[_R_ACC + jb, r] = k[VEL + Y_BOGIE[jb], r] + off[r] * k[VEL + PSI_BOGIE[jb], r]
+                    row[_R_YB, r] = X[Y_BODY, r]
+                    row[_R_VYB, r] = X[VEL + Y_BODY, r]
+                    row[_R_AB, r] = k[VEL + Y_BODY, r]
+                    row[_R_YT, r] = y0[0, r]
+                    row[_R_VPB, r] = X[VEL + PSI_BODY, r]
+                for w in range(4):
+                    for r in range(n):
+                        row[_R_FC + w, r] = F[w, r]
+                        row[_R_MC + w, r] = F[4 + w, r]
+                        row[_R_FG + w, r] = -K_gy[r] * (X[_YW0 + w, r] - y0[w, r])
+            if st < 3:
+                c = h if st == 2 else hh
+                for i in range(N_STATES):
+                    for r in range(n):
+                        xs[i, r] = X[i, r] + c * k[i, r]
+        k1, k2, k3, k4 = kk[0], kk[1], kk[2], kk[3]
         for i in range(N_STATES):
             for r in range(n):
                 X[i, r] = X[i, r] + h6 * (((k1[i, r] + 2.0 * k2[i, r]) + 2.0 * k3[i, r]) + k4[i, r])

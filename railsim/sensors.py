@@ -453,8 +453,7 @@ def _decimate_rows(A, B, C, D, Aq, M, x, s, phase, y):
     knows it aliases nothing), so every loop over the series vectorises."""
     n_t, n_x = x.shape
     n, q = M.shape
-    z = np.empty((n, n_x))
-    z[:] = s
+    z = s.copy()  # copies and buffer swaps, no slice assignment: its error-message code is ~1.5 CPU-s of compile
     tmp = np.empty((n, n_x))
     t = 0
     o = 0
@@ -485,7 +484,7 @@ def _decimate_rows(A, B, C, D, Aq, M, x, s, phase, y):
                         xk = x[t + k]
                         for m in range(n_x):
                             ti[m] += b * xk[m]
-                z[:] = tmp
+                z, tmp = tmp, z
                 t += q
                 continue
         xr = x[t]  # one sample (a chunk's first samples before an output instant, or its tail)
@@ -499,7 +498,9 @@ def _decimate_rows(A, B, C, D, Aq, M, x, s, phase, y):
                 zj = z[j]
                 for m in range(n_x):
                     ti[m] += a * zj[m]
-        z[:] = tmp
+        z, tmp = tmp, z
         t += 1
-    s[:] = z
+    for i in range(n):
+        for m in range(n_x):
+            s[i, m] = z[i, m]
     return o
