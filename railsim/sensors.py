@@ -391,7 +391,36 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
     part on the bias): adding this to the filtered truth gives :func:`measure`'s ``measured``
     before quantisation, with the filter designed once for all channels. A test checks it against
     :func:`measure` itself.
+
+    The draws of every channel with both a bias and a noise density come from ONE
+    ``standard_normal`` fill of the stream (channel by channel: its bias, then its ``n_in`` noise
+    samples), scaled per channel: ``rng.normal(0, s)`` is ``0 + s * standard_normal``, so the values
+    are bit for bit those of the per-channel draws (:func:`_filtered_noise_reference`, a test compares
+    them), in about half the time; the scaling and the transposition into the filter's layout are one
+    compiled loop (:func:`_scaled_noise_rows`) instead of three numpy passes (issue 11).
     """
+    q = decimation_factor(fs_in_Hz, fs_out_Hz)
+    names = sorted(kinds)
+    specs = [suite[kinds[name]] for name in names]
+    if not all(sp.bias_std > 0 and sp.noise_density > 0 for sp in specs):
+        return _filtered_noise_reference(kinds, suite, fs_in_Hz, rng, n_in, fs_out_Hz, cutoff_Hz)
+    sigma_scale = math.sqrt(fs_in_Hz / 2.0)
+    z = rng.standard_normal((len(names), n_in + 1))
+    bias_std = np.array([sp.bias_std for sp in specs])
+    sigma = np.array([sp.noise_density * sigma_scale for sp in specs])
+    bias = z[:, 0] * bias_std
+    raw = np.empty((n_in, len(names)))
+    _scaled_noise_rows(z, sigma, bias, raw)
+    sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
+    state = sosfilt_zi(sos).reshape(-1, 1) * bias[None, :]
+    y = _DecimatingFilter(sos, q).run(raw, state, 0)
+    return {name: y[:, i] for i, name in enumerate(names)}
+
+
+def _filtered_noise_reference(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.random.Generator,
+                              n_in: int, fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0) -> dict:
+    """:func:`filtered_noise` drawn channel by channel as :func:`measure` draws (the reference, and the
+    route for a channel without bias or noise)."""
     q = decimation_factor(fs_in_Hz, fs_out_Hz)
     sigma_scale = math.sqrt(fs_in_Hz / 2.0)
     names = sorted(kinds)
@@ -408,6 +437,22 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
     state = sosfilt_zi(sos).reshape(-1, 1) * bias[None, :]
     y = _DecimatingFilter(sos, q).run(raw.T, state, 0)
     return {name: y[:, i] for i, name in enumerate(names)}
+
+
+@numba.njit(cache=True, nogil=True)
+def _scaled_noise_rows(z, sigma, bias, out):
+    """``out[t, c] = z[c, 1 + t] * sigma[c] + bias[c]``: channel c's noise sample t plus its bias, in the
+    filter's (n_time, n_channels) layout; z (n_channels, 1 + n_time) holds each channel's bias draw, then
+    its noise draws. Blocks of 64 samples, so the transposition stays in cache."""
+    n_c = z.shape[0]
+    n_t = out.shape[0]
+    for t0 in range(0, n_t, 64):
+        t1 = min(t0 + 64, n_t)
+        for c in range(n_c):
+            s = sigma[c]
+            b = bias[c]
+            for t in range(t0, t1):
+                out[t, c] = z[c, 1 + t] * s + b
 
 
 class StreamingAntiAlias:

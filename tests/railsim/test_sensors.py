@@ -190,3 +190,21 @@ def test_anti_alias_decimate_equals_scipy_sosfilt(rng):
     zi = signal.sosfilt_zi(sos)[:, None, None, :] * x[..., 0][None, ..., None]
     ref = signal.sosfilt(sos, x, axis=-1, zi=zi)[0][..., ::10]
     np.testing.assert_allclose(anti_alias_decimate(x, 1000.0, 100.0), ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("n_in", [1, 63, 64, 65, 1234])
+def test_filtered_noise_one_fill_is_bit_identical_to_per_channel_draws(suite, n_in):
+    """Two routes: one standard_normal fill scaled per channel (the fast path) against the channel-by-channel
+    draws of measure() (railsim.sensors._filtered_noise_reference), bit for bit, and the same generator
+    state afterwards (so the draws that follow in a run are unchanged too). n_in around the 64-sample
+    transposition block."""
+    from railsim.sensors import _filtered_noise_reference
+
+    kinds = {"b_acc_m_s2": "acc", "a_rate_rad_s": "gyro", "c_disp_m": "disp"}
+    assert all(suite[k].bias_std > 0 and suite[k].noise_density > 0 for k in kinds.values())
+    rng_fast, rng_ref = np.random.default_rng(21), np.random.default_rng(21)
+    fast = filtered_noise(kinds, suite, 1000.0, rng_fast, n_in)
+    ref = _filtered_noise_reference(kinds, suite, 1000.0, rng_ref, n_in)
+    for name in kinds:
+        np.testing.assert_array_equal(fast[name], ref[name])
+    assert rng_fast.standard_normal() == rng_ref.standard_normal()
