@@ -188,11 +188,6 @@ def write_rejects(dataset_dir: str | Path, rejects: Iterable[dict[str, Any]]) ->
     return path
 
 
-def _file_metadata(path: Path) -> dict[str, Any]:
-    raw = (pq.read_schema(path).metadata or {}).get(METADATA_KEY)
-    return json.loads(raw) if raw else {}
-
-
 def _row(cat: pd.DataFrame, run_id: str, dataset_dir, version: int | None = None) -> pd.Series:
     hit = cat[cat["run_id"] == run_id]
     if hit.empty:
@@ -204,6 +199,30 @@ def _row(cat: pd.DataFrame, run_id: str, dataset_dir, version: int | None = None
     if hit.empty:
         raise KeyError(f"{dataset_dir}: run_id {run_id!r} has no version {version} in the catalogue")
     return hit.iloc[0]
+
+
+def latest_rows(catalogue: pd.DataFrame) -> dict[str, dict[str, Any]]:
+    """Each run_id's latest-version catalogue row as a dict: the row :func:`read_run` reads, for every run at once.
+
+    A reader of many runs looks them up here once (a pandas lookup per run cost ~10 ms).
+    """
+    if catalogue.empty:
+        return {}
+    records = catalogue.to_dict("records")
+    ids = [str(r) for r in catalogue["run_id"]]
+    if "is_latest" in catalogue:
+        flag = catalogue["is_latest"].fillna(True).astype(bool).to_numpy()
+    elif "version" in catalogue:
+        flag = (catalogue["version"] == catalogue.groupby("run_id")["version"].transform("max")).to_numpy()
+    else:
+        flag = np.ones(len(catalogue), dtype=bool)
+    out: dict[str, dict[str, Any]] = {}
+    if "version" in catalogue:  # a run without a latest row: its highest version (as _row)
+        for i in np.argsort(catalogue["version"].to_numpy(), kind="stable"):
+            out[ids[i]] = records[i]
+    for i in np.flatnonzero(flag):  # the last latest row of each run, in catalogue order
+        out[ids[i]] = records[i]
+    return out
 
 
 def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = None,
@@ -221,12 +240,19 @@ def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = N
     """
     dataset_dir = Path(dataset_dir)
     cat = read_catalogue(dataset_dir) if catalogue is None else catalogue
-    row = _row(cat, run_id, dataset_dir, version)
-    path = dataset_dir / row["path"]
-    # one file holds one run version (run_relpath): no row filter, which would make pyarrow build a
-    # dataset over the file and double the read time
-    table = pq.read_table(path, columns=columns)
-    meta = _file_metadata(path)
+    return read_run_row(dataset_dir, _row(cat, run_id, dataset_dir, version), columns=columns)
+
+
+def read_run_row(dataset_dir: str | Path, row: Any, columns: list[str] | None = None
+                 ) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """:func:`read_run` of the run version whose catalogue row (a Series or a dict) is ``row``."""
+    path = Path(dataset_dir) / row["path"]
+    # one file holds one run version (run_relpath): opened once for its metadata and its columns (no row
+    # filter, which would make pyarrow build a dataset over the file and double the read time)
+    with pq.ParquetFile(path) as f:
+        raw = (f.schema_arrow.metadata or {}).get(METADATA_KEY)
+        table = f.read(columns=columns)
+    meta = json.loads(raw) if raw else {}
     meta.update({k: _plain(v) for k, v in row.items() if k not in meta or k in
                  ("duration_s", "n_samples", "version", "is_latest", "path", "channels")})
     return table.to_pandas(), meta

@@ -21,7 +21,7 @@ import pandas as pd
 
 from features import windows
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle
-from pipeline.dataset import latest_runs, read_catalogue, read_run
+from pipeline.dataset import latest_rows, latest_runs, read_catalogue, read_run, read_run_row
 from pipeline.feature_config import load_featurize_config, with_noise_densities
 from pipeline.feature_table import estimator_model, featurize_run, steady_state_filter, used_channels
 from pipeline.model_io import LoadedModel
@@ -151,14 +151,15 @@ class DatasetSource:
 
     def _read(self, dataset: str, run_id: str) -> tuple[pd.DataFrame, dict]:
         rows = self._rows(dataset)
-        # each run's own catalogue rows: read_run's lookup in the whole catalogue cost ~10 ms a run
-        by_run = self._cached(f"by_run:{dataset}", lambda: {str(k): g for k, g in rows.groupby("run_id", sort=False)})
+        # each run's latest catalogue row, looked up once for all runs (a pandas lookup cost ~10 ms a run)
+        latest = self._cached(f"latest:{dataset}", lambda: latest_rows(rows))
         columns = None
         if self.columns is not None and "channels" in rows:
             have = self._cached(f"channels:{dataset}", lambda: _channels_by_run(rows)).get(run_id)
             columns = None if have is None else [c for c in self.columns if c in have]
-        df, meta = read_run(dataset, run_id, catalogue=by_run.get(run_id, rows),
-                            **({} if columns is None else {"columns": columns}))
+        kw = {} if columns is None else {"columns": columns}
+        df, meta = (read_run_row(dataset, latest[run_id], **kw) if run_id in latest
+                    else read_run(dataset, run_id, catalogue=rows, **kw))  # not there: read_run's error
         return apply_positions(df, {**meta, "run_id": run_id}, self.positions)
 
     def read_run(self, run_id: str) -> tuple[pd.DataFrame, dict]:
