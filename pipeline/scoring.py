@@ -29,10 +29,10 @@ from pipeline.positions import LAT, LON, SectionTable, apply_positions
 from pipeline.references import ReferencePolicy, reference_mask, select_reference
 from pipeline.storage import file_sha256, write_parquet_atomic
 from pipeline.window_scores import (WINDOW_COLUMNS, RunWindows, featurize_one, missing_inputs, score_partition,
-                                    score_runs)
+                                    score_runs, score_table)
 
 __all__ = ["WINDOW_COLUMNS", "RunWindows", "ScoreConfig", "ScoreTask", "DatasetSource", "featurize_one",
-           "missing_inputs", "score_partition", "score_runs", "score_task", "load_model_cached",
+           "missing_inputs", "score_partition", "score_runs", "score_table", "score_task", "load_model_cached",
            "load_score_config", "default_featurize_fn", "featurizer_columns", "load_featurizer_configs",
            "warm_worker"]
 
@@ -253,9 +253,8 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
             d = run_df["distance_m"].to_numpy(float)
             track_m += float(np.nanmax(d) - np.nanmin(d))
     reports: list[dict] = [{} for _ in runs]
-    frames = score_runs(runs, model, reports=reports)
+    windows = score_table(runs, model, reports=reports)  # one table for the partition (not one per run)
     missing = {rid: r["missing_inputs"] for rid, r in zip(task.run_ids, reports) if r.get("missing_inputs")}
-    windows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=WINDOW_COLUMNS)
     summary = {"index": task.index, "runs": len(task.run_ids), "windows": int(len(windows)),
                "track_m": track_m, "runs_without_reference": no_ref, "runs_with_missing_inputs": missing}
     write_parquet_atomic(windows, task.out_path, metadata={"partition": summary})

@@ -107,6 +107,38 @@ def score_runs(runs: Sequence[RunWindows], model: Any, reports: Sequence[dict] |
     The same rows as :func:`score_partition` run by run (one model call per run costs ~25 ms of
     fixed overhead in the CNN, more than its 100 windows); ``reports[i]`` as its ``report``.
     """
+    proba, ood_score, ood = _predict(runs, model, reports)
+    bounds = np.cumsum([0] + [len(r.features) for r in runs])
+    return [_window_table(r, proba[bounds[i]:bounds[i + 1]], ood_score[bounds[i]:bounds[i + 1]],
+                          ood[bounds[i]:bounds[i + 1]]) for i, r in enumerate(runs)]
+
+
+def score_table(runs: Sequence[RunWindows], model: Any, reports: Sequence[dict] | None = None) -> pd.DataFrame:
+    """``pd.concat(score_runs(runs, model, reports), ignore_index=True)`` built as one table.
+
+    One DataFrame constructor for all the runs: a table per run cost ~24 ms of pandas overhead a run
+    (its string columns converted one run at a time), more than its features. The same rows, values
+    and dtypes (tested against :func:`score_runs`); a partition with a run without windows takes
+    :func:`score_runs`' route (the dtypes pandas gives an empty run's columns are its own).
+    """
+    proba, ood_score, ood = _predict(runs, model, reports)
+    if not runs:
+        return pd.DataFrame(columns=WINDOW_COLUMNS)
+    counts = [len(r.features) for r in runs]
+    bounds = np.cumsum([0] + counts)
+    if min(counts) == 0:
+        return pd.concat([_window_table(r, proba[bounds[i]:bounds[i + 1]], ood_score[bounds[i]:bounds[i + 1]],
+                                        ood[bounds[i]:bounds[i + 1]]) for i, r in enumerate(runs)], ignore_index=True)
+    parts = [_window_columns(r) for r in runs]
+    cols: dict[str, Any] = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    cols["run_time"] = _run_time_column([run_time_of(r.meta) for r in runs], counts)
+    cols.update(_prediction_columns(proba, ood_score, ood))
+    return pd.DataFrame(cols)[WINDOW_COLUMNS]
+
+
+def _predict(runs: Sequence[RunWindows], model: Any, reports: Sequence[dict] | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(probabilities (n, 4), ood_score, ood) of all the runs' windows, in run order: one model call."""
     inputs = [model_input(model.input, r.features, r.raw) if len(r.features) else None for r in runs]
     for i, (r, X) in enumerate(zip(runs, inputs)):
         if reports is not None and X is not None:
@@ -124,9 +156,7 @@ def score_runs(runs: Sequence[RunWindows], model: Any, reports: Sequence[dict] |
             if getattr(model, "ood", None) is not None else None  # models/ood.py; runs: a run-aggregated part
         # NaN / False: the model has no detector
         ood_score, ood = flags if flags is not None else (np.full(len(proba), np.nan), np.zeros(len(proba), bool))
-    bounds = np.cumsum([0] + [len(r.features) for r in runs])
-    return [_window_table(r, proba[bounds[i]:bounds[i + 1]], ood_score[bounds[i]:bounds[i + 1]],
-                          ood[bounds[i]:bounds[i + 1]]) for i, r in enumerate(runs)]
+    return proba, ood_score, ood
 
 
 def _class_probabilities(model: Any, X: Any) -> np.ndarray:
@@ -156,11 +186,7 @@ def _window_table(r: RunWindows, proba: np.ndarray, ood_score: np.ndarray, ood: 
                              else np.full(n, r.has_ref))
     cols["reference_run_id"] = (features["reference_run_id"].astype(str).to_numpy() if "reference_run_id" in features
                                 else np.full(n, str((r.ref_meta or {}).get("run_id", "")), dtype=object))
-    level = proba.argmax(axis=1).astype("int8")
-    cols.update(predicted_level=level, predicted_label=_LABELS[level],
-                confidence=proba.max(axis=1) if n else np.zeros(0))
-    cols.update({col: proba[:, j] for j, col in enumerate(PROBA_COLUMNS)})
-    cols.update(ood_score=np.asarray(ood_score, float), ood=np.asarray(ood, bool))
+    cols.update(_prediction_columns(proba, ood_score, ood))
     label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
     cols["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
     return pd.DataFrame({
@@ -168,6 +194,53 @@ def _window_table(r: RunWindows, proba: np.ndarray, ood_score: np.ndarray, ood: 
         # the individual vehicle (a simulated fleet's vehicle_id; a real run's vehicle), not its class
         "vehicle": str(meta.get("vehicle_id") or meta.get("vehicle", "")), "section": section, "pass_index": _int_or(meta.get("pass_index"), -1),
         "run_time": run_time_of(meta), **cols})[WINDOW_COLUMNS]
+
+
+def _prediction_columns(proba: np.ndarray, ood_score: np.ndarray, ood: np.ndarray) -> dict[str, np.ndarray]:
+    """predicted_level/_label, confidence, the probabilities and the OOD columns of windows."""
+    level = proba.argmax(axis=1).astype("int8")
+    cols: dict[str, Any] = {"predicted_level": level, "predicted_label": _LABELS[level],
+                            "confidence": proba.max(axis=1) if len(proba) else np.zeros(0)}
+    cols.update({col: proba[:, j] for j, col in enumerate(PROBA_COLUMNS)})
+    cols.update(ood_score=np.asarray(ood_score, float), ood=np.asarray(ood, bool))
+    return cols
+
+
+def _window_columns(r: RunWindows) -> dict[str, np.ndarray]:
+    """:func:`_window_table`'s columns of one run that do not come from the model, as numpy arrays
+    (its scalars repeated; ``run_time`` aside: :func:`_run_time_column`)."""
+    features, meta, n = r.features, r.meta, len(r.features)
+    section = np.full(n, str(meta.get("section", "") or ""), dtype=object)
+    if r.window_section is not None:
+        section = np.where(r.window_section != "", r.window_section, section)
+    label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
+    return {
+        "run_id": np.full(n, str(meta.get("run_id")), dtype=object),
+        "source": np.full(n, str(meta.get("source", "")), dtype=object),
+        "vehicle": np.full(n, str(meta.get("vehicle_id") or meta.get("vehicle", "")), dtype=object),
+        "section": section.astype(object),
+        "pass_index": np.full(n, _int_or(meta.get("pass_index"), -1), dtype=np.int64),
+        **{c: features[c].to_numpy(float) for c in ("window_start_s", "window_end_s", "window_start_m", "window_end_m")},
+        "has_reference": (features["has_reference"].to_numpy(bool) if "has_reference" in features
+                          else np.full(n, r.has_ref)),
+        "reference_run_id": (features["reference_run_id"].astype(str).to_numpy().astype(object)
+                             if "reference_run_id" in features
+                             else np.full(n, str((r.ref_meta or {}).get("run_id", "")), dtype=object)),
+        "label": np.where(np.isfinite(label), label, -1).astype("int8"),
+    }
+
+
+_UNITS = ("s", "ms", "us", "ns")
+
+
+def _run_time_column(times: Sequence[pd.Timestamp], counts: Sequence[int]) -> np.ndarray:
+    """Each run's start time repeated over its windows, in the unit ``pd.concat`` of one table per run gives:
+    the finest of the runs' (a run without a time is NaT, which pandas stores in ns)."""
+    units = ["ns" if t is pd.NaT else t.unit for t in times]
+    unit = max(units, key=_UNITS.index)
+    values = np.array([np.datetime64("NaT", unit) if t is pd.NaT else t.as_unit(unit).to_datetime64() for t in times],
+                      dtype=f"M8[{unit}]")
+    return np.repeat(values, counts)
 
 
 #: feature columns that are NaN by design when a run has no dry reference (flagged as reference-free instead)

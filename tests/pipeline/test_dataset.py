@@ -90,3 +90,37 @@ def test_catalogue_carries_fleet_variation_for_sim_runs_only():
     assert {k: sim[k] for k in names} == variant
     real = catalogue_row({"source": "vehicle", "run_id": "x", **variant}, stats, "p")
     assert all(real[k] is None for k in names)
+
+
+def test_latest_rows_are_the_rows_read_run_reads(mixed):
+    """latest_rows (looked up once for every run) and read_run_row give what read_run gives, run by run."""
+    from pipeline.dataset import latest_rows, read_run_row
+
+    cat = read_catalogue(mixed)
+    rows = latest_rows(cat)
+    assert set(rows) == set(cat["run_id"])
+    for rid, row in rows.items():
+        df, meta = read_run(mixed, rid)
+        df2, meta2 = read_run_row(mixed, row)
+        assert df.equals(df2) and meta == meta2
+        assert {k: type(v) for k, v in meta.items()} == {k: type(v) for k, v in meta2.items()}
+        df3, _ = read_run_row(mixed, row, columns=["time_s", "distance_m"])
+        assert df3.equals(df[["time_s", "distance_m"]])
+
+
+def test_latest_rows_choose_as_read_run_does_with_versions():
+    """Versions: the latest flag decides (a missing flag counts as latest), a run without a latest row takes
+    its highest version, a catalogue without the flag the highest version; the same rows as read_run's lookup."""
+    import pandas as pd
+
+    from pipeline.dataset import _row, latest_rows
+
+    cat = pd.DataFrame({"run_id": ["a", "a", "b", "b", "c", "c", "d"], "version": [1, 2, 2, 1, 1, 2, 1],
+                        "is_latest": [False, True, None, False, False, False, True],
+                        "path": [f"p{i}" for i in range(7)]})
+    for table in (cat, cat.drop(columns="is_latest")):
+        rows = latest_rows(table)
+        for rid in "abcd":
+            want = _row(table, rid, "ds").to_dict()
+            assert rows[rid] == want, (rid, rows[rid], want)
+    assert latest_rows(cat)["c"]["path"] == "p5" and latest_rows(cat)["b"]["path"] == "p2"

@@ -74,8 +74,8 @@ def test_reading_only_the_featurizer_columns_gives_the_same_features(dataset):
 
 def test_a_process_reads_a_reference_once_across_pickled_tasks(dataset, monkeypatch):
     reads = []
-    real = scoring.read_run
-    monkeypatch.setattr(scoring, "read_run", lambda ds, rid, **kw: reads.append(rid) or real(ds, rid, **kw))
+    real = scoring.read_run_row  # every run file a DatasetSource reads (its catalogue row looked up once)
+    monkeypatch.setattr(scoring, "read_run_row", lambda ds, row, **kw: reads.append(row["run_id"]) or real(ds, row, **kw))
     source = DatasetSource(dataset, columns=featurizer_columns(*CONFIGS), cache_key="once")
     for _ in range(3):  # as three tasks: each gets its own unpickled copy of the source
         pickle.loads(pickle.dumps(source)).read_reference("S01_ref")
@@ -143,3 +143,39 @@ def test_a_run_aggregated_detector_flags_whole_runs_and_batching_does_not_mix_th
     for (df, meta, ref), got in zip(items, batched):  # one run at a time: the same flags
         want = score_partition(df, meta, ref, model, None, featurizer())
         pd.testing.assert_frame_equal(got, want, check_exact=True)
+
+
+def _fake_runs(metas=None):
+    source = FakeSource(n_runs=6)
+    runs = []
+    for i, rid in enumerate(("r000", "r001", "r002", "r003", "r004", "r005")):  # r002, r005: no reference
+        df, meta = source.read_run(rid)
+        meta = {**meta, **((metas or {}).get(i, {}))}
+        ref_id = source.reference_id(meta)
+        runs.append(featurize_one(df, meta, source.read_reference(ref_id) if ref_id else None, featurizer()))
+    return runs
+
+
+@pytest.mark.parametrize("case", ["dated", "undated_and_dated", "seconds_and_microseconds", "map_matched", "empty_run"])
+def test_one_table_per_partition_is_the_concatenation_of_the_tables_per_run(case):
+    """score_table (what a partition writes) against pd.concat of score_runs' tables: values and dtypes
+    (run_time's unit: a run without a time is NaT in ns, pandas' concat takes the finest unit)."""
+    metas = {"dated": {},
+             "undated_and_dated": {1: {"start_time_utc": None}, 4: {"start_time_utc": None}},
+             "seconds_and_microseconds": {0: {"start_time_utc": pd.Timestamp("2026-11-02T06:00:00").as_unit("s")},
+                                          3: {"start_time_utc": "2026-11-03T06:00:00.250Z"}},
+             "map_matched": {}, "empty_run": {}}[case]
+    runs = _fake_runs(metas)
+    if case == "map_matched":  # a section per window, some blank (the run's own section then)
+        runs[1].window_section = np.array(["S07", ""] * (len(runs[1].features) // 2), dtype=object)
+    if case == "empty_run":
+        runs[2].features = runs[2].features.iloc[:0]
+    reports_a, reports_b = [{} for _ in runs], [{} for _ in runs]
+    got = scoring.score_table(runs, FakeModel(), reports=reports_a)
+    want = pd.concat(score_runs(runs, FakeModel(), reports=reports_b), ignore_index=True)
+    pd.testing.assert_frame_equal(got, want, check_exact=True)
+    assert reports_a == reports_b
+    assert list(got.columns) == scoring.WINDOW_COLUMNS and len(got) == sum(len(r.features) for r in runs)
+    if case == "undated_and_dated":
+        assert got["run_time"].isna().sum() == len(runs[1].features) + len(runs[4].features)
+    assert scoring.score_table([], FakeModel()).columns.tolist() == scoring.WINDOW_COLUMNS
