@@ -109,7 +109,7 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     if cfg.remove_run_mean:
         used = used_channels(cfg, vehicle)
         run_df = remove_sensor_bias(run_df, used)
-        ref_df = remove_sensor_bias(ref_df, used) if ref_df is not None else None
+        ref_df = _reference_without_bias(ref_df, used) if ref_df is not None else None
     starts = windows.window_starts(n, win, step)
     nw = len(starts)
     time_s = run_df["time_s"].to_numpy(float)
@@ -227,6 +227,29 @@ def remove_sensor_bias(df: pd.DataFrame, columns: Iterable[str] | None = None) -
             x = x.astype(float) - np.nanmean(x.astype(float))
         data[c] = x
     return pd.DataFrame(data, copy=False)
+
+
+#: the last few references with their bias removed: (the reference frame, columns, the result)
+_UNBIASED_REFERENCES: list[tuple[pd.DataFrame, tuple[str, ...], pd.DataFrame]] = []
+_UNBIASED_KEPT = 4
+
+
+def _reference_without_bias(ref_df: pd.DataFrame, columns: Iterable[str]) -> pd.DataFrame:
+    """:func:`remove_sensor_bias` of a reference, kept for the next runs against the same frame.
+
+    A scorer featurizes the runs of a section one after the other against one reference frame
+    (kept by its reader); its bias removal was the same work for each (~2 ms a run). Keyed on the
+    frame's identity (held here, so the identity is not reused) and the columns: the frames a
+    reader hands out are never modified in place (:func:`featurize_run` works on copies).
+    """
+    key = tuple(columns)
+    for df, cols, out in _UNBIASED_REFERENCES:
+        if df is ref_df and cols == key:
+            return out
+    out = remove_sensor_bias(ref_df, key)
+    _UNBIASED_REFERENCES.append((ref_df, key, out))
+    del _UNBIASED_REFERENCES[:-_UNBIASED_KEPT]
+    return out
 
 
 def used_channels(cfg: FeaturizeConfig, vehicle: VehicleParams) -> list[str]:

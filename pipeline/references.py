@@ -53,35 +53,60 @@ def select_reference(catalogue: pd.DataFrame, run_row: Mapping[str, Any],
     section, optionally the same irregularity scale, never the run itself, with a
     speed within ``policy.max_speed_difference`` (relative). Among them the nearest
     speed wins, then the lowest ``pass_index`` (the dedicated reference pass), then
-    the run_id.
+    the run_id. For many runs against one catalogue: :class:`ReferenceCandidates`.
     """
-    run_id = run_row.get("run_id")
-    exclude = {run_id, exclude_run_id} - {None}
-    section = run_row.get("section")
-    speed = float(run_row.get("speed_m_s", np.nan))
-    if section is None or (isinstance(section, float) and np.isnan(section)) or catalogue.empty \
-            or not np.isfinite(speed):
-        return None
-    mask = reference_mask(catalogue)
-    ids = catalogue["run_id"].to_numpy(dtype=object)
-    mask &= (catalogue["section"].to_numpy(dtype=object) == section) & ~np.isin(ids, list(exclude))
-    scale = run_row.get("irregularity_scale")
-    if policy.same_irregularity_scale and "irregularity_scale" in catalogue and scale is not None \
-            and not pd.isna(scale):
-        mask &= np.isclose(catalogue["irregularity_scale"].to_numpy(dtype=float), float(scale))
-    rel = np.abs(catalogue["speed_m_s"].to_numpy(dtype=float) - speed) / speed
-    mask &= rel <= policy.max_speed_difference + 1e-12
-    if not mask.any():
-        return None
-    passes = (catalogue["pass_index"].fillna(0).to_numpy(dtype=float) if "pass_index" in catalogue
-              else np.zeros(len(catalogue)))
-    idx = np.flatnonzero(mask)
-    best = min(idx, key=lambda i: (rel[i], passes[i], str(ids[i])))
-    return str(ids[best])
+    return ReferenceCandidates(catalogue).select(run_row, exclude_run_id=exclude_run_id, policy=policy)
+
+
+class ReferenceCandidates:
+    """:func:`select_reference` against one catalogue, for many runs: the catalogue's eligibility mask and
+    columns are taken out once (per run they cost ~10 ms of pandas, a scoring call chooses one per run)."""
+
+    def __init__(self, catalogue: pd.DataFrame):
+        self.catalogue = catalogue
+        self._columns: dict[str, Any] | None = None
+
+    def _arrays(self) -> dict[str, Any]:
+        if self._columns is None:
+            cat = self.catalogue
+            self._columns = {
+                "mask": reference_mask(cat), "ids": cat["run_id"].to_numpy(dtype=object),
+                "section": cat["section"].to_numpy(dtype=object),
+                "scale": (cat["irregularity_scale"].to_numpy(dtype=float) if "irregularity_scale" in cat else None),
+                "speed": cat["speed_m_s"].to_numpy(dtype=float),
+                "passes": (cat["pass_index"].fillna(0).to_numpy(dtype=float) if "pass_index" in cat
+                           else np.zeros(len(cat)))}
+        return self._columns
+
+    def select(self, run_row: Mapping[str, Any], exclude_run_id: str | None = None,
+               policy: ReferencePolicy = ReferencePolicy()) -> str | None:
+        """:func:`select_reference` of ``run_row`` against this catalogue."""
+        run_id = run_row.get("run_id")
+        exclude = {run_id, exclude_run_id} - {None}
+        section = run_row.get("section")
+        speed = float(run_row.get("speed_m_s", np.nan))
+        if section is None or (isinstance(section, float) and np.isnan(section)) or self.catalogue.empty \
+                or not np.isfinite(speed):
+            return None
+        a = self._arrays()
+        ids = a["ids"]
+        mask = a["mask"] & (a["section"] == section) & ~np.isin(ids, list(exclude))
+        scale = run_row.get("irregularity_scale")
+        if policy.same_irregularity_scale and a["scale"] is not None and scale is not None \
+                and not pd.isna(scale):
+            mask &= np.isclose(a["scale"], float(scale))
+        rel = np.abs(a["speed"] - speed) / speed
+        mask &= rel <= policy.max_speed_difference + 1e-12
+        if not mask.any():
+            return None
+        passes = a["passes"]
+        idx = np.flatnonzero(mask)
+        best = min(idx, key=lambda i: (rel[i], passes[i], str(ids[i])))
+        return str(ids[best])
 
 
 def plan_references(catalogue: pd.DataFrame, policy: ReferencePolicy) -> list[tuple[str, str | None]]:
     """(run_id, reference run_id or None) for every run of the catalogue, in a stable order."""
     rows = catalogue.sort_values("run_id").to_dict("records")
-    references = catalogue[reference_mask(catalogue)]  # once, not per run
-    return [(str(r["run_id"]), select_reference(references, r, policy=policy)) for r in rows]
+    references = ReferenceCandidates(catalogue[reference_mask(catalogue)])  # once, not per run
+    return [(str(r["run_id"]), references.select(r, policy=policy)) for r in rows]

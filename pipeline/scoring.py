@@ -26,7 +26,7 @@ from pipeline.feature_config import load_featurize_config, with_noise_densities
 from pipeline.feature_table import estimator_model, featurize_run, steady_state_filter, used_channels
 from pipeline.model_io import LoadedModel
 from pipeline.positions import LAT, LON, SectionTable, apply_positions
-from pipeline.references import ReferencePolicy, reference_mask, select_reference
+from pipeline.references import ReferenceCandidates, ReferencePolicy, reference_mask
 from pipeline.storage import file_sha256, write_parquet_atomic
 from pipeline.window_scores import (WINDOW_COLUMNS, RunWindows, featurize_one, missing_inputs, score_partition,
                                     score_runs, score_table)
@@ -167,9 +167,10 @@ class DatasetSource:
 
     def reference_id(self, run_meta: Mapping[str, Any]) -> str | None:
         policy = self.reference_policy or ReferencePolicy()
-        # the eligible rows once, not per run (select_reference masks them again: the same choice)
-        candidates = self._cached("ref_candidates", lambda: self._ref_catalogue[reference_mask(self._ref_catalogue)])
-        return select_reference(candidates, run_meta, exclude_run_id=run_meta.get("run_id"), policy=policy)
+        # the eligible rows and their columns once, not per run (select_reference's choice: the same code)
+        candidates = self._cached("ref_candidates", lambda: ReferenceCandidates(
+            self._ref_catalogue[reference_mask(self._ref_catalogue)]))
+        return candidates.select(run_meta, exclude_run_id=run_meta.get("run_id"), policy=policy)
 
     def read_reference(self, ref_id: str) -> tuple[pd.DataFrame, dict]:
         kept = self._cached("references", dict)

@@ -150,13 +150,23 @@ def _predict(runs: Sequence[RunWindows], model: Any, reports: Sequence[dict] | N
     if todo:
         X = pd.concat(todo, ignore_index=True) if isinstance(todo[0], pd.DataFrame) else np.concatenate(todo)
         proba = _class_probabilities(model, X)
-        feats = pd.concat([r.features for r, Xi in zip(runs, inputs) if Xi is not None], ignore_index=True)
+        detector = getattr(model, "ood", None)
         run_of = np.repeat(np.arange(len(runs)), [len(r.features) if Xi is not None else 0 for r, Xi in zip(runs, inputs)])
-        flags = model.ood.flag(X, extra=feats, runs=run_of) \
-            if getattr(model, "ood", None) is not None else None  # models/ood.py; runs: a run-aggregated part
+        flags = None if detector is None else detector.flag(  # models/ood.py; runs: a run-aggregated part
+            X, extra=_ood_extra(detector, [r.features for r, Xi in zip(runs, inputs) if Xi is not None]), runs=run_of)
         # NaN / False: the model has no detector
         ood_score, ood = flags if flags is not None else (np.full(len(proba), np.nan), np.zeros(len(proba), bool))
     return proba, ood_score, ood
+
+
+def _ood_extra(detector: Any, tables: Sequence[pd.DataFrame]) -> pd.DataFrame | None:
+    """The feature tables, rows aligned with the model input, for the detector's consistency part; None where
+    no table holds any of its columns (a raw-window model's featurizer: the detector then ignores the table,
+    and concatenating the tables cost ~1 CPU-s on the default grid)."""
+    columns = tuple(getattr(detector, "extra_columns", ()) or ())
+    if getattr(detector, "extra", None) is None or not any(c in t for t in tables for c in columns):
+        return None
+    return pd.concat(tables, ignore_index=True)
 
 
 def _class_probabilities(model: Any, X: Any) -> np.ndarray:

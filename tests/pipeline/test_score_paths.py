@@ -179,3 +179,43 @@ def test_one_table_per_partition_is_the_concatenation_of_the_tables_per_run(case
     if case == "undated_and_dated":
         assert got["run_time"].isna().sum() == len(runs[1].features) + len(runs[4].features)
     assert scoring.score_table([], FakeModel()).columns.tolist() == scoring.WINDOW_COLUMNS
+
+
+def test_a_reference_used_again_gives_the_features_of_a_fresh_copy(dataset):
+    """featurize_run keeps a reference's bias-removed frame for the next run against the same frame:
+    the features are those against a fresh copy of the reference (no kept state)."""
+    from pipeline import feature_table
+
+    fcfg = with_noise_densities(load_featurize_config(CONFIGS[0]), CONFIGS[2])
+    vehicle = load_vehicle(CONFIGS[1])
+    source = DatasetSource(dataset)
+    ref_df, ref_meta = source.read_reference("S01_ref")
+    run_df, run_meta = source.read_run("S01_b")
+    first = featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle)
+    assert any(df is ref_df for df, _, _ in feature_table._UNBIASED_REFERENCES)
+    again = featurize_run(run_df, run_meta, ref_df, ref_meta, fcfg, vehicle)  # the kept frame
+    fresh = featurize_run(run_df, run_meta, ref_df.copy(), dict(ref_meta), fcfg, vehicle)
+    for got in (first, again):
+        pd.testing.assert_frame_equal(got.table, fresh.table, check_exact=True)
+        np.testing.assert_array_equal(got.raw, fresh.raw)
+    assert len(feature_table._UNBIASED_REFERENCES) <= feature_table._UNBIASED_KEPT
+
+
+def test_a_detector_without_table_columns_flags_the_same_without_the_table():
+    """score_table passes the detector no window table when no table holds its consistency columns
+    (a raw-window featurizer): the flags it gives with the table."""
+    from models.ood import MahalanobisOOD
+    from pipeline.window_scores import _ood_extra
+
+    rng = np.random.default_rng(3)
+    X, C = rng.standard_normal((200, 3)), rng.standard_normal((200, 2))
+    det = MahalanobisOOD.fit(X[:150], X[150:], 0.9)
+    det.extra, det.extra_columns = MahalanobisOOD.fit(C[:150], C[150:], 0.9), ("kbf_a", "kbf_b")
+    without = [pd.DataFrame({"window_start_s": np.arange(100.0)}), pd.DataFrame({"window_start_s": np.arange(100.0)})]
+    assert _ood_extra(det, without) is None
+    np.testing.assert_array_equal(det.flag(X, extra=pd.concat(without, ignore_index=True))[1], det.flag(X)[1])
+    with_cols = [pd.DataFrame({"kbf_a": C[:100, 0], "kbf_b": C[:100, 1]}),
+                 pd.DataFrame({"kbf_a": C[100:, 0], "kbf_b": C[100:, 1]})]
+    table = _ood_extra(det, with_cols)
+    np.testing.assert_array_equal(table.to_numpy(), C)
+    assert not np.array_equal(det.flag(X, extra=table)[1], det.flag(X)[1])  # the consistency part flags more
