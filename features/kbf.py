@@ -23,9 +23,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
 from features.kbf_model import F_FF, F_FR, M_FF, M_FR, EstimatorModel
+
+
+class _LazyLinalg:
+    """``scipy.linalg``, imported on first use: importing it (with scipy's array-API layer, which probes
+    numpy's attributes and so imports numpy.f2py) was ~0.3 s of a scoring call whose model never runs
+    the KBF (the CNN's); a feature-table model's scorer loads it before forking its workers
+    (``pipeline.scoring.warm_worker`` solves the filter's Riccati equation)."""
+
+    def __getattr__(self, name: str):
+        import scipy.linalg  # noqa: PLC0415
+
+        return getattr(scipy.linalg, name)
+
+
+sla = _LazyLinalg()
 
 
 # ----------------------------------------------------------------------------- scaling

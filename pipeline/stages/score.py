@@ -44,13 +44,10 @@ import pandas as pd
 import features.align  # noqa: F401
 import features.kbf  # noqa: F401
 import features.windows  # noqa: F401
-from pipeline.adapters import load_channel_map
 from pipeline.config import repo_path
 from pipeline.dataset import read_catalogue
 from pipeline.engines import SerialEngine, make_engine
 from pipeline.feature_config import DEFAULT_SENSOR_SETS, DEFAULT_SET, load_sensor_sets
-from pipeline.ingestion import load_ingest_config
-from pipeline.ingestion import run as ingest_run
 from pipeline.model_choice import choose_model
 from pipeline.partitions import (ScoreResult, file_digest, fingerprint, finalize, format_summary, model_identity,
                                  plan_partitions, prepare_work)
@@ -152,6 +149,11 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.scheduler and cfg.engine != "dask":
         raise ValueError("--scheduler needs --engine dask")
     if args.ingest:
+        # the readers of every input format (scipy.io, h5py, ...: ~0.2 s) only when there is something to ingest
+        from pipeline.adapters import load_channel_map  # noqa: PLC0415
+        from pipeline.ingestion import load_ingest_config  # noqa: PLC0415
+        from pipeline.ingestion import run as ingest_run  # noqa: PLC0415
+
         cmap = load_channel_map(args.channel_map) if args.channel_map else None
         summary = ingest_run(load_ingest_config(), list(args.ingest), args.dataset, channel_map=cmap)
         print(f"ingest: {len(summary.ingested)} ingested, {len(summary.duplicates)} already there, "

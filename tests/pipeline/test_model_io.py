@@ -95,15 +95,17 @@ def test_loading_a_cnn_folder_does_not_import_torch(rng, tmp_path):
 
 def test_scoring_imports_and_predict_only_load_stay_light(rng, tmp_path):
     """The score stage's imports and a predict-only CNN load (what scoring does) import neither scikit-learn,
-    torch, numba nor scipy.signal / scipy.stats (docs/scoring.md, start-up), and predict exactly what the
-    estimator loaded from the folder does."""
+    torch, numba, scipy.signal / scipy.stats / scipy.linalg nor the input readers (h5py, scipy.io: only
+    ``--ingest`` needs them) (docs/scoring.md, start-up), and predict exactly what the estimator loaded from
+    the folder does."""
     X = rng.standard_normal((40, 8))
     save_model(CNNClassifier(max_epochs=1, n_threads=1, random_state=0).fit(X, rng.integers(0, 2, 40)),
                tmp_path / "cnn")
     np.save(tmp_path / "X.npy", X)
     code = ("import sys, numpy as np; import pipeline.stages.score; from pipeline.scoring import load_model_cached; "
             f"m = load_model_cached({str(tmp_path / 'cnn')!r}); p = m.predict_proba(np.load({str(tmp_path / 'X.npy')!r})); "
-            "heavy = [k for k in ('sklearn', 'torch', 'numba', 'scipy.signal', 'scipy.stats') if k in sys.modules]; "
+            "heavy = [k for k in ('sklearn', 'torch', 'numba', 'scipy.signal', 'scipy.stats', 'scipy.linalg', "
+            "'h5py', 'scipy.io') if k in sys.modules]; "
             "assert not heavy, f'imported {heavy}'; assert type(m.model).__name__ == 'CNNPredictor'; "
             "np.save(sys.argv[1], p)")
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "p.npy")], check=True, cwd=REPO,
