@@ -21,18 +21,18 @@ import pandas as pd
 
 from features import windows
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle
-from pipeline.dataset import latest_runs, read_catalogue, read_run
+from pipeline.dataset import latest_rows, latest_runs, read_catalogue, read_run, read_run_row
 from pipeline.feature_config import load_featurize_config, with_noise_densities
 from pipeline.feature_table import estimator_model, featurize_run, steady_state_filter, used_channels
 from pipeline.model_io import LoadedModel
 from pipeline.positions import LAT, LON, SectionTable, apply_positions
-from pipeline.references import ReferencePolicy, reference_mask, select_reference
+from pipeline.references import ReferenceCandidates, ReferencePolicy, reference_mask
 from pipeline.storage import file_sha256, write_parquet_atomic
 from pipeline.window_scores import (WINDOW_COLUMNS, RunWindows, featurize_one, missing_inputs, score_partition,
-                                    score_runs)
+                                    score_runs, score_table)
 
 __all__ = ["WINDOW_COLUMNS", "RunWindows", "ScoreConfig", "ScoreTask", "DatasetSource", "featurize_one",
-           "missing_inputs", "score_partition", "score_runs", "score_task", "load_model_cached",
+           "missing_inputs", "score_partition", "score_runs", "score_table", "score_task", "load_model_cached",
            "load_score_config", "default_featurize_fn", "featurizer_columns", "load_featurizer_configs",
            "warm_worker"]
 
@@ -151,14 +151,15 @@ class DatasetSource:
 
     def _read(self, dataset: str, run_id: str) -> tuple[pd.DataFrame, dict]:
         rows = self._rows(dataset)
-        # each run's own catalogue rows: read_run's lookup in the whole catalogue cost ~10 ms a run
-        by_run = self._cached(f"by_run:{dataset}", lambda: {str(k): g for k, g in rows.groupby("run_id", sort=False)})
+        # each run's latest catalogue row, looked up once for all runs (a pandas lookup cost ~10 ms a run)
+        latest = self._cached(f"latest:{dataset}", lambda: latest_rows(rows))
         columns = None
         if self.columns is not None and "channels" in rows:
             have = self._cached(f"channels:{dataset}", lambda: _channels_by_run(rows)).get(run_id)
             columns = None if have is None else [c for c in self.columns if c in have]
-        df, meta = read_run(dataset, run_id, catalogue=by_run.get(run_id, rows),
-                            **({} if columns is None else {"columns": columns}))
+        kw = {} if columns is None else {"columns": columns}
+        df, meta = (read_run_row(dataset, latest[run_id], **kw) if run_id in latest
+                    else read_run(dataset, run_id, catalogue=rows, **kw))  # not there: read_run's error
         return apply_positions(df, {**meta, "run_id": run_id}, self.positions)
 
     def read_run(self, run_id: str) -> tuple[pd.DataFrame, dict]:
@@ -166,9 +167,10 @@ class DatasetSource:
 
     def reference_id(self, run_meta: Mapping[str, Any]) -> str | None:
         policy = self.reference_policy or ReferencePolicy()
-        # the eligible rows once, not per run (select_reference masks them again: the same choice)
-        candidates = self._cached("ref_candidates", lambda: self._ref_catalogue[reference_mask(self._ref_catalogue)])
-        return select_reference(candidates, run_meta, exclude_run_id=run_meta.get("run_id"), policy=policy)
+        # the eligible rows and their columns once, not per run (select_reference's choice: the same code)
+        candidates = self._cached("ref_candidates", lambda: ReferenceCandidates(
+            self._ref_catalogue[reference_mask(self._ref_catalogue)]))
+        return candidates.select(run_meta, exclude_run_id=run_meta.get("run_id"), policy=policy)
 
     def read_reference(self, ref_id: str) -> tuple[pd.DataFrame, dict]:
         kept = self._cached("references", dict)
@@ -252,9 +254,8 @@ def score_task(task: ScoreTask) -> dict[str, Any]:
             d = run_df["distance_m"].to_numpy(float)
             track_m += float(np.nanmax(d) - np.nanmin(d))
     reports: list[dict] = [{} for _ in runs]
-    frames = score_runs(runs, model, reports=reports)
+    windows = score_table(runs, model, reports=reports)  # one table for the partition (not one per run)
     missing = {rid: r["missing_inputs"] for rid, r in zip(task.run_ids, reports) if r.get("missing_inputs")}
-    windows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=WINDOW_COLUMNS)
     summary = {"index": task.index, "runs": len(task.run_ids), "windows": int(len(windows)),
                "track_m": track_m, "runs_without_reference": no_ref, "runs_with_missing_inputs": missing}
     write_parquet_atomic(windows, task.out_path, metadata={"partition": summary})
