@@ -8,6 +8,7 @@ a half-written file under the final name.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -184,8 +185,12 @@ def file_stamp(path: str | Path) -> tuple[int, int, int, int]:
     return st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino
 
 
+@functools.lru_cache(maxsize=None)
 def code_version() -> str:
-    """Package version plus git revision when available (``0.1.0+g1a2b3c4``)."""
+    """Package version plus git revision when available (``0.1.0+g1a2b3c4``), once per process.
+
+    (A ``git rev-parse`` per call was 213 subprocesses, ~1 s, in the default 212-run ingest.)
+    """
     try:
         base = version("adhesion-detection")
     except PackageNotFoundError:

@@ -335,8 +335,8 @@ def load_channel_map(path: str | Path) -> ChannelMap:
 class SourceRun:
     """What an adapter hands to the normaliser for one input file.
 
-    ``chunks`` yields DataFrames with ``time_s`` [s] and canonical SI columns in
-    time order chunk to chunk; ``slow`` holds channels sampled far below the
+    ``chunks`` yields DataFrames (the simulator adapter: Arrow record batches) with
+    ``time_s`` [s] and canonical SI columns in time order chunk to chunk; ``slow`` holds channels sampled far below the
     target rate (GNSS speed, position), interpolated rather than filtered.
     ``resample`` is False for simulator runs, which are already on the 100 Hz grid.
     """

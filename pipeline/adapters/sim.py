@@ -38,7 +38,7 @@ def sim_metadata(pf: pq.ParquetFile) -> dict | None:
 
 @register("sim", (".parquet", ".pq"))
 def open_sim(path: Path, channel_map=None, chunk_rows: int = 200_000) -> SourceRun:
-    """A simulator run file as a :class:`SourceRun` (no resampling)."""
+    """A simulator run file as a :class:`SourceRun` (no resampling; its chunks are ``pyarrow.RecordBatch``)."""
     pf = open_parquet(path)
     meta = sim_metadata(pf)
     if meta is None:
@@ -56,8 +56,8 @@ def open_sim(path: Path, channel_map=None, chunk_rows: int = 200_000) -> SourceR
 
     def chunks():
         try:
-            for batch in pf.iter_batches(batch_size=chunk_rows):
-                yield batch.to_pandas()
+            # Arrow record batches: ingest writes them without a pandas round trip (adapters.arrow_chunks)
+            yield from pf.iter_batches(batch_size=chunk_rows)
         except OSError as exc:
             raise CorruptFileError(path, f"corrupt Parquet data: {exc}") from None
 
