@@ -58,6 +58,7 @@ stages:
       - pipeline/stages/featurize.py
       - pipeline/feature_config.py
       - pipeline/feature_table.py
+      - pipeline/kbf_features.py
       - pipeline/bandwidth.py
       - pipeline/references.py
       - pipeline/dataset.py

@@ -23,11 +23,12 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 import pandas as pd
 
-from features import align, kbf, kbf_consistency, kbf_model, sprague_geers, transfer, windows
+from features import align, sprague_geers, windows
 from pipeline.bandwidth import refuse_unsupported
 from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.engines import Engine, SerialEngine
-from pipeline.feature_config import SPEED_CHANNEL, FeaturizeConfig, kbf_channels, kbf_columns
+from pipeline.feature_config import SPEED_CHANNEL, FeaturizeConfig, kbf_channels
+from pipeline.kbf_features import estimator_model, kbf_estimates, kbf_window_columns, steady_state_filter  # noqa: F401
 from pipeline.progress import progress
 from pipeline.references import plan_references
 from railsim.params import VehicleParams
@@ -68,7 +69,7 @@ def _lowpass(x: np.ndarray, cutoff_Hz: float, fs_Hz: float) -> np.ndarray:
 def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.DataFrame | None,
                   ref_meta: Mapping[str, Any] | None, cfg: FeaturizeConfig, vehicle: VehicleParams,
                   ref_delay_s: float = 0.0, tabular: bool = True,
-                  channels: Iterable[str] | None = None) -> RunFeatures:
+                  channels: Iterable[str] | None = None, shared: dict | None = None) -> RunFeatures:
     """Window features of one run against its aligned dry reference (None: reference-free only).
 
     Parameters
@@ -93,7 +94,15 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
         raw channels outside them are zeros. Every one of them must be in the run (a missing one is
         an error naming it). None: the configured channels the run has (the table of a dataset is
         the union of every sensor set's columns, each run filling those it can).
+    shared : dict, optional
+        One dict given to every call on the same run, reference, config, vehicle and channels that differ
+        only in ``ref_delay_s`` (the misaligned copies): what does not depend on the delay (the bias-removed
+        tables, the low-passed run channels, the statistics and KBF columns: 40 % of the default features
+        stage's calls repeated them) is computed by the first call and reused, the same values.
     """
+    memo = {} if shared is None else shared
+    if memo.setdefault("inputs", (id(run_df), id(ref_df), tabular)) != (id(run_df), id(ref_df), tabular):
+        raise ValueError("featurize_run: `shared` was filled by a call on other inputs")
     fs = cfg.sample_rate_Hz
     win, step = cfg.window_samples, cfg.step_samples
     n = len(run_df)
@@ -107,9 +116,11 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     def usable(*chs: str) -> bool:
         return avail is None or all(c in avail for c in chs)
     if cfg.remove_run_mean:
-        used = used_channels(cfg, vehicle)
-        run_df = remove_sensor_bias(run_df, used)
-        ref_df = remove_sensor_bias(ref_df, used) if ref_df is not None else None
+        if "unbiased" not in memo:
+            used = used_channels(cfg, vehicle)
+            memo["unbiased"] = (remove_sensor_bias(run_df, used),
+                                remove_sensor_bias(ref_df, used) if ref_df is not None else None)
+        run_df, ref_df = memo["unbiased"]
     starts = windows.window_starts(n, win, step)
     nw = len(starts)
     time_s = run_df["time_s"].to_numpy(float)
@@ -150,7 +161,9 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
                 c = run_df[ch].to_numpy(float)
                 m = ref_aligned[ch]
                 if cutoff is not None:
-                    c, m = _lowpass(c, cutoff, fs), _lowpass(m, cutoff, fs)
+                    if ("lowpass", ch, cutoff) not in memo:
+                        memo["lowpass", ch, cutoff] = _lowpass(c, cutoff, fs)
+                    c, m = memo["lowpass", ch, cutoff], _lowpass(m, cutoff, fs)
                 res, _lags = align.windowed_aligned(m, c, win, step, cfg.max_lag_samples, lags=shared_lags)
                 res = sprague_geers.SGResult(*(np.asarray(r)[:nw] for r in res))
             else:
@@ -160,27 +173,10 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
             out[f"sg_phase__{key}"] = res.phase
             out[f"sg_combined__{key}"] = res.combined
 
-    # Reference-free signal statistics.
-    f_kin = speed / vehicle.kinematic_wavelength_m
-    for ch in (cfg.stat_channels if tabular else []):
-        if not usable(ch):
-            out[f"rms__{ch}"] = out[f"band_power__{ch}"] = np.full(nw, np.nan)
-            continue
-        x = run_df[ch].to_numpy(float)
-        out[f"rms__{ch}"] = windows.window_rms(x, win, step)[:nw]
-        out[f"band_power__{ch}"] = windows.band_power(x, win, step, fs, f_kin - cfg.band_halfwidth_Hz,
-                                                      f_kin + cfg.band_halfwidth_Hz)[:nw]
-    # Ratios of two channels' window statistics (e.g. bogie 1 over bogie 2: the front bogie meets the
-    # contamination first, and a common scale factor of the vehicle or track cancels).
-    for a, b in (cfg.ratio_pairs if tabular else []):
-        out[f"rms_ratio__{a}__{b}"] = out[f"rms__{a}"] / out[f"rms__{b}"]
-        out[f"band_power_ratio__{a}__{b}"] = out[f"band_power__{a}"] / out[f"band_power__{b}"]
-
-    # Kalman-Bucy creep force / moment estimates (reference-free).
-    kbf_cols = _kbf_features(run_df, speed, cfg, vehicle, win, step, nw,
-                             skip=not usable(*kbf_channels(asdict(cfg)))) if tabular else {}
-    out.update(kbf_cols)
-    has_kbf = bool(kbf_cols) and np.isfinite(next(iter(kbf_cols.values()))).any()
+    if "free" not in memo:
+        memo["free"] = _reference_free(run_df, speed, cfg, vehicle, nw, usable) if tabular else ({}, False)
+    free, has_kbf = memo["free"]
+    out.update(free)
 
     meta: dict[str, Any] = {key: run_meta.get(key) for key in
                             ("run_id", "version", "section", "source", "vehicle", "scenario", "irregularity_scale",
@@ -207,6 +203,35 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
 
     raw = _raw_windows(run_df, ref_aligned, len(starts), cfg, usable)
     return RunFeatures(table=table, raw=raw)
+
+
+def _reference_free(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, vehicle: VehicleParams,
+                    nw: int, usable) -> tuple[dict[str, np.ndarray], bool]:
+    """The reference-free columns of :func:`featurize_run` (statistics, ratios, KBF) and ``has_kbf``."""
+    fs, win, step = cfg.sample_rate_Hz, cfg.window_samples, cfg.step_samples
+    free: dict[str, np.ndarray] = {}
+    # Reference-free signal statistics.
+    f_kin = speed_m_s / vehicle.kinematic_wavelength_m
+    for ch in cfg.stat_channels:
+        if not usable(ch):
+            free[f"rms__{ch}"] = free[f"band_power__{ch}"] = np.full(nw, np.nan)
+            continue
+        x = run_df[ch].to_numpy(float)
+        free[f"rms__{ch}"] = windows.window_rms(x, win, step)[:nw]
+        free[f"band_power__{ch}"] = windows.band_power(x, win, step, fs, f_kin - cfg.band_halfwidth_Hz,
+                                                       f_kin + cfg.band_halfwidth_Hz)[:nw]
+    # Ratios of two channels' window statistics (e.g. bogie 1 over bogie 2: the front bogie meets the
+    # contamination first, and a common scale factor of the vehicle or track cancels).
+    for a, b in cfg.ratio_pairs:
+        free[f"rms_ratio__{a}__{b}"] = free[f"rms__{a}"] / free[f"rms__{b}"]
+        free[f"band_power_ratio__{a}__{b}"] = free[f"band_power__{a}"] / free[f"band_power__{b}"]
+
+    # Kalman-Bucy creep force / moment estimates (reference-free).
+    kbf_cols = kbf_window_columns(run_df, speed_m_s, cfg, vehicle, win, step, nw,
+                                  skip=not usable(*kbf_channels(asdict(cfg))))
+    free.update(kbf_cols)
+    has_kbf = bool(kbf_cols) and np.isfinite(next(iter(kbf_cols.values()))).any()
+    return free, has_kbf
 
 
 def remove_sensor_bias(df: pd.DataFrame, columns: Iterable[str] | None = None) -> pd.DataFrame:
@@ -256,80 +281,6 @@ def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], n_
     return raw
 
 
-def kbf_estimates(run_df: pd.DataFrame, vehicle: VehicleParams, cfg: FeaturizeConfig) -> dict[str, np.ndarray] | None:
-    """The steady-state KBF over a run's measured channels: F and M per wheelset, or None.
-
-    Returns ``{"ws1_F_N": ..., "ws1_M_Nm": ..., ...}`` (:func:`features.kbf.forces_from_states`)
-    for the configured sensor set, or None when the run lacks one of its measurement channels.
-    ``cfg.kbf_estimator``: the causal filter, or the fixed-interval smoother over the whole run.
-    """
-    model = estimator_model(vehicle, cfg)
-    names = list(model.measurement_names)
-    if any(n not in run_df.columns for n in names):
-        return None
-    Y = np.column_stack([run_df[n].to_numpy(float) for n in names])
-    return kbf.forces_from_states(steady_state_filter(model, 1.0 / cfg.sample_rate_Hz, cfg.kbf_estimator).run(Y))
-
-
-def _kbf_features(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig, vehicle: VehicleParams,
-                  win: int, step: int, nw: int, skip: bool = False) -> dict[str, np.ndarray]:
-    est = None if skip else kbf_estimates(run_df, vehicle, cfg)
-    cols: dict[str, np.ndarray] = {}
-    if est is None:
-        return {c: np.full(nw, np.nan) for k in cfg.kbf_wheelsets for c in kbf_columns(k)}
-    for k in cfg.kbf_wheelsets:
-        F = est[f"ws{k}_F_N"]
-        M = est[f"ws{k}_M_Nm"]
-        cols[f"kbf_F_rms__ws{k}_N"] = windows.window_rms(F, win, step)[:nw]
-        cols[f"kbf_M_rms__ws{k}_Nm"] = windows.window_rms(M, win, step)[:nw]
-        cols[f"creep_coeff_eff__ws{k}_N"] = windows.creep_coefficient(
-            M, run_df[f"ws{k}_lateral_disp_m"].to_numpy(float), run_df[f"ws{k}_yaw_rate_rad_s"].to_numpy(float),
-            speed_m_s, win, step, conicity=vehicle.conicity, wheel_radius_m=vehicle.wheel_radius_m,
-            contact_semi_distance_m=vehicle.contact_semi_distance_m)[:nw]
-        cols[f"kbf_yaw_creep_coeff__ws{k}_N"] = transfer.yaw_creep_coefficient(  # conicity- and alignment-free
-            M, run_df[f"ws{k}_yaw_rate_rad_s"].to_numpy(float), speed_m_s, win, step,
-            contact_semi_distance_m=vehicle.contact_semi_distance_m)[:nw]
-    return {**cols, **kbf_consistency.columns(estimator_model(vehicle, cfg), run_df, cfg.sample_rate_Hz, win, step, nw)}
-
-
-def estimator_model(vehicle: VehicleParams, cfg: FeaturizeConfig) -> kbf_model.EstimatorModel:
-    """The KBF half-vehicle model for the configured sensor set (cached per process)."""
-    key = (vehicle, cfg.kbf_sensor_set, tuple(cfg.kbf_q_diag), cfg.kbf_r_source, tuple(sorted(cfg.noise_density.items())))
-    model = _MODEL_CACHE.get(key)
-    if model is None:
-        names = kbf_model.FULL_MEASUREMENTS if cfg.kbf_sensor_set == "full" else kbf_model.REDUCED_MEASUREMENTS
-        q_diag = list(cfg.kbf_q_diag) or None
-        if cfg.kbf_r_source == "sensors":
-            if not cfg.noise_density:
-                raise ValueError("kbf_r_source 'sensors' needs the sensor noise densities (configs/sensors.yaml)")
-            r_diag = kbf_model.r_diag_from_noise_density(names, cfg.noise_density)
-        else:
-            r_diag = None if cfg.kbf_sensor_set == "full" else kbf_model.REDUCED_R_DIAG
-        model = kbf_model.build_model(vehicle, names, q_diag=q_diag, r_diag=r_diag,
-                                      accelerometer_offset_m=vehicle.bogie_accelerometer_offset_m)
-        _MODEL_CACHE[key] = model
-    return model
-
-
-_MODEL_CACHE: dict = {}
-_FILTER_CACHE: dict = {}
-
-
-def steady_state_filter(model: kbf_model.EstimatorModel, dt_s: float, estimator: str = "filter"
-                        ) -> kbf.SteadyStateFilter | kbf.SteadyStateSmoother:
-    """The sampled steady-state KBF of ``model`` (``estimator`` "filter" or "smoother"), cached.
-
-    The estimator model does not depend on speed (creep forces are states), so the
-    discretisation and the DARE (about 0.5 s) are done once per process, not per run.
-    """
-    key = (id(model), dt_s, estimator)
-    filt = _FILTER_CACHE.get(key)
-    if filt is None:
-        build = kbf.sampled_smoother if estimator == "smoother" else kbf.sampled_filter
-        filt = _FILTER_CACHE[key] = build(model, dt_s)
-    return filt
-
-
 # --------------------------------------------------------------------------- a dataset
 @dataclass
 class FeatureTable:
@@ -359,10 +310,13 @@ def _featurize_task(task: _RunTask) -> list[RunFeatures]:
         ref_df, ref_meta = read_run(task.dataset, task.ref_id)
         ref_meta = {**ref_meta, "run_id": task.ref_id}
     # The table is the union of every sensor set's columns: a run computes those its channels allow.
-    results = [featurize_run(run_df, run_meta, ref_df, ref_meta, cfg, vehicle)]
+    # The misaligned copies share what does not depend on the delay (featurize_run's ``shared``).
+    shared: dict = {}
+    results = [featurize_run(run_df, run_meta, ref_df, ref_meta, cfg, vehicle, shared=shared)]
     if ref_df is not None and run_meta.get("pass_index") in cfg.misalign_passes:
         for delay in cfg.misalignments_s:
-            results.append(featurize_run(run_df, run_meta, ref_df, ref_meta, cfg, vehicle, ref_delay_s=delay))
+            results.append(featurize_run(run_df, run_meta, ref_df, ref_meta, cfg, vehicle, ref_delay_s=delay,
+                                         shared=shared))
     return results
 
 

@@ -97,3 +97,20 @@ def test_kbf_estimator_smoother_or_filter(runs, cfg):
     assert combined["smoother"] < combined["filter"] < 0.3, combined
     with pytest.raises(ValueError, match="kbf_estimator must be 'filter'.*got 'rts'"):
         dataclasses.replace(cfg, kbf_estimator="rts")
+
+
+def test_shared_memo_gives_the_same_misaligned_copies(runs, cfg):
+    """Two routes: the misaligned copies computed with one ``shared`` memo (what the features stage does)
+    against each computed alone; the memo refuses a call on other inputs."""
+    import pandas as pd
+
+    (dry, dmeta), (vlow, vmeta) = runs["r_dry"], runs["r_very_low"]
+    vehicle = load_vehicle()
+    shared: dict = {}
+    for delay in (0.0, 0.4, 1.0):
+        with_memo = featurize_run(vlow, vmeta, dry, dmeta, cfg, vehicle, ref_delay_s=delay, shared=shared)
+        alone = featurize_run(vlow, vmeta, dry, dmeta, cfg, vehicle, ref_delay_s=delay)
+        pd.testing.assert_frame_equal(with_memo.table, alone.table)
+        np.testing.assert_array_equal(with_memo.raw, alone.raw)
+    with pytest.raises(ValueError, match="other inputs"):
+        featurize_run(dry, dmeta, dry, dmeta, cfg, vehicle, shared=shared)
