@@ -152,7 +152,10 @@ def test_time_varying_filter_equals_filterpy(paper_model, paper_discrete, rng):
         kf.predict()
         kf.update(z)
         theirs.append(np.array(kf.x, dtype=float).ravel())
-    np.testing.assert_allclose(ours, np.array(theirs), rtol=1e-9, atol=1e-9)
+    # Two float64 routes through the same recursion: they round differently, and by how much depends on the
+    # CPU's BLAS kernels (max relative difference < 1e-9 where this was written; 1.1e-8 on an AMD EPYC,
+    # 2026-12-22). 1e-7 is still six orders below the states' own spread, so a wrong gain or sign cannot pass.
+    np.testing.assert_allclose(ours, np.array(theirs), rtol=1e-7, atol=1e-9)
 
 
 def test_modal_steady_state_filter_equals_the_plain_loop(paper_model, paper_discrete, rng):
