@@ -49,9 +49,10 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
     cv : int, default 3
         Calibration folds (stratified, or grouped when ``groups`` is given): ``cv``
         boosters, each fitted on the other folds and calibrated on its own, averaged.
-        1: a single hold-out split, the first of the 3-fold split (one booster
-        fitted on about two thirds of the data, calibrated on the remaining third),
-        at a third of the boosting cost of 3. [-]
+        1: a single hold-out split, the first fold of the split that 3 uses (one
+        booster fitted on about two thirds of the data, calibrated on the remaining
+        third; half and half where only two groups or too few samples of a class
+        allow two folds), at a third of the boosting cost of 3. [-]
     n_threads : int or None, default None
         OpenMP threads of the booster during fit/predict (None: all cores). Set 1
         when several processes share a small machine: OpenMP spin-waiting on

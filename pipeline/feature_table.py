@@ -100,9 +100,6 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
         tables, the low-passed run channels, the statistics and KBF columns: 40 % of the default features
         stage's calls repeated them) is computed by the first call and reused, the same values.
     """
-    memo = {} if shared is None else shared
-    if memo.setdefault("inputs", (id(run_df), id(ref_df), tabular)) != (id(run_df), id(ref_df), tabular):
-        raise ValueError("featurize_run: `shared` was filled by a call on other inputs")
     fs = cfg.sample_rate_Hz
     win, step = cfg.window_samples, cfg.step_samples
     n = len(run_df)
@@ -112,6 +109,13 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     if missing:
         raise ValueError(f"run {run_meta.get('run_id')}: missing channel(s) {', '.join(sorted(set(missing)))}")
     avail: set[str] | None = set(channels) | {SPEED_CHANNEL}  # speed: the metadata's, else the column's
+    memo = {} if shared is None else shared
+    # everything the memoised values depend on: the objects themselves (held, so an id is never reused) and
+    # the values that choose columns or scale them
+    inputs = ((run_df, ref_df, cfg, vehicle), (tabular, tuple(channels), run_meta.get("speed_m_s")))
+    held = memo.setdefault("inputs", inputs)
+    if not (all(a is b for a, b in zip(held[0], inputs[0])) and held[1] == inputs[1]):
+        raise ValueError("featurize_run: `shared` was filled by a call on other inputs")
 
     def usable(*chs: str) -> bool:
         return avail is None or all(c in avail for c in chs)

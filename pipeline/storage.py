@@ -189,7 +189,8 @@ def file_stamp(path: str | Path) -> tuple[int, int, int, int]:
 def code_version() -> str:
     """Package version plus git revision when available (``0.1.0+g1a2b3c4``), once per process.
 
-    (A ``git rev-parse`` per call was 213 subprocesses, ~1 s, in the default 212-run ingest.)
+    (A ``git rev-parse`` per call was 213 subprocesses, ~1 s, in the default 212-run ingest.) A
+    long-lived process (a Dask worker) keeps the revision it started with: restart it after a checkout.
     """
     try:
         base = version("adhesion-detection")

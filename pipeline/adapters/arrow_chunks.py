@@ -6,7 +6,8 @@ Parquet batch into a DataFrame and back into an Arrow table cost about 14 of the
 the same on the batch's columns:
 
 - :func:`is_plain` says whether a batch can take this path: every column a float (32 or 64 bit), an
-  integer or a boolean, integers and booleans without nulls, no ``run_id`` column and no repeated name.
+  integer or a boolean, integers and booleans without nulls, no ``run_id`` column, no repeated name and
+  no pandas index stored as a column (``to_pandas`` makes that the index, which the pandas route drops).
   For such a batch ``batch.to_pandas()`` has one numeric numpy column per field, so the checks below
   see the values the pandas route sees; any other batch goes through pandas as before.
 - :func:`columns` the float64 values of each column (nulls as NaN, as ``to_pandas`` gives them);
@@ -17,11 +18,12 @@ the same on the batch's columns:
   ``run_id`` added: NaN becomes null, ``run_id`` a string column), or None where the schema differs
   from ``schema`` (the caller then takes the pandas route, which casts or fails as before).
 
-``tests/pipeline/test_arrow_chunks.py`` compares each with its pandas reference.
+``tests/pipeline/test_ingest_arrow_chunks.py`` compares each with its pandas reference.
 """
 
 from __future__ import annotations
 
+import json
 from typing import Iterable, Iterator, Mapping
 
 import numpy as np
@@ -42,7 +44,7 @@ def _plain_type(t: pa.DataType) -> bool:
 def is_plain(batch: pa.RecordBatch) -> bool:
     """True when ``batch`` can skip pandas (see the module docstring)."""
     names = batch.schema.names
-    if RUN_ID in names or len(set(names)) != len(names):
+    if RUN_ID in names or len(set(names)) != len(names) or _stored_index(batch.schema):
         return False
     for field, col in zip(batch.schema, batch.columns):
         if not _plain_type(field.type):
@@ -50,6 +52,19 @@ def is_plain(batch: pa.RecordBatch) -> bool:
         if col.null_count and not pa.types.is_floating(field.type):
             return False
     return True
+
+
+def _stored_index(schema: pa.Schema) -> bool:
+    """True when the schema's pandas metadata names index columns stored as data (a written non-range index:
+    ``to_pandas`` makes them the frame's index; a RangeIndex is kept as metadata only, a dict entry)."""
+    raw = (schema.metadata or {}).get(b"pandas")
+    if raw is None:
+        return False
+    try:
+        index = json.loads(raw).get("index_columns", [])
+    except (ValueError, AttributeError):
+        return True  # unreadable pandas metadata: let pandas decide
+    return any(isinstance(entry, str) for entry in index)
 
 
 def columns(batch: pa.RecordBatch) -> dict[str, np.ndarray]:

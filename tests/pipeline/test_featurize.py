@@ -110,7 +110,11 @@ def test_shared_memo_gives_the_same_misaligned_copies(runs, cfg):
     for delay in (0.0, 0.4, 1.0):
         with_memo = featurize_run(vlow, vmeta, dry, dmeta, cfg, vehicle, ref_delay_s=delay, shared=shared)
         alone = featurize_run(vlow, vmeta, dry, dmeta, cfg, vehicle, ref_delay_s=delay)
-        pd.testing.assert_frame_equal(with_memo.table, alone.table)
+        pd.testing.assert_frame_equal(with_memo.table, alone.table, check_exact=True)
         np.testing.assert_array_equal(with_memo.raw, alone.raw)
-    with pytest.raises(ValueError, match="other inputs"):
+    with pytest.raises(ValueError, match="other inputs"):  # another run
         featurize_run(dry, dmeta, dry, dmeta, cfg, vehicle, shared=shared)
+    with pytest.raises(ValueError, match="other inputs"):  # the same run with fewer channels
+        featurize_run(vlow, vmeta, dry, dmeta, cfg, vehicle, channels=["bogie1_lateral_acc_m_s2"], shared=shared)
+    with pytest.raises(ValueError, match="other inputs"):  # another config
+        featurize_run(vlow, vmeta, dry, dmeta, dataclasses.replace(cfg), vehicle, shared=shared)

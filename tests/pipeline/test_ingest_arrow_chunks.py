@@ -7,6 +7,8 @@ through the Arrow path with one forced through pandas.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pyarrow as pa
@@ -124,3 +126,28 @@ def test_an_ingest_through_arrow_equals_one_forced_through_pandas(tmp_path, rng,
         assert ta.equals(tb)
         assert pq.read_metadata(tmp_path / "a" / rel).metadata[b"adhesion_stats"] == \
             pq.read_metadata(tmp_path / "b" / rel).metadata[b"adhesion_stats"]
+
+
+def test_a_stored_pandas_index_takes_the_pandas_route_and_is_not_a_channel(tmp_path, rng):
+    """A run file written by plain ``df.to_parquet()`` from a filtered frame keeps its index as a column
+    (``__index_level_0__``): ``to_pandas`` makes it the index again and the pandas route drops it, so the
+    Arrow path must not take that batch; a RangeIndex (metadata only) still may."""
+    from test_ingest_support import sim_frame, sim_metadata
+
+    from pipeline.storage import METADATA_KEY
+
+    df = sim_frame(rng, duration_s=4.0)
+    meta = {METADATA_KEY: json.dumps(sim_metadata("r010", duration_s=4.0), default=str).encode()}
+    stored = pa.Table.from_pandas(df.set_axis(np.arange(len(df)) * 2), preserve_index=True)
+    stored = stored.replace_schema_metadata({**stored.schema.metadata, **meta})
+    assert "__index_level_0__" in stored.schema.names
+    (tmp_path / "raw").mkdir()
+    pq.write_table(stored, tmp_path / "raw" / "r010.parquet")
+    batch = next(pq.ParquetFile(tmp_path / "raw" / "r010.parquet").iter_batches())
+    assert not arrow_chunks.is_plain(batch)
+    ranged = pa.Table.from_pandas(df, preserve_index=None)  # a RangeIndex: metadata, no column
+    assert arrow_chunks.is_plain(ranged.to_batches()[0])
+    summary = ingestion.run(small_config(1000), [tmp_path / "raw"], tmp_path / "ds")
+    assert summary.ingested == ["r010"]
+    rel = read_catalogue(tmp_path / "ds")["path"].iloc[0]
+    assert "__index_level_0__" not in pq.read_table(tmp_path / "ds" / rel).schema.names
