@@ -28,9 +28,13 @@ scale_range: [0.3, 1.3]         # [issue] continuous irregularity scale
 cells_per_section: 9            # (speed, scale) cells drawn per section: 2,025 runs in all
 # Per-spectrum limits of the continuous cells, [max speed km/h, max irregularity scale]:
 # speed: the FRA passenger-train limit of the track class (49 CFR 213.9: class 4 80 mph, class 5 90 mph,
-# class 6 110 mph); scale: fra4 [assumed] 0.9, above it the plan-view model (no flange contact) passes its
-# 20 mm wheelset-track limit at 129 km/h (measured: 22-25 mm at scale 1.3, docs/simulator.md).
+# class 6 110 mph); scale: where the plan-view model (no flange contact) keeps the wheelset within 16 mm of
+# the track (its abort limit is 20 mm), measured 2026-12-22 over this grid's 2,025 runs with the limit
+# lifted: the largest peak |y_w1 - y_t| per unit scale was fra4 46 mm, fra5 20, fra6 18.5, b176_high 16,
+# b176_low 9.4 (low-conicity fleet vehicles lag the long alignment waves most); the earlier fra4 cap of
+# 0.9 (checked on the nominal coach) let fra4 runs reach 35.5 mm (fra5 8 runs and fra6 1 over 20 mm at
+# their old caps of 1.3), and the whole grid abort at the first.
 spectrum_limits:
-  fra4: [129.0, 0.9]
-  fra5: [145.0, 1.3]
-  fra6: [177.0, 1.3]
+  fra4: [129.0, 0.34]
+  fra5: [145.0, 0.8]
+  fra6: [177.0, 0.86]
