@@ -26,7 +26,7 @@ LEVEL_COLOURS = ("#2b8a3e", "#f0c419", "#e8590c", "#c92a2a")  # dry, wet, low, v
 
 def _png_data_uri(fig) -> str:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=90)  # the figures are laid out tight already: "tight" bbox drew each twice
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
@@ -37,9 +37,15 @@ def section_figure(sec: pd.DataFrame, section: str):
     km0, km1 = sec["bin_start_m"].to_numpy() / 1000.0, sec["bin_end_m"].to_numpy() / 1000.0
     stale = sec["stale"].to_numpy(bool) if "stale" in sec else np.zeros(len(sec), dtype=bool)
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6.2, 3.6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    for a, b, lvl, conf, old in zip(km0, km1, sec["most_likely_level"], sec["confidence"], stale):
-        ax.bar(a, int(lvl) + 0.8, width=b - a, bottom=-0.4, align="edge", color=LEVEL_COLOURS[int(lvl)],
-               alpha=0.25 + 0.75 * float(conf), linewidth=0, hatch="//" if old else None)
+    from matplotlib.colors import to_rgba_array  # noqa: PLC0415 (matplotlib is lazy: pyplot())
+
+    lvl = sec["most_likely_level"].to_numpy(int)
+    rgba = to_rgba_array([LEVEL_COLOURS[i] for i in lvl], alpha=0.25 + 0.75 * sec["confidence"].to_numpy(float))
+    for old in (False, True):  # one bar call per hatch (a bar per bin was a call per bin)
+        m = stale == old
+        if m.any():
+            ax.bar(km0[m], lvl[m] + 0.8, width=(km1 - km0)[m], bottom=-0.4, align="edge", color=rgba[m],
+                   linewidth=0, hatch="//" if old else None)
     edges = np.append(km0, km1[-1])
     worst = sec["worst_level"].to_numpy(float)
     ax.stairs(worst, edges, color="black", linewidth=1.2, label="worst level in bin", baseline=None)
