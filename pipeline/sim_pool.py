@@ -5,6 +5,10 @@ under other start methods), integrates whole batches and writes each finished ru
 file itself (atomically, ``pipeline.storage.write_parquet_atomic``), so no run's columns cross
 a process boundary. Runs are independent in the simulator, so the files do not depend on the
 worker count or the batch size (a test compares them to 1e-9).
+
+An unstable run stops the whole call by default; with ``set_aside`` the batch it was in is run again
+run by run, its stable runs are written and the unstable ones are listed with the simulator's reason
+(a 2,025-run fleet grid is not lost to one coach that leaves the model's range).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import pyarrow as pa
 
 from pipeline.engines import LocalEngine
 from pipeline.storage import write_parquet_atomic
-from railsim.simulator import SMALL_BATCH
+from railsim.simulator import SMALL_BATCH, SimulationError
 
 _WORKER: dict = {}
 
@@ -46,8 +50,8 @@ def plan_batches(n_runs: int, batch_size: int, workers: int) -> list[slice]:
     return [slice(i, min(i + size, n_runs)) for i in range(0, n_runs, size)]
 
 
-def _init_worker(simulator, out_dir: str, code_version: str) -> None:
-    _WORKER.update(simulator=simulator, out_dir=Path(out_dir), code_version=code_version)
+def _init_worker(simulator, out_dir: str, code_version: str, set_aside: bool = False) -> None:
+    _WORKER.update(simulator=simulator, out_dir=Path(out_dir), code_version=code_version, set_aside=set_aside)
 
 
 def write_result(res, out_dir: Path, code_version: str) -> Path:
@@ -59,15 +63,34 @@ def write_result(res, out_dir: Path, code_version: str) -> Path:
     return path
 
 
-def _run_batch(specs) -> list[str]:
+def _run_batch(specs) -> tuple[list[str], list[tuple[str, str]]]:
+    """Simulate and write one batch: (files written, [(run_id, reason) of the runs set aside])."""
     sim, out_dir, version = _WORKER["simulator"], _WORKER["out_dir"], _WORKER["code_version"]
     paths: list[str] = []
-    sim.simulate_batch(specs, on_result=lambda res: paths.append(str(write_result(res, out_dir, version))))
-    return paths
+
+    def write(res) -> None:
+        paths.append(str(write_result(res, out_dir, version)))
+
+    try:
+        sim.simulate_batch(specs, on_result=write)
+        return paths, []
+    except SimulationError as exc:
+        if not _WORKER.get("set_aside"):
+            raise
+        if len(specs) == 1:
+            return [], [(specs[0].run_id, str(exc))]
+    paths.clear()
+    rejected: list[tuple[str, str]] = []
+    for spec in specs:  # which runs of the batch: each alone (the same files, runs are independent)
+        try:
+            sim.simulate_batch([spec], on_result=write)
+        except SimulationError as exc:
+            rejected.append((spec.run_id, str(exc)))
+    return paths, rejected
 
 
 def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version: str, workers: int,
-                      on_batch=None) -> list[Path]:
+                      on_batch=None, set_aside: list | None = None) -> list[Path]:
     """Simulate ``specs`` with ``workers`` processes and write one Parquet file per run.
 
     Parameters
@@ -82,24 +105,31 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
         Worker processes; 1 runs in this process (no pool).
     on_batch : callable, optional
         Called with the number of runs of each finished batch (progress bars).
+    set_aside : list, optional
+        Given: an unstable run is appended to it as ``(run_id, reason)`` and the other runs are
+        written; None: the first unstable run raises.
 
     Returns
     -------
     list of Path
-        The files written, in the order of ``specs``.
+        The files written, in the order of ``specs`` (without the runs set aside).
 
     Raises
     ------
     railsim.simulator.SimulationError
-        From the first batch that goes unstable; batches still running are cancelled.
+        Without ``set_aside``, from the first batch that goes unstable; batches still running are cancelled.
     """
     batches = [specs[b] for b in plan_batches(len(specs), simulator.settings.batch_size, workers)]
     by_id: dict[str, Path] = {}
+    rejected: list[tuple[str, str]] = []
+    keep = set_aside is not None
     if workers == 1 or len(batches) <= 1:
-        _init_worker(simulator, str(out_dir), code_version)
+        _init_worker(simulator, str(out_dir), code_version, keep)
         try:
             for batch in batches:
-                by_id.update((Path(p).stem, Path(p)) for p in _run_batch(batch))
+                paths, bad = _run_batch(batch)
+                by_id.update((Path(p).stem, Path(p)) for p in paths)
+                rejected += bad
                 if on_batch is not None:
                     on_batch(len(batch))
         finally:
@@ -114,9 +144,13 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
             simulator.simulate_batch([warm])
         ctx = "fork" if "fork" in mp.get_all_start_methods() else None
         with LocalEngine(min(workers, len(batches)), mp_context=ctx, setup=_init_worker,
-                         setup_args=(simulator, str(out_dir), code_version)) as engine:
-            for i, paths in engine.map_unordered(_run_batch, batches):
+                         setup_args=(simulator, str(out_dir), code_version, keep)) as engine:
+            for i, (paths, bad) in engine.map_unordered(_run_batch, batches):
                 by_id.update((Path(p).stem, Path(p)) for p in paths)
+                rejected += bad
                 if on_batch is not None:
                     on_batch(len(batches[i]))
-    return [by_id[s.run_id] for s in specs]
+    if keep:
+        order = {s.run_id: i for i, s in enumerate(specs)}
+        set_aside.extend(sorted(rejected, key=lambda r: order[r[0]]))
+    return [by_id[s.run_id] for s in specs if s.run_id in by_id]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,11 +22,11 @@ from tqdm.auto import tqdm
 from pipeline.config import (CONFIG_DIR, DEFAULT_LEVELS, DEFAULT_VEHICLE, load_adhesion_levels, load_config,
                              load_vehicle, repo_path)
 from pipeline.sim_pool import available_cores, simulate_to_files
-from pipeline.storage import code_version
+from pipeline.storage import code_version, write_text_atomic
 from railsim.params import AdhesionLevel
 from railsim.scenarios import AdhesionProfile
 from railsim.sensors import SensorSuite
-from railsim.simulator import RunSpec, Simulator, SimulatorSettings
+from railsim.simulator import RunSpec, SimulationError, Simulator, SimulatorSettings
 from railsim.track import TRACK_SPECTRA, TrackSpec
 from railsim.variants import VariantRanges, draw_vehicle
 
@@ -263,19 +264,38 @@ def single_spec(speed_kmh: float, level: str, duration_s: float, seed: int, scal
                    pass_index=1, scenario=scenario, extra={"scenario_details": details})
 
 
+#: the runs an ``--unstable set-aside`` call did not write, one JSON object a line (ingest reads no .jsonl)
+REJECTED_FILE = "rejected_runs.jsonl"
+
+
 def run(specs: list[RunSpec], simulator: Simulator, out_dir: str | Path, show_progress: bool = True,
-        workers: int = 1) -> list[Path]:
+        workers: int = 1, set_aside: list | None = None) -> list[Path]:
     """Simulate ``specs`` on ``workers`` processes and write one Parquet file per run into ``out_dir``.
 
     Each file is written atomically as soon as its run is finished; an unstable run raises before
-    any file of its batch is written. The files do not depend on ``workers`` (pipeline.sim_pool).
+    any file of its batch is written, or, with a ``set_aside`` list, is appended to it as
+    ``(run_id, reason)`` while the other runs are written. The files do not depend on ``workers``
+    (pipeline.sim_pool).
     """
     bar = tqdm(total=len(specs), desc="simulate", unit="run", disable=None if show_progress else True, leave=False)
     # the kernel integrates a batch of mixed vehicles and families in one pass: no reordering by vehicle
     try:
-        return simulate_to_files(specs, simulator, out_dir, code_version(), workers, on_batch=bar.update)
+        return simulate_to_files(specs, simulator, out_dir, code_version(), workers, on_batch=bar.update,
+                                 set_aside=set_aside)
     finally:
         bar.close()
+
+
+def write_rejected(rejected: list[tuple[str, str]], out_dir: str | Path) -> Path | None:
+    """``<out_dir>/rejected_runs.jsonl`` (atomically): each run set aside and the simulator's reason; an
+    earlier list is removed when nothing was set aside this time (the folder says what this call did)."""
+    path = Path(out_dir) / REJECTED_FILE
+    if not rejected:
+        path.unlink(missing_ok=True)
+        return None
+    lines = [json.dumps({"run_id": rid, "reason": reason}) for rid, reason in rejected]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_text_atomic("\n".join(lines) + "\n", path)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -303,6 +323,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"track spectrum family: {'|'.join(TRACK_SPECTRA)} (default: configs/track.yaml's)")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes (default: every core this process may use); the output does not depend on it")
+    p.add_argument("--unstable", choices=("fail", "set-aside"), default="fail",
+                   help="a run that leaves the model's range (wheelset beyond the flange-free 20 mm, or NaN): "
+                        "fail the whole call (default), or write the other runs and list it in "
+                        f"<out>/{REJECTED_FILE} with the reason")
 
 
 def build_simulator(vehicle_path=DEFAULT_VEHICLE, levels_path=DEFAULT_LEVELS,
@@ -337,7 +361,17 @@ def run_cli(args: argparse.Namespace) -> int:
     workers = available_cores() if args.workers is None else args.workers
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers!r}")
-    paths = run(specs, sim, args.out, workers=workers)
+    rejected: list | None = [] if args.unstable == "set-aside" else None
+    try:
+        paths = run(specs, sim, args.out, workers=workers, set_aside=rejected)
+    except SimulationError as exc:
+        raise SimulationError(f"{exc} (--unstable set-aside writes the other runs and lists these in "
+                              f"{Path(args.out) / REJECTED_FILE})") from None
     log.info("wrote %d run files to %s", len(paths), args.out)
     print(f"adhesion simulate: wrote {len(paths)} run file(s) to {args.out}")
+    if rejected is not None:
+        listed = write_rejected(rejected, args.out)
+        if listed is not None:
+            print(f"adhesion simulate: set aside {len(rejected)} unstable run(s) ({', '.join(r for r, _ in rejected[:5])}"
+                  f"{' ...' if len(rejected) > 5 else ''}): reasons in {listed}")
     return 0

@@ -285,3 +285,49 @@ def test_single_run_of_a_fleet_vehicle_on_another_spectrum(tmp_path, configs):
             meta["variant_seed"]) == ("mk3-005", "viscous", "kalker_she", "fra6", 7005)
     assert main(["simulate", "--simulator-config", str(sim), "--duration-s", "0.3", "--track-spectrum", "fra9",
                  "--out", str(tmp_path / "bad")]) == 1
+
+
+UNSTABLE_GRID = """
+duration_s: 0.5
+speeds_kmh: [200.0]
+irregularity_scales: [0.01, 1.0]
+scenarios: [constant_very_low]
+step_at_s: 0.25
+train_sections: [S01]
+unseen_sections: []
+repeat_passes: 0
+"""
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_unstable_runs_fail_the_call_or_are_set_aside_with_their_reason(tmp_path, workers, capsys):
+    """A 0.1 mm wheelset-track limit that the scale-1.0 runs pass and the scale-0.01 runs do not
+    (the displacement scales with the irregularity): by default the call fails naming the runs and the
+    way out; with --unstable set-aside the stable runs are written, byte for byte as a call without
+    the unstable ones writes them, and the others are listed with the simulator's reason."""
+    import json
+    import re
+
+    grid = tmp_path / "grid.yaml"
+    grid.write_text(UNSTABLE_GRID)
+    sim = tmp_path / "sim.yaml"
+    sim.write_text(FAST_SIM + "max_wheelset_lateral_m: 0.0001\n")
+    base = ["simulate", "--config", str(grid), "--simulator-config", str(sim), "--workers", workers]
+    assert main([*base, "--out", str(tmp_path / "fail")]) != 0
+    assert re.search(r"error: simulation unstable .*_sc100.*--unstable set-aside", capsys.readouterr().err)
+    assert not list((tmp_path / "fail").glob("*sc100.parquet"))
+    out = tmp_path / "kept"
+    assert main([*base, "--out", str(out), "--unstable", "set-aside"]) == 0
+    assert "set aside 2 unstable run(s)" in capsys.readouterr().out
+    kept = sorted(p.name for p in out.glob("*.parquet"))
+    assert kept == ["S01_p0_constant_dry_200kmh_sc001.parquet", "S01_p1_constant_very_low_200kmh_sc001.parquet"]
+    rejected = [json.loads(line) for line in (out / "rejected_runs.jsonl").read_text().splitlines()]
+    assert [r["run_id"] for r in rejected] == ["S01_p0_constant_dry_200kmh_sc100", "S01_p1_constant_very_low_200kmh_sc100"]
+    assert all(r["run_id"] in r["reason"] and "0.0001 m" in r["reason"] for r in rejected)
+    # the stable runs alone, without the limit's victims in their batch: the same files' values
+    grid.write_text(UNSTABLE_GRID.replace("[0.01, 1.0]", "[0.01]"))
+    alone = tmp_path / "alone"
+    assert main([*base, "--out", str(alone), "--unstable", "set-aside"]) == 0
+    assert not (alone / "rejected_runs.jsonl").exists()
+    for name in kept:
+        pd.testing.assert_frame_equal(pd.read_parquet(out / name), pd.read_parquet(alone / name), check_exact=True)
