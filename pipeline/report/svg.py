@@ -88,8 +88,8 @@ def section_svg(sec: pd.DataFrame, section: str) -> str:
     worst = sec["worst_level"].to_numpy(float)
     stale = sec["stale"].to_numpy(bool) if "stale" in sec else np.zeros(len(sec), dtype=bool)
     passes = sec["passes"].to_numpy(float)
-    W, H, left, right = 560, 350, 78, 16
-    top, top_h, gap, bottom_h = 44, 176, 14, 56
+    W, H, left, right = 560, 362, 78, 16
+    top, top_h, gap, bottom_h = 56, 176, 14, 56
     x = _Axis(float(km0.min()), float(km1.max()), left, W - right)
     y = _Axis(-0.5, len(LEVEL_NAMES) - 0.5, top + top_h, top)  # level axis, upwards
     yb = _Axis(0.0, max(1.0, float(passes.max())), top + top_h + gap + bottom_h, top + top_h + gap)
@@ -117,8 +117,7 @@ def section_svg(sec: pd.DataFrame, section: str) -> str:
         path.append(f"{'M' if not path else 'L'}{float(x(a)):.2f},{py:.2f} L{float(x(b)):.2f},{py:.2f}")
     parts.append(f"<path d='{' '.join(path)}' fill='none' stroke='black' stroke-width='1.4' data-series='worst'/>")
     parts.append(f"<rect x='{left}' y='{top}' width='{W - right - left}' height='{top_h}' fill='none' stroke='black'/>")
-    lx, ly = W - right - 150, top + 12  # legend
-    parts.append(f"<rect x='{lx - 6}' y='{ly - 9}' width='146' height='16' fill='white' fill-opacity='0.85' stroke='#ced4da'/>")
+    lx, ly = W - right - 140, top - 9  # legend, above the panel: the bars reach its top
     parts.append(f"<line x1='{lx}' y1='{ly - 1}' x2='{lx + 20}' y2='{ly - 1}' stroke='black' stroke-width='1.4'/>")
     parts.append(_text(lx + 26, ly + 3, "worst level in bin", size=10, anchor="start"))
     b0 = float(yb(0.0))
