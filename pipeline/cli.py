@@ -38,9 +38,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 #: subcommands that may end their process with ``os._exit`` (:func:`entry`): each output is written, flushed
 #: (fsync) and renamed before ``main`` returns, and nothing of theirs runs at exit
 FAST_EXIT = frozenset({"score"})
-#: modules whose atexit hooks must run (an MLflow run is ended by one; a Dask cluster closed by one): their
-#: presence keeps the normal exit
-_EXIT_HOOKS = ("mlflow", "distributed")
+#: modules whose atexit hooks must run (an MLflow run is ended by one): their presence keeps the normal exit;
+#: distributed's (a cluster or client left open is closed by one) too, unless it was used only by engines of
+#: ``pipeline.engines``, all closed (``dask_engines_closed``: workers stopped and joined)
+_EXIT_HOOKS = ("mlflow",)
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -100,7 +101,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def can_exit_fast(argv: list[str]) -> bool:
     """Whether the process may end with ``os._exit`` after ``main(argv)`` returned (:data:`FAST_EXIT`)."""
-    return _command_in(argv) in FAST_EXIT and not any(m in sys.modules for m in _EXIT_HOOKS)
+    if _command_in(argv) not in FAST_EXIT or any(m in sys.modules for m in _EXIT_HOOKS):
+        return False
+    if "distributed" not in sys.modules:
+        return True
+    engines = sys.modules.get("pipeline.engines")
+    return engines is not None and engines.dask_engines_closed()
 
 
 def entry(argv: list[str] | None = None) -> None:

@@ -25,6 +25,7 @@ The task function and its arguments must be picklable: module-level functions,
 from __future__ import annotations
 
 import ctypes
+import functools
 import logging
 import multiprocessing
 import os
@@ -222,10 +223,17 @@ class DaskEngine(Engine):
                 self._client.close()
                 raise EngineError(f"Dask scheduler {scheduler!r}: no worker joined within {wait_s:g} s "
                                   f"(start workers with: dask worker {scheduler})") from None
-            info = self._client.scheduler_info()
-            self.n_workers = max(1, len(info.get("workers", {})))
+            workers = self._client.scheduler_info().get("workers", {})
+            self.n_workers = max(1, len(workers))
+            self.n_slots = max(self.n_workers, sum(int(w.get("nthreads", 1)) for w in workers.values()))
         else:
-            self.n_workers = max(1, int(n_workers or os.cpu_count() or 1))
+            self.n_workers = self.n_slots = max(1, int(n_workers or os.cpu_count() or 1))
+            # distributed logs at INFO (~80 lines a call) through the root logger's handler when there is one
+            # (pipeline.cli's): LocalCluster's silence_logs only quiets distributed's own handlers
+            dlog = logging.getLogger("distributed")
+            self._log_level = dlog.level
+            if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
+                dlog.setLevel(max(logging.WARNING, dlog.level))
             # Forked, not spawned (distributed's default): a spawned worker imports pandas, scipy, torch
             # and the pipeline again (~4 s each, the two at once on two cores) before its first task.
             method = "fork" if processes and sys.platform.startswith("linux") else None
@@ -239,26 +247,69 @@ class DaskEngine(Engine):
             self._client = Client(self._cluster, set_as_default=False)
         if setup is not None:  # once per worker, now and on every worker that joins later
             self._client.register_plugin(_setup_plugin(setup, tuple(setup_args), processes or self._cluster is None))
+        _OPEN_DASK.add(id(self))
 
     def close(self) -> None:
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+            logging.getLogger("distributed").setLevel(self._log_level)
+        if id(self) in _OPEN_DASK:
+            _OPEN_DASK.discard(id(self))
+            _CLOSED_DASK[0] += 1
 
     def map_unordered(self, fn, tasks):
         from distributed import as_completed  # noqa: PLC0415 (lazy: dask only for --engine dask)
 
+        tasks = list(tasks)
+        # A few Dask tasks of several of ours each, long first and single ones at the end: every Dask task
+        # costs round trips (client -> scheduler -> worker, the result gathered back through the scheduler),
+        # ~8 ms each on a LocalCluster; the short ones at the end keep the workers finishing together.
+        chunks = guided_chunks(len(tasks), self.n_slots)
         # pure=False: a task is cheap to describe but its side effect (the
         # partition file) must happen even for identical arguments.
-        futures = self._client.map(fn, list(tasks), pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
+        futures = self._client.map(functools.partial(_run_chunk, fn), [[tasks[i] for i in c] for c in chunks],
+                                   pure=False)
+        index = {f.key: c for f, c in zip(futures, chunks)}
         try:
             for fut in as_completed(futures, loop=self._client.loop):
-                yield index[fut.key], fut.result()
+                yield from zip(index[fut.key], fut.result())
         finally:
             for fut in futures:
                 if not fut.done():
                     fut.cancel()
+
+
+#: ids of the DaskEngines of this process not yet closed, and how many were closed (:func:`dask_engines_closed`)
+_OPEN_DASK: set[int] = set()
+_CLOSED_DASK = [0]
+
+
+def dask_engines_closed() -> bool:
+    """Whether this process started a DaskEngine and closed every one it started: then distributed has nothing
+    left to do at exit (clients closed, a LocalCluster's workers stopped and joined), so ``pipeline.cli`` may end
+    the process at once. False when distributed was used some other way (its atexit hooks must run)."""
+    return _CLOSED_DASK[0] > 0 and not _OPEN_DASK
+
+
+def guided_chunks(n: int, n_slots: int) -> list[range]:
+    """``range(n)`` cut into consecutive chunks for ``n_slots`` workers: the first ``1 / (2 n_slots)`` of what is
+    left, and so on, down to single items (guided scheduling: few chunks, and the last ones short).
+
+    >>> [len(c) for c in guided_chunks(53, 2)]
+    [13, 10, 7, 5, 4, 3, 2, 2, 1, 1, 1, 1, 1, 1, 1]
+    """
+    out, start = [], 0
+    while start < n:
+        size = max(1, (n - start) // (2 * max(1, n_slots)))
+        out.append(range(start, start + size))
+        start += size
+    return out
+
+
+def _run_chunk(fn: Callable, tasks: list) -> list:
+    """One Dask task: ``fn`` over several of ours, in order (the first error stops the chunk)."""
+    return [fn(task) for task in tasks]
 
 
 def _setup_plugin(fn: Callable, args: tuple, limit_threads: bool):
@@ -297,4 +348,5 @@ def make_engine(name: str, n_workers: int | None = None, scheduler: str | None =
     raise ValueError(f"unknown engine {name!r}: expected one of {', '.join(ENGINES)}")
 
 
-__all__ = ["Engine", "SerialEngine", "LocalEngine", "DaskEngine", "EngineError", "make_engine", "ENGINES"]
+__all__ = ["Engine", "SerialEngine", "LocalEngine", "DaskEngine", "EngineError", "make_engine", "ENGINES",
+           "guided_chunks", "dask_engines_closed"]

@@ -1,6 +1,7 @@
 """Engines: serial, process pool and Dask LocalCluster give identical scoring outputs."""
 
 import contextlib
+import math
 import socket
 import subprocess
 import sys
@@ -11,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.engines import EngineError, SerialEngine, make_engine
+from pipeline.engines import EngineError, SerialEngine, guided_chunks, make_engine
 from test_score_fakes import score_fake
 
 REPO = Path(__file__).resolve().parents[2]
@@ -28,18 +29,36 @@ def _fail_on_three(x):
 
 
 @pytest.mark.parametrize("name", ["local", "dask"])
-def test_map_unordered_covers_every_task_once(name):
+@pytest.mark.parametrize("n", [11, 53])  # Dask: 7 and 15 chunks (guided_chunks)
+def test_map_unordered_covers_every_task_once(name, n):
     kwargs = {"processes": False} if name == "dask" else {}
     with make_engine(name, n_workers=2, **kwargs) as engine:
-        got = dict(engine.map_unordered(_square, list(range(11))))
-    assert got == {i: i * i for i in range(11)}
+        got = list(engine.map_unordered(_square, list(range(n))))
+    assert sorted(i for i, _ in got) == list(range(n)) and dict(got) == {i: i * i for i in range(n)}
 
 
-@pytest.mark.parametrize("name", ["serial", "local"])
+@pytest.mark.parametrize("name", ["serial", "local", "dask"])
 def test_task_error_propagates_with_its_message(name):
-    engine = SerialEngine() if name == "serial" else make_engine("local", n_workers=2)
+    engine = (SerialEngine() if name == "serial" else
+              make_engine(name, n_workers=2, **({"processes": False} if name == "dask" else {})))
     with engine, pytest.raises(ValueError, match="task 3 is bad"):
         list(engine.map_unordered(_fail_on_three, list(range(6))))
+
+
+@pytest.mark.parametrize("n, slots", [(0, 2), (1, 2), (3, 2), (4, 2), (53, 2), (212, 2), (1000, 7), (10, 1)])
+def test_guided_chunks_cover_every_task_once_in_order_and_shrink_to_single_tasks(n, slots):
+    chunks = guided_chunks(n, slots)
+    assert [i for c in chunks for i in c] == list(range(n))
+    sizes = [len(c) for c in chunks]
+    assert all(s >= 1 for s in sizes) and sizes == sorted(sizes, reverse=True)
+    done = 0
+    for c in chunks:  # each chunk: 1 / (2 slots) of what was left (at least one task)
+        assert len(c) == max(1, (n - done) // (2 * slots))
+        done += len(c)
+    if n:
+        assert sizes[-1] == 1 and sizes.count(1) < 4 * slots  # single tasks once fewer than 4 a slot are left
+        assert len(chunks) < 2 * slots * (2 + math.log(n))  # ~2 slots ln(n): 15 for 53 tasks on 2 workers, not 53
+    assert [len(c) for c in guided_chunks(53, 2)] == [13, 10, 7, 5, 4, 3, 2, 2, 1, 1, 1, 1, 1, 1, 1]
 
 
 def test_local_engine_and_dask_localcluster_give_identical_outputs(tmp_path):
