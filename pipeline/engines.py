@@ -31,6 +31,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterator, Sequence
 
@@ -61,6 +62,9 @@ class Engine:
 
     def close(self) -> None:
         """Release workers (no-op by default)."""
+
+    def release(self) -> None:
+        """No more tasks will come: the engine may start giving its workers back (``close`` waits for that)."""
 
     def map_unordered(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         """Apply ``fn`` to every task; yield ``(index into tasks, result)`` as each finishes.
@@ -206,6 +210,8 @@ class DaskEngine(Engine):
         except ImportError as exc:  # pragma: no cover - dask is a dependency
             raise EngineError(f"--engine dask needs dask.distributed: {exc}") from None
         self._cluster = None
+        self._closer: threading.Thread | None = None
+        self._close_error: BaseException | None = None
         if scheduler:
             try:  # distributed itself waits for ever on a silent peer and dies of MemoryError on junk
                 probe_scheduler(scheduler, timeout_s)
@@ -249,11 +255,27 @@ class DaskEngine(Engine):
             self._client.register_plugin(_setup_plugin(setup, tuple(setup_args), processes or self._cluster is None))
         _OPEN_DASK.add(id(self))
 
+    def release(self) -> None:
+        # close client and cluster in the background (0.04-0.08 s) while the caller merges its outputs
+        if self._closer is None:
+            self._closer = threading.Thread(target=self._shut_down, name="dask-engine-close", daemon=True)
+            self._closer.start()
+
+    def _shut_down(self) -> None:
+        try:
+            self._client.close()
+            if self._cluster is not None:
+                self._cluster.close()
+        except BaseException as exc:  # noqa: BLE001 (re-raised by close, in the caller's thread)
+            self._close_error = exc
+
     def close(self) -> None:
-        self._client.close()
+        self.release()
+        self._closer.join()
         if self._cluster is not None:
-            self._cluster.close()
             logging.getLogger("distributed").setLevel(self._log_level)
+        if self._close_error is not None:
+            raise self._close_error
         if id(self) in _OPEN_DASK:
             _OPEN_DASK.discard(id(self))
             _CLOSED_DASK[0] += 1

@@ -91,6 +91,7 @@ def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn
     engine = engine or SerialEngine()
     for _ in progress(engine.map_unordered(score_task, todo), "score", total=len(todo), unit="partition"):
         pass
+    engine.release()  # a Dask cluster shuts down while the partitions are merged
 
     if as_of is None:
         as_of = latest_run_time(catalogue.to_dict("records"))

@@ -175,3 +175,12 @@ def test_no_traceback_on_exit_after_a_dask_error(address):
     assert proc.returncode == 1
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_dask_engine_shuts_down_in_the_background_after_release():
+    engine = make_engine("dask", n_workers=1, processes=False)
+    assert dict(engine.map_unordered(_square, [3])) == {0: 9}
+    engine.release()  # the stage merges its partitions meanwhile
+    engine.close()
+    assert engine._client.status == "closed" and engine._cluster.status.name == "closed"
+    engine.close()  # closing again is harmless
