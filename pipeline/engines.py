@@ -302,6 +302,10 @@ class DaskEngine(Engine):
                     fut.cancel()
 
 
+#: partitions per Dask task at most: a lost worker redoes at most this many, the progress bar moves at least this
+#: often, and the ~8 ms of round trips a Dask task costs are spread over as many (guided_chunks)
+MAX_CHUNK = 16
+
 #: ids of the DaskEngines of this process not yet closed, and how many were closed (:func:`dask_engines_closed`)
 _OPEN_DASK: set[int] = set()
 _CLOSED_DASK = [0]
@@ -314,16 +318,16 @@ def dask_engines_closed() -> bool:
     return _CLOSED_DASK[0] > 0 and not _OPEN_DASK
 
 
-def guided_chunks(n: int, n_slots: int) -> list[range]:
+def guided_chunks(n: int, n_slots: int, max_size: int = MAX_CHUNK) -> list[range]:
     """``range(n)`` cut into consecutive chunks for ``n_slots`` workers: the first ``1 / (2 n_slots)`` of what is
-    left, and so on, down to single items (guided scheduling: few chunks, and the last ones short).
+    left (at most ``max_size``), and so on, down to single items (guided scheduling: few chunks, the last short).
 
     >>> [len(c) for c in guided_chunks(53, 2)]
     [13, 10, 7, 5, 4, 3, 2, 2, 1, 1, 1, 1, 1, 1, 1]
     """
     out, start = [], 0
     while start < n:
-        size = max(1, (n - start) // (2 * max(1, n_slots)))
+        size = max(1, min(max_size, (n - start) // (2 * max(1, n_slots))))
         out.append(range(start, start + size))
         start += size
     return out

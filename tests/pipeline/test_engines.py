@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.engines import EngineError, SerialEngine, guided_chunks, make_engine
+from pipeline.engines import MAX_CHUNK, EngineError, SerialEngine, guided_chunks, make_engine
 from test_score_fakes import score_fake
 
 REPO = Path(__file__).resolve().parents[2]
@@ -50,15 +50,17 @@ def test_guided_chunks_cover_every_task_once_in_order_and_shrink_to_single_tasks
     chunks = guided_chunks(n, slots)
     assert [i for c in chunks for i in c] == list(range(n))
     sizes = [len(c) for c in chunks]
-    assert all(s >= 1 for s in sizes) and sizes == sorted(sizes, reverse=True)
+    assert all(1 <= s <= MAX_CHUNK for s in sizes) and sizes == sorted(sizes, reverse=True)
     done = 0
-    for c in chunks:  # each chunk: 1 / (2 slots) of what was left (at least one task)
-        assert len(c) == max(1, (n - done) // (2 * slots))
+    for c in chunks:  # each chunk: 1 / (2 slots) of what was left (at least one task, at most MAX_CHUNK)
+        assert len(c) == max(1, min(MAX_CHUNK, (n - done) // (2 * slots)))
         done += len(c)
     if n:
         assert sizes[-1] == 1 and sizes.count(1) < 4 * slots  # single tasks once fewer than 4 a slot are left
-        assert len(chunks) < 2 * slots * (2 + math.log(n))  # ~2 slots ln(n): 15 for 53 tasks on 2 workers, not 53
+        # ~2 slots ln(n) after the capped ones: 15 for 53 tasks on 2 workers, not 53
+        assert len(chunks) < n / MAX_CHUNK + 2 * slots * (2 + math.log(n))
     assert [len(c) for c in guided_chunks(53, 2)] == [13, 10, 7, 5, 4, 3, 2, 2, 1, 1, 1, 1, 1, 1, 1]
+    assert [len(c) for c in guided_chunks(100, 1, max_size=30)][:3] == [30, 30, 20]
 
 
 def test_local_engine_and_dask_localcluster_give_identical_outputs(tmp_path):
