@@ -18,6 +18,7 @@ import pyarrow as pa
 
 from pipeline.engines import LocalEngine
 from pipeline.storage import write_parquet_atomic
+from railsim import kernel, sensors
 from railsim.simulator import SMALL_BATCH
 
 _WORKER: dict = {}
@@ -44,6 +45,51 @@ def plan_batches(n_runs: int, batch_size: int, workers: int) -> list[slice]:
     per = n_runs if workers == 1 else -(-n_runs // (2 * workers))
     size = max(1, min(batch_size, per))
     return [slice(i, min(i + size, n_runs)) for i in range(0, n_runs, size)]
+
+
+def _kernels(lone: bool) -> list:
+    """The numba dispatchers a run needs (the one-run kernel where ``lone``)."""
+    found = [kernel.rk4_chunk, kernel.track_inputs, kernel.fill_columns, sensors._decimate_rows,
+             sensors._normal_noise_rows]
+    return found + [kernel.rk4_chunk_one] if lone else found
+
+
+def kernels_cached(lone: bool = False) -> bool:
+    """Whether numba's cache holds an index for every kernel (False where it cannot tell)."""
+    try:
+        return all(os.path.exists(d._cache._cache_file._index_path) for d in _kernels(lone))
+    except AttributeError:  # another numba's internals: treat as cached (compile in this process)
+        return True
+
+
+def _compile_part(simulator, warm, part: str) -> None:
+    if part == "batch":
+        simulator.simulate_batch([warm] * SMALL_BATCH, record=False)
+    elif part == "lone":
+        simulator.simulate_batch([warm], record=False)
+    else:
+        s = simulator.settings
+        sensors.warm_kernels(1.0 / s.dt_s, s.output_rate_Hz, s.cutoff_Hz)
+
+
+def compile_kernels_apart(simulator, warm, lone: bool = False) -> None:
+    """Compile the kernels in forked children at once (the batch kernel in one, the sensors' loops in
+    another, the one-run kernel in a third where ``lone``), each writing numba's cache; the caller then
+    loads them from it.
+
+    Two reasons (issue 11): the compiles run side by side (the batch kernel, ~5 CPU-s, is the longest), and
+    code loaded from the cache runs faster than the same kernel compiled in this process: a process that
+    compiled ``rk4_chunk`` calls the separately compiled ``_rhs`` its typing produced, one that loaded it
+    the copy optimised inside ``rk4_chunk``'s module (1,630 against 900 sim-s per CPU-s, integration
+    only, docs/simulator.md). A child that fails leaves the compile to the caller.
+    """
+    ctx = mp.get_context("fork")
+    parts = ("batch", "sensors", "lone") if lone else ("batch", "sensors")
+    procs = [ctx.Process(target=_compile_part, args=(simulator, warm, part), daemon=True) for part in parts]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join()
 
 
 def _init_worker(simulator, out_dir: str, code_version: str) -> None:
@@ -105,14 +151,18 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
         finally:
             _WORKER.clear()
     else:
-        # Compile the kernels here (or load them from numba's cache) before forking, so that the
+        # Compile the kernels (or load them from numba's cache) here before forking, so that the
         # workers inherit them instead of each compiling its own copy (~15 CPU-s on a fresh clone):
         # the batch kernel, and the one-run kernel only where a batch is small enough to take it.
+        # With an empty cache they are compiled in child processes first (compile_kernels_apart).
         warm = dataclasses.replace(specs[0], duration_s=10 * simulator.settings.dt_s)
-        simulator.simulate_batch([warm] * SMALL_BATCH)
-        if min(len(b) for b in batches) < SMALL_BATCH:
-            simulator.simulate_batch([warm])
+        lone = min(len(b) for b in batches) < SMALL_BATCH
         ctx = "fork" if "fork" in mp.get_all_start_methods() else None
+        if ctx == "fork" and not kernels_cached(lone):
+            compile_kernels_apart(simulator, warm, lone)
+        simulator.simulate_batch([warm] * SMALL_BATCH)
+        if lone:
+            simulator.simulate_batch([warm])
         with LocalEngine(min(workers, len(batches)), mp_context=ctx, setup=_init_worker,
                          setup_args=(simulator, str(out_dir), code_version)) as engine:
             for i, paths in engine.map_unordered(_run_batch, batches):

@@ -16,11 +16,14 @@ units: "acc" [m/s^2], "gyro" [rad/s], "disp" [m], "vel" [m/s], "yaw" [rad].
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 
 import numba
+import numba.extending
 import numpy as np
+from llvmlite import ir
 
 __all__ = [
     "SENSOR_KINDS",
@@ -34,6 +37,7 @@ __all__ = [
     "sosfilt_zi",
     "kind_of_channel",
     "measure",
+    "warm_kernels",
 ]
 
 SENSOR_KINDS = ("acc", "gyro", "disp", "vel", "yaw")
@@ -396,8 +400,11 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
     ``standard_normal`` fill of the stream (channel by channel: its bias, then its ``n_in`` noise
     samples), scaled per channel: ``rng.normal(0, s)`` is ``0 + s * standard_normal``, so the values
     are bit for bit those of the per-channel draws (:func:`_filtered_noise_reference`, a test compares
-    them), in about half the time; the scaling and the transposition into the filter's layout are one
-    compiled loop (:func:`_scaled_noise_rows`) instead of three numpy passes (issue 11).
+    them), in about half the time. Where ``rng`` is numpy's default PCG64 generator, that fill, the
+    scaling and the transposition into the filter's layout are one compiled loop
+    (:func:`_normal_noise_rows`: numpy's own PCG64 step and ziggurat, about twice as fast as
+    ``standard_normal``; a test holds it to numpy's stream and end state bit for bit), and the filter
+    is designed once per rates (issue 11).
     """
     q = decimation_factor(fs_in_Hz, fs_out_Hz)
     names = sorted(kinds)
@@ -405,16 +412,30 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
     if not all(sp.bias_std > 0 and sp.noise_density > 0 for sp in specs):
         return _filtered_noise_reference(kinds, suite, fs_in_Hz, rng, n_in, fs_out_Hz, cutoff_Hz)
     sigma_scale = math.sqrt(fs_in_Hz / 2.0)
-    z = rng.standard_normal((len(names), n_in + 1))
     bias_std = np.array([sp.bias_std for sp in specs])
     sigma = np.array([sp.noise_density * sigma_scale for sp in specs])
-    bias = z[:, 0] * bias_std
-    raw = np.empty((n_in, len(names)))
-    _scaled_noise_rows(z, sigma, bias, raw)
-    sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
-    state = sosfilt_zi(sos).reshape(-1, 1) * bias[None, :]
-    y = _DecimatingFilter(sos, q).run(raw, state, 0)
+    words = _pcg64_words(rng)
+    if words is not None:  # the generator's own draws, compiled (railsim.sensors._normal_noise_rows)
+        bias = np.empty(len(names))
+        raw = np.empty((n_in, len(names)))
+        _normal_noise_rows(words, bias_std, sigma, bias, raw)
+        _set_pcg64_words(rng, words)
+    else:
+        z = rng.standard_normal((len(names), n_in + 1))
+        bias = z[:, 0] * bias_std
+        raw = (z[:, 1:] * sigma[:, None] + bias[:, None]).T
+    filt, zi = _noise_filter(float(fs_in_Hz), float(cutoff_Hz), q)
+    state = zi.reshape(-1, 1) * bias[None, :]
+    y = filt.run(raw, state, 0)
     return {name: y[:, i] for i, name in enumerate(names)}
+
+
+@functools.lru_cache(maxsize=8)
+def _noise_filter(fs_in_Hz: float, cutoff_Hz: float, q: int) -> tuple:
+    """The anti-alias filter of :func:`filtered_noise` and its unit steady state, designed once per rates
+    (the design costs more than filtering a short run's noise; never modified)."""
+    sos = butterworth_sos(fs_in_Hz, cutoff_Hz)
+    return _DecimatingFilter(sos, q), sosfilt_zi(sos)
 
 
 def _filtered_noise_reference(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.random.Generator,
@@ -439,20 +460,119 @@ def _filtered_noise_reference(kinds: dict, suite: SensorSuite, fs_in_Hz: float, 
     return {name: y[:, i] for i, name in enumerate(names)}
 
 
-@numba.njit(cache=True, nogil=True)
-def _scaled_noise_rows(z, sigma, bias, out):
-    """``out[t, c] = z[c, 1 + t] * sigma[c] + bias[c]``: channel c's noise sample t plus its bias, in the
-    filter's (n_time, n_channels) layout; z (n_channels, 1 + n_time) holds each channel's bias draw, then
-    its noise draws. Blocks of 64 samples, so the transposition stays in cache."""
-    n_c = z.shape[0]
-    n_t = out.shape[0]
+# --- numpy's standard normal stream, compiled --------------------------------------------------------
+# numpy.random.Generator(PCG64).standard_normal: the PCG64 step (XSL-RR output of the 128-bit LCG,
+# M.E. O'Neill, "PCG: a family of simple fast space-efficient statistically good algorithms for random
+# number generation", HMC-CS-2014-0905) and numpy's ziggurat (numpy/random/src/distributions/
+# distributions.c, random_standard_normal, with its 256-entry tables, which numba ships for its own
+# Generator support). Bit for bit numpy's (tests/railsim/test_sensors.py); None where unavailable.
+try:
+    from numba.np.random._constants import fi_double as _ZIG_F, ki_double as _ZIG_K, wi_double as _ZIG_W
+    from numba.np.random._constants import ziggurat_nor_inv_r as _ZIG_INV_R, ziggurat_nor_r as _ZIG_R
+    _ZIG_F, _ZIG_K, _ZIG_W = _ZIG_F.copy(), _ZIG_K.copy(), _ZIG_W.copy()
+except ImportError:  # pragma: no cover - another numba layout: numpy's own draws
+    _ZIG_K = None
+_PCG64_MULT = 0x2360ED051FC65DA44385DF649FCCF645
+_U64 = (1 << 64) - 1
+_U8, _U1, _U11, _MANT = np.uint64(8), np.uint64(1), np.uint64(11), np.uint64(0x000FFFFFFFFFFFFF)
+_TO_UNIT = 1.0 / 9007199254740992.0  # 2^-53
+
+
+def _pcg64_words(rng) -> np.ndarray | None:
+    """``rng``'s PCG64 state as uint64 words (state high, low, increment high, low), else None."""
+    if _ZIG_K is None or type(getattr(rng, "bit_generator", None)) is not np.random.PCG64:
+        return None
+    st = rng.bit_generator.state["state"]
+    return np.array([st["state"] >> 64, st["state"] & _U64, st["inc"] >> 64, st["inc"] & _U64], dtype=np.uint64)
+
+
+def _set_pcg64_words(rng, words: np.ndarray) -> None:
+    """Leave ``rng`` where the compiled draws left the stream (as if it had drawn them itself)."""
+    full = rng.bit_generator.state
+    full["state"]["state"] = (int(words[0]) << 64) | int(words[1])
+    rng.bit_generator.state = full
+
+
+@numba.extending.intrinsic
+def _pcg64_step(typingctx, s_hi, s_lo, i_hi, i_lo):
+    """PCG64's step ``s <- s M + inc`` (mod 2^128) in LLVM's 128-bit integers: (state high, low, output)."""
+    u64 = numba.types.uint64
+    sig = numba.types.UniTuple(u64, 3)(u64, u64, u64, u64)
+
+    def codegen(context, builder, signature, args):
+        i128, i64 = ir.IntType(128), ir.IntType(64)
+        c64 = ir.Constant(i128, 64)
+
+        def join(hi, lo):
+            return builder.or_(builder.shl(builder.zext(hi, i128), c64), builder.zext(lo, i128))
+
+        st = builder.add(builder.mul(join(args[0], args[1]), ir.Constant(i128, _PCG64_MULT)), join(args[2], args[3]))
+        hi, lo = builder.trunc(builder.lshr(st, c64), i64), builder.trunc(st, i64)
+        x, rot = builder.xor(hi, lo), builder.lshr(hi, ir.Constant(i64, 58))   # XSL-RR output
+        left = builder.and_(builder.sub(ir.Constant(i64, 0), rot), ir.Constant(i64, 63))
+        out = builder.or_(builder.lshr(x, rot), builder.shl(x, left))
+        return context.make_tuple(builder, signature.return_type, [hi, lo, out])
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _normal_noise_rows(words, bias_std, sigma, bias, out):
+    """Channel by channel: ``bias[c] = z * bias_std[c]``, then ``out[t, c] = z * sigma[c] + bias[c]`` for
+    t = 0 .. n_time - 1, each z the next standard normal of the PCG64 stream ``words`` (advanced in place).
+    The draws go to a contiguous buffer first, then transposed in blocks of 64 samples (column writes
+    straight into ``out`` miss the cache)."""
+    n_t, n_c = out.shape
+    z = np.empty((n_c, n_t + 1))
+    s_hi, s_lo, i_hi, i_lo = words[0], words[1], words[2], words[3]
+    for c in range(n_c):
+        zc = z[c]
+        for t in range(n_t + 1):
+            while True:  # numpy's random_standard_normal
+                s_hi, s_lo, r = _pcg64_step(s_hi, s_lo, i_hi, i_lo)
+                idx = r & np.uint64(0xFF)
+                r = r >> _U8
+                rabs = (r >> _U1) & _MANT
+                x = np.int64(rabs) * _ZIG_W[idx]   # rabs < 2^52: exact either way
+                if r & _U1:
+                    x = -x
+                if rabs < _ZIG_K[idx]:
+                    break
+                if idx == 0:  # the tail
+                    while True:
+                        s_hi, s_lo, r1 = _pcg64_step(s_hi, s_lo, i_hi, i_lo)
+                        xx = -_ZIG_INV_R * np.log1p(-(np.int64(r1 >> _U11) * _TO_UNIT))
+                        s_hi, s_lo, r2 = _pcg64_step(s_hi, s_lo, i_hi, i_lo)
+                        yy = -np.log1p(-(np.int64(r2 >> _U11) * _TO_UNIT))
+                        if yy + yy > xx * xx:
+                            break
+                    x = -(_ZIG_R + xx) if (rabs >> _U8) & _U1 else _ZIG_R + xx
+                    break
+                s_hi, s_lo, r1 = _pcg64_step(s_hi, s_lo, i_hi, i_lo)
+                u = np.int64(r1 >> _U11) * _TO_UNIT
+                if (_ZIG_F[idx - 1] - _ZIG_F[idx]) * u + _ZIG_F[idx] < np.exp(-0.5 * x * x):
+                    break
+            zc[t] = x
+        bias[c] = z[c, 0] * bias_std[c]
+    words[0], words[1] = s_hi, s_lo
     for t0 in range(0, n_t, 64):
         t1 = min(t0 + 64, n_t)
         for c in range(n_c):
-            s = sigma[c]
+            sg = sigma[c]
             b = bias[c]
             for t in range(t0, t1):
-                out[t, c] = z[c, 1 + t] * s + b
+                out[t, c] = z[c, 1 + t] * sg + b
+
+
+
+def warm_kernels(fs_in_Hz: float = 1000.0, fs_out_Hz: float = 100.0, cutoff_Hz: float = 40.0) -> None:
+    """Compile (or load from numba's cache) the compiled loops of this module, with the argument types the
+    simulator passes (:func:`filtered_noise` with noise and bias, :class:`StreamingAntiAlias`), on a few
+    samples: ``pipeline.sim_pool`` runs it in a process of its own beside the integration kernel's compile."""
+    spec = SensorSpec(1.0, 1.0)
+    filtered_noise({"x_m": "disp"}, SensorSuite(spec, spec, spec, spec, spec), fs_in_Hz, np.random.default_rng(0),
+                   20, fs_out_Hz, cutoff_Hz)
+    StreamingAntiAlias(fs_in_Hz, fs_out_Hz, cutoff_Hz).push(np.zeros((20, 2, 2)))
 
 
 class StreamingAntiAlias:

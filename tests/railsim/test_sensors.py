@@ -208,3 +208,24 @@ def test_filtered_noise_one_fill_is_bit_identical_to_per_channel_draws(suite, n_
     for name in kinds:
         np.testing.assert_array_equal(fast[name], ref[name])
     assert rng_fast.standard_normal() == rng_ref.standard_normal()
+
+
+def test_compiled_normal_stream_is_numpys_bit_for_bit():
+    """Two routes: railsim.sensors._normal_noise_rows (PCG64 step and ziggurat, compiled) against numpy's
+    Generator.standard_normal on the same seed, 2 x 500,001 draws, bit for bit, and the same generator state
+    afterwards. 1e6 draws reach the ziggurat's slow paths (wedges about 1 %, the tail |z| > 3.654 about 260
+    times), so the tables and both rejection loops are exercised."""
+    from railsim.sensors import _ZIG_R, _normal_noise_rows, _pcg64_words, _set_pcg64_words
+
+    rng_ref, rng = np.random.default_rng(20261222), np.random.default_rng(20261222)
+    n_t, bias_std, sigma = 500_000, np.array([0.5, 2.0]), np.array([3.0, 0.25])
+    z = rng_ref.standard_normal((2, n_t + 1))
+    words = _pcg64_words(rng)
+    bias, out = np.empty(2), np.empty((n_t, 2))
+    _normal_noise_rows(words, bias_std, sigma, bias, out)
+    _set_pcg64_words(rng, words)
+    np.testing.assert_array_equal(bias, z[:, 0] * bias_std)
+    np.testing.assert_array_equal(out, (z[:, 1:] * sigma[:, None] + bias[:, None]).T)
+    assert np.count_nonzero(np.abs(z) > _ZIG_R) > 100
+    assert rng.standard_normal() == rng_ref.standard_normal()
+    assert _pcg64_words(np.random.Generator(np.random.MT19937(1))) is None
