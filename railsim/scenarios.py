@@ -218,7 +218,7 @@ def level_coordinate(profile: AdhesionProfile, time_s, distance_m) -> np.ndarray
     return profile.level_coordinate(time_s, distance_m)
 
 
-def polach_arrays(profile: AdhesionProfile, levels: AdhesionLevels, time_s, distance_m) -> dict:
+def polach_arrays(profile: AdhesionProfile, levels: AdhesionLevels, time_s, distance_m, labels: bool = True) -> dict:
     """Polach parameters of the profile at the given times and distances.
 
     Parameters
@@ -231,6 +231,9 @@ def polach_arrays(profile: AdhesionProfile, levels: AdhesionLevels, time_s, dist
     distance_m : array_like
         Distance of each wheelset along the track [m] (wheelsets 2-4 reach a
         distance step later than wheelset 1).
+    labels : bool
+        False: a varying profile's ``level`` is left out (the integrator's inputs need only the
+        parameters; the label's logarithm is about a fifth of the cost).
 
     Returns
     -------
@@ -275,8 +278,9 @@ def polach_arrays(profile: AdhesionProfile, levels: AdhesionLevels, time_s, dist
     for name in _PARAM_NAMES:
         lo, hi = table[name][i], table[name][i + 1]
         out[name] = lo * (hi / lo) ** f if name in _GEOMETRIC else lo + f * (hi - lo)
-    log_slope = np.log(out["kA"] + out["kS"])
-    out["level"] = np.sum(log_slope[..., None] < table["_mid_log_slope"], axis=-1).astype(np.int8)
+    if labels:
+        log_slope = np.log(out["kA"] + out["kS"])
+        out["level"] = np.sum(log_slope[..., None] < table["_mid_log_slope"], axis=-1).astype(np.int8)
     out["mu"] = out["mu0"]
     out["u"] = u
     return out

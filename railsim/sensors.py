@@ -34,6 +34,7 @@ __all__ = [
     "butterworth_sos",
     "decimation_factor",
     "filtered_noise",
+    "filtered_noise_streams",
     "sosfilt_zi",
     "kind_of_channel",
     "measure",
@@ -402,28 +403,46 @@ def filtered_noise(kinds: dict, suite: SensorSuite, fs_in_Hz: float, rng: np.ran
     are bit for bit those of the per-channel draws (:func:`_filtered_noise_reference`, a test compares
     them), in about half the time. Where ``rng`` is numpy's default PCG64 generator, that fill, the
     scaling and the transposition into the filter's layout are one compiled loop
-    (:func:`_normal_noise_rows`: numpy's own PCG64 step and ziggurat, about twice as fast as
+    (:func:`_normal_noise_rows`: numpy's own PCG64 step and ziggurat, about three times as fast as
     ``standard_normal``; a test holds it to numpy's stream and end state bit for bit), and the filter
     is designed once per rates (issue 11).
     """
+    return filtered_noise_streams([(kinds, rng)], suite, fs_in_Hz, n_in, fs_out_Hz, cutoff_Hz)
+
+
+def filtered_noise_streams(streams, suite: SensorSuite, fs_in_Hz: float, n_in: int, fs_out_Hz: float = 100.0,
+                           cutoff_Hz: float = 40.0) -> dict:
+    """:func:`filtered_noise` of several ``(kinds, rng)`` pairs (each pair's channels from its own generator),
+    filtered in one pass: the filter acts on each channel alone, so the values are those of one
+    :func:`filtered_noise` call per pair, bit for bit (a test compares them); channel names must not repeat."""
     q = decimation_factor(fs_in_Hz, fs_out_Hz)
-    names = sorted(kinds)
-    specs = [suite[kinds[name]] for name in names]
-    if not all(sp.bias_std > 0 and sp.noise_density > 0 for sp in specs):
-        return _filtered_noise_reference(kinds, suite, fs_in_Hz, rng, n_in, fs_out_Hz, cutoff_Hz)
+    groups = [(sorted(kinds), rng) for kinds, rng in streams]
+    names = [name for group, _ in groups for name in group]
+    if len(set(names)) != len(names):
+        raise ValueError("filtered_noise_streams: a channel name appears in more than one stream")
+    specs = {name: suite[kinds[name]] for kinds, _ in streams for name in kinds}
+    if not all(sp.bias_std > 0 and sp.noise_density > 0 for sp in specs.values()):
+        out: dict = {}
+        for kinds, rng in streams:
+            out.update(_filtered_noise_reference(kinds, suite, fs_in_Hz, rng, n_in, fs_out_Hz, cutoff_Hz))
+        return out
     sigma_scale = math.sqrt(fs_in_Hz / 2.0)
-    bias_std = np.array([sp.bias_std for sp in specs])
-    sigma = np.array([sp.noise_density * sigma_scale for sp in specs])
-    words = _pcg64_words(rng)
-    if words is not None:  # the generator's own draws, compiled (railsim.sensors._normal_noise_rows)
-        bias = np.empty(len(names))
-        raw = np.empty((n_in, len(names)))
-        _normal_noise_rows(words, bias_std, sigma, bias, raw)
-        _set_pcg64_words(rng, words)
-    else:
-        z = rng.standard_normal((len(names), n_in + 1))
-        bias = z[:, 0] * bias_std
-        raw = (z[:, 1:] * sigma[:, None] + bias[:, None]).T
+    bias = np.empty(len(names))
+    raw = np.empty((n_in, len(names)))
+    c0 = 0
+    for group, rng in groups:
+        c1 = c0 + len(group)
+        bias_std = np.array([specs[name].bias_std for name in group])
+        sigma = np.array([specs[name].noise_density * sigma_scale for name in group])
+        words = _pcg64_words(rng)
+        if words is not None:  # the generator's own draws, compiled (railsim.sensors._normal_noise_rows)
+            _normal_noise_rows(words, bias_std, sigma, c0, bias, raw)
+            _set_pcg64_words(rng, words)
+        else:
+            z = rng.standard_normal((len(group), n_in + 1))
+            bias[c0:c1] = z[:, 0] * bias_std
+            raw[:, c0:c1] = (z[:, 1:] * sigma[:, None] + bias[c0:c1, None]).T
+        c0 = c1
     filt, zi = _noise_filter(float(fs_in_Hz), float(cutoff_Hz), q)
     state = zi.reshape(-1, 1) * bias[None, :]
     y = filt.run(raw, state, 0)
@@ -476,6 +495,7 @@ _PCG64_MULT = 0x2360ED051FC65DA44385DF649FCCF645
 _U64 = (1 << 64) - 1
 _U8, _U1, _U11, _MANT = np.uint64(8), np.uint64(1), np.uint64(11), np.uint64(0x000FFFFFFFFFFFFF)
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2^-53
+_SIGN = np.array([1.0, -1.0])  # x * -1.0 is -x exactly
 
 
 def _pcg64_words(rng) -> np.ndarray | None:
@@ -517,12 +537,12 @@ def _pcg64_step(typingctx, s_hi, s_lo, i_hi, i_lo):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _normal_noise_rows(words, bias_std, sigma, bias, out):
-    """Channel by channel: ``bias[c] = z * bias_std[c]``, then ``out[t, c] = z * sigma[c] + bias[c]`` for
-    t = 0 .. n_time - 1, each z the next standard normal of the PCG64 stream ``words`` (advanced in place).
-    The draws go to a contiguous buffer first, then transposed in blocks of 64 samples (column writes
+def _normal_noise_rows(words, bias_std, sigma, c0, bias, out):
+    """Channel by channel (c = 0 .. len(sigma) - 1, column c0 + c of ``bias`` and ``out``): ``bias = z *
+    bias_std[c]``, then ``out[t] = z * sigma[c] + bias`` for t = 0 .. n_time - 1, each z the next standard
+    normal of the PCG64 stream ``words`` (advanced in place). The draws go to a contiguous buffer first, then transposed in blocks of 64 samples (column writes
     straight into ``out`` miss the cache)."""
-    n_t, n_c = out.shape
+    n_t, n_c = out.shape[0], sigma.size
     z = np.empty((n_c, n_t + 1))
     s_hi, s_lo, i_hi, i_lo = words[0], words[1], words[2], words[3]
     for c in range(n_c):
@@ -533,9 +553,9 @@ def _normal_noise_rows(words, bias_std, sigma, bias, out):
                 idx = r & np.uint64(0xFF)
                 r = r >> _U8
                 rabs = (r >> _U1) & _MANT
-                x = np.int64(rabs) * _ZIG_W[idx]   # rabs < 2^52: exact either way
-                if r & _U1:
-                    x = -x
+                # rabs < 2^52: int64 or uint64 to double is exact; the sign from a table, not a branch
+                # (a random sign is a mispredicted branch half the time: 8.5 against 3.1 ns per draw)
+                x = (np.int64(rabs) * _ZIG_W[idx]) * _SIGN[r & _U1]
                 if rabs < _ZIG_K[idx]:
                     break
                 if idx == 0:  # the tail
@@ -553,15 +573,15 @@ def _normal_noise_rows(words, bias_std, sigma, bias, out):
                 if (_ZIG_F[idx - 1] - _ZIG_F[idx]) * u + _ZIG_F[idx] < np.exp(-0.5 * x * x):
                     break
             zc[t] = x
-        bias[c] = z[c, 0] * bias_std[c]
+        bias[c0 + c] = z[c, 0] * bias_std[c]
     words[0], words[1] = s_hi, s_lo
     for t0 in range(0, n_t, 64):
         t1 = min(t0 + 64, n_t)
         for c in range(n_c):
             sg = sigma[c]
-            b = bias[c]
+            b = bias[c0 + c]
             for t in range(t0, t1):
-                out[t, c] = z[c, 1 + t] * sg + b
+                out[t, c0 + c] = z[c, 1 + t] * sg + b
 
 
 

@@ -4,7 +4,7 @@ One pass integrates all runs of a batch together (states of shape
 (30, n_runs)) with fixed-step RK4 at ``SimulatorSettings.dt_s`` (1 kHz),
 records the truth at every step, then anti-aliases (40 Hz) and decimates to
 100 Hz with ``railsim.sensors.StreamingAntiAlias`` and adds the filtered sensor
-noise and bias of ``railsim.sensors.filtered_noise`` (together: ``railsim.sensors.measure``).
+noise and bias of ``railsim.sensors.filtered_noise_streams`` (together: ``railsim.sensors.measure``).
 Pure numerics: no file I/O; randomness from the seeds in each RunSpec.
 """
 
@@ -25,7 +25,7 @@ from railsim.kernel import (N_REC, REC_NAMES, STATE_ROWS, family_order, fill_col
                             rk4_chunk_one, stack_constants, track_inputs)
 from railsim.params import AdhesionLevels, VehicleParams
 from railsim.scenarios import polach_arrays
-from railsim.sensors import SensorSuite, StreamingAntiAlias, filtered_noise
+from railsim.sensors import SensorSuite, StreamingAntiAlias, filtered_noise_streams
 from railsim.track import TrackSpec, TrackStack, degrade_alignment
 from railsim.variants import nominal_variant
 
@@ -455,7 +455,7 @@ class Simulator:
                     sp = specs[r]
                     pos = (s.start_distance_m + V[r] * t_step)[None, :] - self.offsets_m[:, None]  # (4, kc) [m]
                     t_ws = t_step[None, :] - self.offsets_m[:, None] / sp.speed_m_s
-                    arr = polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos.ravel())
+                    arr = polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos.ravel(), labels=False)
                     raw_p = [np.asarray(arr[key], dtype=float).reshape(4, -1).T[:, :, None] for key in keys]
                     mu0, kA, kS, A, B = raw_p
                     _, *rest = ctxs[r].model.pack_inputs(V[r:r + 1], mu0, A, B, kA, kS)
@@ -479,7 +479,8 @@ class Simulator:
                 for r in varying:
                     sp = specs[r]
                     t_ws = t_step[None, :] - self.offsets_m[:, None] / sp.speed_m_s
-                    arr = polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos[0:2 * kc:2, :, r].T.ravel())
+                    arr = polach_arrays(sp.profile, self.levels, t_ws.ravel(), pos[0:2 * kc:2, :, r].T.ravel(),
+                                        labels=False)
                     for key in par:
                         par[key][:, :, r] = np.asarray(arr[key], dtype=float).reshape(4, -1).T
                 gy = gy_k * yt
@@ -550,12 +551,10 @@ class Simulator:
         n_out = dec.shape[0]
         dec = dec.astype(float)
         true = {name: dec[:, _RI[src]] for name, (src, _) in SENSOR_CHANNELS.items()}
-        noise = filtered_noise(_SENSOR_KINDS, suite, 1.0 / s.dt_s, np.random.default_rng(spec.noise_seed),
-                               n_rec, s.output_rate_Hz, s.cutoff_Hz)
-        for i, name in enumerate(LATE_CHANNELS, start=1):
-            noise.update(filtered_noise({name: SENSOR_CHANNELS[name][1]}, suite, 1.0 / s.dt_s,
-                                        np.random.default_rng([spec.noise_seed, i]), n_rec, s.output_rate_Hz,
-                                        s.cutoff_Hz))
+        streams = [(_SENSOR_KINDS, np.random.default_rng(spec.noise_seed))]
+        streams += [({name: SENSOR_CHANNELS[name][1]}, np.random.default_rng([spec.noise_seed, i]))
+                    for i, name in enumerate(LATE_CHANNELS, start=1)]
+        noise = filtered_noise_streams(streams, suite, 1.0 / s.dt_s, n_rec, s.output_rate_Hz, s.cutoff_Hz)
         measured = {}
         for name, (_, kind) in SENSOR_CHANNELS.items():
             y = true[name] + noise[name]

@@ -221,11 +221,36 @@ def test_compiled_normal_stream_is_numpys_bit_for_bit():
     n_t, bias_std, sigma = 500_000, np.array([0.5, 2.0]), np.array([3.0, 0.25])
     z = rng_ref.standard_normal((2, n_t + 1))
     words = _pcg64_words(rng)
-    bias, out = np.empty(2), np.empty((n_t, 2))
-    _normal_noise_rows(words, bias_std, sigma, bias, out)
+    bias, out = np.full(3, np.nan), np.full((n_t, 3), np.nan)
+    _normal_noise_rows(words, bias_std, sigma, 1, bias, out)  # into columns 1 and 2
     _set_pcg64_words(rng, words)
-    np.testing.assert_array_equal(bias, z[:, 0] * bias_std)
-    np.testing.assert_array_equal(out, (z[:, 1:] * sigma[:, None] + bias[:, None]).T)
+    np.testing.assert_array_equal(bias[1:], z[:, 0] * bias_std)
+    np.testing.assert_array_equal(out[:, 1:], (z[:, 1:] * sigma[:, None] + bias[1:, None]).T)
+    assert np.isnan(bias[0]) and np.isnan(out[:, 0]).all()
     assert np.count_nonzero(np.abs(z) > _ZIG_R) > 100
     assert rng.standard_normal() == rng_ref.standard_normal()
     assert _pcg64_words(np.random.Generator(np.random.MT19937(1))) is None
+
+
+def test_filtered_noise_streams_equal_one_call_per_stream(suite):
+    """Two routes: two (kinds, generator) streams filtered in one pass against one filtered_noise call per
+    stream on the same seeds, bit for bit (the filter acts on each channel alone), and the generators' end
+    states; a noiseless kind takes the reference route in both."""
+    from railsim.sensors import SensorSpec, SensorSuite, filtered_noise_streams
+
+    a, b = {"b_acc_m_s2": "acc", "a_disp_m": "disp"}, {"z_rate_rad_s": "gyro"}
+    one = filtered_noise_streams([(a, np.random.default_rng(3)), (b, np.random.default_rng([3, 1]))], suite,
+                                 1000.0, 777)
+    ref = {**filtered_noise(a, suite, 1000.0, np.random.default_rng(3), 777),
+           **filtered_noise(b, suite, 1000.0, np.random.default_rng([3, 1]), 777)}
+    assert list(one) == ["a_disp_m", "b_acc_m_s2", "z_rate_rad_s"]
+    for name in ref:
+        np.testing.assert_array_equal(one[name], ref[name])
+    quiet = SensorSuite(suite.acc, suite.gyro, SensorSpec(0.0, 0.0), suite.vel, suite.yaw)
+    one = filtered_noise_streams([(a, np.random.default_rng(3)), (b, np.random.default_rng(4))], quiet, 1000.0, 50)
+    ref = {**filtered_noise(a, quiet, 1000.0, np.random.default_rng(3), 50),
+           **filtered_noise(b, quiet, 1000.0, np.random.default_rng(4), 50)}
+    for name in ref:
+        np.testing.assert_array_equal(one[name], ref[name])
+    with pytest.raises(ValueError, match="more than one stream"):
+        filtered_noise_streams([(a, np.random.default_rng(1)), (a, np.random.default_rng(2))], suite, 1000.0, 10)
