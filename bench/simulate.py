@@ -8,7 +8,8 @@ the ratio numba / numpy, and the ratio against solve_ivp at matched accuracy. Al
 Issue 11 goals, each against today's numpy path (or the old write route) in the same run, and absolute:
 start-up (``adhesion simulate --help``), a lone 60 s and 600 s run through the command line (wall,
 start-up included), the run-file write (DataFrame + dictionary encoding against the arrays +
-byte-stream split), and with --stage the ``simulate`` stage on the default grid (every core).
+byte-stream split), and with --stage the ``simulate`` stage on the default grid (every core), first with
+an empty numba cache (a fresh clone's first call), then with the checkout's cache.
 
     .venv/bin/python bench/simulate.py [--duration-s 5] [--rms-table] [--no-cli] [--stage]
 """
@@ -162,9 +163,9 @@ def main(argv=None) -> int:
     return 0
 
 
-def cli(*argv: str) -> float:
+def cli(*argv: str, env_extra: dict | None = None) -> float:
     """Wall seconds of ``python -m pipeline ARGV`` from this checkout (start-up included)."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **(env_extra or {}))
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "pipeline", *argv], cwd=ROOT, env=env, check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -201,8 +202,13 @@ def cli_bench(numpy_lone_rate, settle):
 
 def stage_bench(grid, settle, numpy_rec_rate):
     """The simulate stage on the default grid with every core, against the numpy path's CPU time for it."""
+    with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryDirectory() as cache:
+        # a fresh clone's first call: numba's cache empty (NUMBA_CACHE_DIR: the checkout's own cache untouched)
+        w_fresh = cli("simulate", "--config", "configs/simulate.yaml", "--out", tmp, env_extra={"NUMBA_CACHE_DIR": cache})
     with tempfile.TemporaryDirectory() as tmp:
         w = cli("simulate", "--config", "configs/simulate.yaml", "--out", tmp)
+    print(f"simulate stage, default grid, empty numba cache (a fresh clone's first call): {w_fresh:.1f} s wall "
+          f"(goal <= 20 s on 2 cores); warm cache {w:.1f} s: compile and cache {w_fresh - w:.1f} s")
     numpy_cpu = len(grid) * (grid[0].duration_s + settle) / numpy_rec_rate
     print(f"simulate stage, default grid ({len(grid)} runs, every core = {os.cpu_count()}): {w:.1f} s wall "
           f"(goal <= 20 s on 2 cores); numpy path (estimated, one core, no writes) {numpy_cpu:.0f} s: "

@@ -78,10 +78,12 @@ def compile_kernels_apart(simulator, warm, lone: bool = False) -> None:
     loads them from it.
 
     Two reasons (issue 11): the compiles run side by side (the batch kernel, ~5 CPU-s, is the longest), and
-    code loaded from the cache runs faster than the same kernel compiled in this process: a process that
-    compiled ``rk4_chunk`` calls the separately compiled ``_rhs`` its typing produced, one that loaded it
-    the copy optimised inside ``rk4_chunk``'s module (1,630 against 900 sim-s per CPU-s, integration
-    only, docs/simulator.md). A child that fails leaves the compile to the caller.
+    the kernel runs 1.8x faster in a process that loaded it from the cache than in one that compiled it:
+    compiling ``rk4_chunk`` first compiles ``_rhs`` on its own, and while that stand-alone ``_rhs`` is in
+    the process, ``rk4_chunk``'s call binds to it instead of to the copy optimised inside ``rk4_chunk``'s
+    module (loading ``_rhs`` before a cached ``rk4_chunk`` slows it the same way: 850 against 1,600
+    sim-s per CPU-s, integration only, docs/simulator.md). A child that fails leaves the compile to the
+    caller.
     """
     ctx = mp.get_context("fork")
     parts = ("batch", "sensors", "lone") if lone else ("batch", "sensors")
@@ -141,6 +143,12 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
     """
     batches = [specs[b] for b in plan_batches(len(specs), simulator.settings.batch_size, workers)]
     by_id: dict[str, Path] = {}
+    fork = "fork" in mp.get_all_start_methods()
+    lone = bool(batches) and min(len(b) for b in batches) < SMALL_BATCH
+    warm = dataclasses.replace(specs[0], duration_s=10 * simulator.settings.dt_s) if specs else None
+    if fork and any(len(b) >= SMALL_BATCH for b in batches) and not kernels_cached(lone):
+        # an empty cache (a fresh clone) and batches for the batch kernel: compile in children, load here
+        compile_kernels_apart(simulator, warm, lone)
     if workers == 1 or len(batches) <= 1:
         _init_worker(simulator, str(out_dir), code_version)
         try:
@@ -154,12 +162,8 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
         # Compile the kernels (or load them from numba's cache) here before forking, so that the
         # workers inherit them instead of each compiling its own copy (~15 CPU-s on a fresh clone):
         # the batch kernel, and the one-run kernel only where a batch is small enough to take it.
-        # With an empty cache they are compiled in child processes first (compile_kernels_apart).
-        warm = dataclasses.replace(specs[0], duration_s=10 * simulator.settings.dt_s)
-        lone = min(len(b) for b in batches) < SMALL_BATCH
-        ctx = "fork" if "fork" in mp.get_all_start_methods() else None
-        if ctx == "fork" and not kernels_cached(lone):
-            compile_kernels_apart(simulator, warm, lone)
+        # With an empty cache they were compiled in child processes above (compile_kernels_apart).
+        ctx = "fork" if fork else None
         simulator.simulate_batch([warm] * SMALL_BATCH)
         if lone:
             simulator.simulate_batch([warm])

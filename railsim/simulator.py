@@ -35,6 +35,22 @@ from railsim.variants import nominal_variant
 SMALL_BATCH = 4
 
 
+#: the compiled path records and filters the 1 kHz record in blocks of this many output samples (200 steps
+#: at 1 kHz -> 100 Hz: 8.8 MB for 128 runs instead of a chunk's 44 MB, which left the cache between the
+#: kernel writing it and the filter reading it)
+_RECORD_BLOCK = 20
+
+
+def _record_cuts(c0: int, kc: int, n_settle: int, block: int) -> list[int]:
+    """Sub-chunk bounds (steps from the chunk start c0, 0 and kc included) of a chunk of kc steps: the
+    record's start and every multiple of ``block`` recorded steps after it. ``block`` is a multiple of the
+    decimation factor, so each cut falls on an output instant and the streaming filter's blocks tile
+    across it exactly as without the cut (``railsim.sensors._decimate_rows``)."""
+    rel0 = c0 - n_settle
+    first = -rel0 if rel0 < 0 else (-rel0) % block or block
+    return [0, *range(first, kc, block), kc]
+
+
 class SimulationError(ValueError):
     """A run went unstable or produced NaN."""
 
@@ -391,8 +407,15 @@ class Simulator:
             # streaming anti-alias filter + decimation of the 1 kHz record, chunk by chunk
             stream = StreamingAntiAlias(1.0 / h, s.output_rate_Hz, s.cutoff_Hz)
             n_out = -(-n_rec // stream.q)
-            buf = np.empty((s.chunk_steps, len(_REC), n))
+            block = _RECORD_BLOCK * stream.q
+            buf = np.empty((min(s.chunk_steps, block) if s.engine == "numba" else s.chunk_steps, len(_REC), n))
             dec = np.empty((n_out, len(_REC), n), dtype=np.float32)
+
+        def emit(seg):
+            if raw is not None:
+                raw.append(seg.copy())
+            k0, picked = stream.push(seg)
+            dec[k0:k0 + len(picked)] = picked
         ctx = ctxs[0] if ctxs else self._context(None)
         model = ctx.model
         # the batch's vehicles: owner[r] indexes run r's vehicle in `vehicles`
@@ -462,11 +485,20 @@ class Simulator:
                     for q, a in enumerate(rest):
                         par_k[:, q, :, r] = a[:, :, 0]
                 X = np.ascontiguousarray(X)
-                rec = buf[:kc - min(rec_from, kc)] if record else np.empty((0, N_REC, n))
-                if n < SMALL_BATCH:  # a lone run: scalar code per run (railsim.kernel.rk4_chunk_one)
-                    rk4_chunk_one(X, yt, gy, par_k, inv_V, lV, h, rec, rec_from, *kernel)
-                else:
-                    rk4_chunk(X, yt, gy, par_k, inv_V, lV, h, rec, rec_from, *kernel, bounds)
+                # the record in blocks of `block` steps, each filtered while it is in cache: the cuts fall on
+                # record samples that are multiples of the decimation factor, so the filter's arithmetic is
+                # that of one push per chunk (_record_cuts)
+                cuts = _record_cuts(c0, kc, n_settle, block) if record else [0, kc]
+                for a, b in zip(cuts[:-1], cuts[1:]):
+                    sub_from = min(max(rec_from - a, 0), b - a)
+                    rec = buf[:b - a - sub_from] if record else np.empty((0, N_REC, n))
+                    args = (X, yt[2 * a:2 * b + 1], gy[2 * a:2 * b + 1], par_k[a:b], inv_V, lV, h, rec, sub_from)
+                    if n < SMALL_BATCH:  # a lone run: scalar code per run (railsim.kernel.rk4_chunk_one)
+                        rk4_chunk_one(*args, *kernel)
+                    else:
+                        rk4_chunk(*args, *kernel, bounds)
+                    if len(rec):
+                        emit(rec)
             else:
                 t_half = (c0 - n_settle + 0.5 * np.arange(2 * kc + 1)) * h
                 x1 = s.start_distance_m + V * t_half[:, None]             # wheelset 1 (2 kc + 1, n) [m]
@@ -500,12 +532,8 @@ class Simulator:
             self._check(X, yt[-1], specs, (c0 + kc - n_settle) * h)
             if on_chunk is not None:
                 on_chunk(c0 + kc, n_total)
-            if record and c0 + kc > n_settle:
-                seg = buf[:c0 + kc - max(c0, n_settle)]
-                if raw is not None:
-                    raw.append(seg.copy())
-                k0, picked = stream.push(seg)
-                dec[k0:k0 + len(picked)] = picked
+            if record and c0 + kc > n_settle and s.engine != "numba":
+                emit(buf[:c0 + kc - max(c0, n_settle)])
         if not record:
             return X
         if raw is not None:

@@ -285,3 +285,38 @@ def test_single_run_of_a_fleet_vehicle_on_another_spectrum(tmp_path, configs):
             meta["variant_seed"]) == ("mk3-005", "viscous", "kalker_she", "fra6", 7005)
     assert main(["simulate", "--simulator-config", str(sim), "--duration-s", "0.3", "--track-spectrum", "fra9",
                  "--out", str(tmp_path / "bad")]) == 1
+
+
+_APART = """
+import dataclasses, sys
+from pipeline.sim_pool import _kernels, compile_kernels_apart, kernels_cached
+from pipeline.stages.simulate import build_simulator
+from railsim.scenarios import AdhesionProfile
+from railsim.simulator import RunSpec
+sim = build_simulator()
+warm = RunSpec("w", 50.0, 0.01, AdhesionProfile.constant("dry"))
+assert not kernels_cached(True)
+compile_kernels_apart(sim, warm, lone=True)
+assert kernels_cached(True)
+sim.simulate_batch([warm] * 4)
+sim.simulate_batch([warm])
+for d in _kernels(True):
+    hits, misses = sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values())
+    assert hits >= 1 and misses == 0, (d.py_func.__name__, hits, misses)
+print("ok")
+"""
+
+
+@pytest.mark.skipif("fork" not in __import__("multiprocessing").get_all_start_methods(), reason="needs fork")
+def test_kernels_compiled_apart_are_loaded_from_the_cache_not_compiled_again(tmp_path):
+    """With an empty numba cache (NUMBA_CACHE_DIR, a fresh clone), compile_kernels_apart's children fill it
+    for every kernel the simulator runs, and the parent's own warm-up then loads each from the cache: cache
+    hits, no misses (a miss would be a compile with the argument types the children did not cover)."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    out = subprocess.run([sys.executable, "-c", _APART], env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "ok"
