@@ -436,7 +436,7 @@ def filtered_noise_streams(streams, suite: SensorSuite, fs_in_Hz: float, n_in: i
         sigma = np.array([specs[name].noise_density * sigma_scale for name in group])
         words = _pcg64_words(rng)
         if words is not None:  # the generator's own draws, compiled (railsim.sensors._normal_noise_rows)
-            _normal_noise_rows(words, bias_std, sigma, c0, bias, raw)
+            _normal_noise_rows(words, bias_std, sigma, c0, bias, raw, np.empty((len(group), n_in + 1)))
             _set_pcg64_words(rng, words)
         else:
             z = rng.standard_normal((len(group), n_in + 1))
@@ -537,13 +537,14 @@ def _pcg64_step(typingctx, s_hi, s_lo, i_hi, i_lo):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _normal_noise_rows(words, bias_std, sigma, c0, bias, out):
+def _normal_noise_rows(words, bias_std, sigma, c0, bias, out, z):
     """Channel by channel (c = 0 .. len(sigma) - 1, column c0 + c of ``bias`` and ``out``): ``bias = z *
     bias_std[c]``, then ``out[t] = z * sigma[c] + bias`` for t = 0 .. n_time - 1, each z the next standard
-    normal of the PCG64 stream ``words`` (advanced in place). The draws go to a contiguous buffer first, then transposed in blocks of 64 samples (column writes
-    straight into ``out`` miss the cache)."""
+    normal of the PCG64 stream ``words`` (advanced in place). The draws go to ``z`` (len(sigma), n_time + 1)
+    first, then transposed in blocks of 64 samples (column writes straight into ``out`` miss the cache);
+    ``z`` comes from numpy, whose large allocations get transparent huge pages (one from numba's allocator
+    page-faulted 4 KiB at a time: +1 s of system time in the stage)."""
     n_t, n_c = out.shape[0], sigma.size
-    z = np.empty((n_c, n_t + 1))
     s_hi, s_lo, i_hi, i_lo = words[0], words[1], words[2], words[3]
     for c in range(n_c):
         zc = z[c]

@@ -79,3 +79,27 @@ def test_kernel_runs_are_independent_of_the_batch(vehicle, levels):
 def test_engine_is_validated():
     with pytest.raises(ValueError, match="engine"):
         SimulatorSettings(engine="fortran")
+
+
+@pytest.mark.parametrize("settle_s, chunk_steps", [(0.5, 1000), (0.237, 370)])
+def test_record_blocks_leave_every_output_bit_identical(vehicle, levels, monkeypatch, settle_s, chunk_steps):
+    """Two routes: the compiled path's record filtered in 200-step blocks (railsim.simulator._record_cuts)
+    against one push per chunk (a block longer than any chunk), bit for bit, every column and the noise
+    included; also with a settling time and a chunk length that are not multiples of the decimation factor,
+    where the chunk bounds fall between output instants."""
+    import railsim.simulator as simulator
+
+    sim = _sims(vehicle, levels, chunk_steps=chunk_steps)["numba"]
+    sim = Simulator(vehicle, levels, dataclasses.replace(sim.settings, settle_s=settle_s))
+    specs = _specs(1.3)
+    blocks = sim.simulate(specs)
+    monkeypatch.setattr(simulator, "_RECORD_BLOCK", 10 ** 6)
+    whole = sim.simulate(specs)
+    for a, b in zip(blocks, whole):
+        for name, col in a.columns.items():
+            np.testing.assert_array_equal(col, b.columns[name], err_msg=name)
+    for c0, kc, n_settle in ((0, 1000, 2000), (2000, 1000, 2000), (1000, 1000, 1500), (370, 370, 237)):
+        cuts = simulator._record_cuts(c0, kc, n_settle, 200)
+        assert cuts[0] == 0 and cuts[-1] == kc and all(np.diff(cuts) > 0)
+        assert all(b - a <= 200 for a, b in zip(cuts, cuts[1:]) if c0 + a >= n_settle)  # recorded blocks
+        assert all(c0 + c == n_settle or (c0 + c - n_settle) % 200 == 0 for c in cuts[1:-1])

@@ -222,7 +222,7 @@ def test_compiled_normal_stream_is_numpys_bit_for_bit():
     z = rng_ref.standard_normal((2, n_t + 1))
     words = _pcg64_words(rng)
     bias, out = np.full(3, np.nan), np.full((n_t, 3), np.nan)
-    _normal_noise_rows(words, bias_std, sigma, 1, bias, out)  # into columns 1 and 2
+    _normal_noise_rows(words, bias_std, sigma, 1, bias, out, np.empty((2, n_t + 1)))  # into columns 1 and 2
     _set_pcg64_words(rng, words)
     np.testing.assert_array_equal(bias[1:], z[:, 0] * bias_std)
     np.testing.assert_array_equal(out[:, 1:], (z[:, 1:] * sigma[:, None] + bias[1:, None]).T)
