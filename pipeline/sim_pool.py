@@ -22,6 +22,7 @@ import pyarrow as pa
 
 from pipeline.engines import LocalEngine
 from pipeline.storage import write_parquet_atomic
+from railsim import kernel, sensors
 from railsim.simulator import SMALL_BATCH, SimulationError
 
 _WORKER: dict = {}
@@ -48,6 +49,53 @@ def plan_batches(n_runs: int, batch_size: int, workers: int) -> list[slice]:
     per = n_runs if workers == 1 else -(-n_runs // (2 * workers))
     size = max(1, min(batch_size, per))
     return [slice(i, min(i + size, n_runs)) for i in range(0, n_runs, size)]
+
+
+def _kernels(lone: bool) -> list:
+    """The numba dispatchers a run needs (the one-run kernel where ``lone``)."""
+    found = [kernel.rk4_chunk, kernel.track_inputs, kernel.fill_columns, sensors._decimate_rows,
+             sensors._normal_noise_rows]
+    return found + [kernel.rk4_chunk_one] if lone else found
+
+
+def kernels_cached(lone: bool = False) -> bool:
+    """Whether numba's cache holds an index for every kernel (False where it cannot tell)."""
+    try:
+        return all(os.path.exists(d._cache._cache_file._index_path) for d in _kernels(lone))
+    except AttributeError:  # another numba's internals: treat as cached (compile in this process)
+        return True
+
+
+def _compile_part(simulator, warm, part: str) -> None:
+    if part == "batch":
+        simulator.simulate_batch([warm] * SMALL_BATCH, record=False)
+    elif part == "lone":
+        simulator.simulate_batch([warm], record=False)
+    else:
+        s = simulator.settings
+        sensors.warm_kernels(1.0 / s.dt_s, s.output_rate_Hz, s.cutoff_Hz)
+
+
+def compile_kernels_apart(simulator, warm, lone: bool = False) -> None:
+    """Compile the kernels in forked children at once (the batch kernel in one, the sensors' loops in
+    another, the one-run kernel in a third where ``lone``), each writing numba's cache; the caller then
+    loads them from it.
+
+    Two reasons (issue 11): the compiles run side by side (the batch kernel, ~5 CPU-s, is the longest), and
+    the kernel runs 1.8x faster in a process that loaded it from the cache than in one that compiled it:
+    compiling ``rk4_chunk`` first compiles ``_rhs`` on its own, and while that stand-alone ``_rhs`` is in
+    the process, ``rk4_chunk``'s call binds to it instead of to the copy optimised inside ``rk4_chunk``'s
+    module (loading ``_rhs`` before a cached ``rk4_chunk`` slows it the same way: 850 against 1,600
+    sim-s per CPU-s, integration only, docs/simulator.md). A child that fails leaves the compile to the
+    caller.
+    """
+    ctx = mp.get_context("fork")
+    parts = ("batch", "sensors", "lone") if lone else ("batch", "sensors")
+    procs = [ctx.Process(target=_compile_part, args=(simulator, warm, part), daemon=True) for part in parts]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join()
 
 
 def _init_worker(simulator, out_dir: str, code_version: str, set_aside: bool = False) -> None:
@@ -123,6 +171,12 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
     by_id: dict[str, Path] = {}
     rejected: list[tuple[str, str]] = []
     keep = set_aside is not None
+    fork = "fork" in mp.get_all_start_methods()
+    lone = bool(batches) and min(len(b) for b in batches) < SMALL_BATCH
+    warm = dataclasses.replace(specs[0], duration_s=10 * simulator.settings.dt_s) if specs else None
+    if fork and any(len(b) >= SMALL_BATCH for b in batches) and not kernels_cached(lone):
+        # an empty cache (a fresh clone) and batches for the batch kernel: compile in children, load here
+        compile_kernels_apart(simulator, warm, lone)
     if workers == 1 or len(batches) <= 1:
         _init_worker(simulator, str(out_dir), code_version, keep)
         try:
@@ -135,14 +189,14 @@ def simulate_to_files(specs: list, simulator, out_dir: str | Path, code_version:
         finally:
             _WORKER.clear()
     else:
-        # Compile the kernels here (or load them from numba's cache) before forking, so that the
+        # Compile the kernels (or load them from numba's cache) here before forking, so that the
         # workers inherit them instead of each compiling its own copy (~15 CPU-s on a fresh clone):
         # the batch kernel, and the one-run kernel only where a batch is small enough to take it.
-        warm = dataclasses.replace(specs[0], duration_s=10 * simulator.settings.dt_s)
+        # With an empty cache they were compiled in child processes above (compile_kernels_apart).
+        ctx = "fork" if fork else None
         simulator.simulate_batch([warm] * SMALL_BATCH)
-        if min(len(b) for b in batches) < SMALL_BATCH:
+        if lone:
             simulator.simulate_batch([warm])
-        ctx = "fork" if "fork" in mp.get_all_start_methods() else None
         with LocalEngine(min(workers, len(batches)), mp_context=ctx, setup=_init_worker,
                          setup_args=(simulator, str(out_dir), code_version, keep)) as engine:
             for i, (paths, bad) in engine.map_unordered(_run_batch, batches):
