@@ -18,12 +18,14 @@ import tempfile
 import threading
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import TYPE_CHECKING, Any, Iterator, Mapping
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+if TYPE_CHECKING:  # pandas only in annotations: the simulator writes Arrow tables without it (~0.3 s)
+    import pandas as pd
 
 METADATA_KEY = b"adhesion"
 #: temporary files are ``.<name>.<pid>.<random><suffix>``: the pid says whose they are

@@ -16,7 +16,6 @@ from typing import Any, Sequence
 import re
 
 import numpy as np
-import pandas as pd
 
 from railsim.contact import contact_patch
 from railsim.dynamics import N_STATES, PSI_BODY, PSI_BOGIE, VEL, Y_BODY, Y_BOGIE, Y_WS, PlanViewModel
@@ -239,6 +238,8 @@ class RunResult:
 
     def to_frame(self):
         """The run as a pandas DataFrame (one row per sample)."""
+        import pandas as pd  # noqa: PLC0415 (lazy: ~0.3 s of `adhesion simulate`, which writes from the arrays)
+
         return pd.DataFrame(self.columns)
 
 
