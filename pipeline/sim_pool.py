@@ -18,6 +18,7 @@ import multiprocessing as mp
 import os
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 
 from pipeline.engines import LocalEngine
@@ -102,11 +103,25 @@ def _init_worker(simulator, out_dir: str, code_version: str, set_aside: bool = F
     _WORKER.update(simulator=simulator, out_dir=Path(out_dir), code_version=code_version, set_aside=set_aside)
 
 
+def arrow_column(values) -> pa.Array:
+    """One run column as an Arrow array, the array ``pa.array`` gives, without its pandas probe.
+
+    ``pa.array`` of a numpy array imports pandas to ask whether it is a Series (~0.25 s of a lone
+    run's ``adhesion simulate``); a 1-D numeric array in native byte order is wrapped as it is (the
+    same values, NaN kept as a value as ``pa.array`` keeps it); anything else goes to ``pa.array``.
+    """
+    a = np.asarray(values)
+    if a.ndim == 1 and a.dtype.kind in "fiu" and a.dtype.isnative:
+        a = np.ascontiguousarray(a)
+        return pa.Array.from_buffers(pa.from_numpy_dtype(a.dtype), len(a), [None, pa.py_buffer(a)])
+    return pa.array(a)
+
+
 def write_result(res, out_dir: Path, code_version: str) -> Path:
     """Write one :class:`railsim.simulator.RunResult` as ``<run_id>.parquet`` in ``out_dir``."""
     path = Path(out_dir) / f"{res.spec.run_id}.parquet"
     # straight from the column arrays (no DataFrame in between), floats byte-stream split (issue 11)
-    table = pa.Table.from_pydict(res.columns)
+    table = pa.Table.from_arrays([arrow_column(v) for v in res.columns.values()], names=list(res.columns))
     write_parquet_atomic(table, path, dict(res.metadata, code_version=code_version), float_split=True)
     return path
 

@@ -1,5 +1,7 @@
 """End-to-end tests of the `adhesion simulate` stage on tiny configs in a temporary folder."""
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -366,3 +368,32 @@ def test_kernels_compiled_apart_are_loaded_from_the_cache_not_compiled_again(tmp
     out = subprocess.run([sys.executable, "-c", _APART], env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "ok"
+
+
+def test_arrow_columns_are_pa_array_without_importing_pandas(tmp_path):
+    """Two routes: sim_pool.arrow_column against pa.array (types, values, NaN as a value, a strided view,
+    booleans), and a lone `adhesion simulate` run in a fresh interpreter that never imports pandas."""
+    import os
+    import subprocess
+    import sys
+
+    import pyarrow as pa
+
+    from pipeline.sim_pool import arrow_column
+
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(101)
+    x[[3, 50]] = np.nan
+    cases = [x, x.astype(np.float32), x[::3], rng.integers(-4, 4, 37).astype(np.int8),
+             rng.integers(0, 9, 12), np.array([], dtype=float), rng.random(9) < 0.5]
+    for v in cases:
+        got, ref = arrow_column(v), pa.array(v)
+        assert got.type == ref.type and got.null_count == ref.null_count and len(got) == len(ref), v.dtype
+        # Arrow's equals has NaN != NaN: compare the values as numpy does (NaN equal to NaN)
+        np.testing.assert_array_equal(got.to_numpy(zero_copy_only=False), ref.to_numpy(zero_copy_only=False))
+    assert arrow_column(x).null_count == 0  # NaN stays a value, as pa.array leaves it
+    code = ("import sys; from pipeline.cli import main; "
+            f"rc = main(['simulate', '--duration-s', '0.3', '--out', {str(tmp_path / 'one')!r}]); "
+            "assert rc == 0; assert 'pandas' not in sys.modules, 'pandas imported'")
+    repo = Path(__file__).resolve().parents[2]
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=repo, env={**os.environ, "PYTHONPATH": str(repo)})
