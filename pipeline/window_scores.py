@@ -186,24 +186,8 @@ _LABELS = np.array([AdhesionLevel(i).label for i in range(len(LEVEL_NAMES))], dt
 
 def _window_table(r: RunWindows, proba: np.ndarray, ood_score: np.ndarray, ood: np.ndarray) -> pd.DataFrame:
     """The :data:`WINDOW_COLUMNS` rows of one run (one DataFrame constructor: column assignment cost ~15 ms a run)."""
-    features, meta, n = r.features, r.meta, len(r.features)
-    cols: dict[str, Any] = {c: features[c].to_numpy(float) if n else np.zeros(0)
-                            for c in ("window_start_s", "window_end_s", "window_start_m", "window_end_m")}
-    section = np.full(n, str(meta.get("section", "") or ""), dtype=object)
-    if r.window_section is not None:
-        section = np.where(r.window_section != "", r.window_section, section)
-    cols["has_reference"] = (features["has_reference"].to_numpy(bool) if "has_reference" in features
-                             else np.full(n, r.has_ref))
-    cols["reference_run_id"] = (features["reference_run_id"].astype(str).to_numpy() if "reference_run_id" in features
-                                else np.full(n, str((r.ref_meta or {}).get("run_id", "")), dtype=object))
-    cols.update(_prediction_columns(proba, ood_score, ood))
-    label = features["label"].to_numpy(float) if "label" in features else np.full(n, np.nan)
-    cols["label"] = np.where(np.isfinite(label), label, -1).astype("int8")  # -1: unlabelled
-    return pd.DataFrame({
-        "run_id": np.full(n, str(meta.get("run_id")), dtype=object), "source": str(meta.get("source", "")),
-        # the individual vehicle (a simulated fleet's vehicle_id; a real run's vehicle), not its class
-        "vehicle": str(meta.get("vehicle_id") or meta.get("vehicle", "")), "section": section, "pass_index": _int_or(meta.get("pass_index"), -1),
-        "run_time": run_time_of(meta), **cols})[WINDOW_COLUMNS]
+    return pd.DataFrame({**_window_columns(r), "run_time": run_time_of(r.meta),
+                         **_prediction_columns(proba, ood_score, ood)})[WINDOW_COLUMNS]
 
 
 def _prediction_columns(proba: np.ndarray, ood_score: np.ndarray, ood: np.ndarray) -> dict[str, np.ndarray]:
@@ -217,8 +201,9 @@ def _prediction_columns(proba: np.ndarray, ood_score: np.ndarray, ood: np.ndarra
 
 
 def _window_columns(r: RunWindows) -> dict[str, np.ndarray]:
-    """:func:`_window_table`'s columns of one run that do not come from the model, as numpy arrays
-    (its scalars repeated; ``run_time`` aside: :func:`_run_time_column`)."""
+    """A run's :data:`WINDOW_COLUMNS` that do not come from the model, as numpy arrays (its scalars
+    repeated; ``run_time`` aside: a scalar in :func:`_window_table`, :func:`_run_time_column` in
+    :func:`score_table`)."""
     features, meta, n = r.features, r.meta, len(r.features)
     section = np.full(n, str(meta.get("section", "") or ""), dtype=object)
     if r.window_section is not None:
@@ -227,16 +212,18 @@ def _window_columns(r: RunWindows) -> dict[str, np.ndarray]:
     return {
         "run_id": np.full(n, str(meta.get("run_id")), dtype=object),
         "source": np.full(n, str(meta.get("source", "")), dtype=object),
+        # the individual vehicle (a simulated fleet's vehicle_id; a real run's vehicle), not its class
         "vehicle": np.full(n, str(meta.get("vehicle_id") or meta.get("vehicle", "")), dtype=object),
         "section": section.astype(object),
         "pass_index": np.full(n, _int_or(meta.get("pass_index"), -1), dtype=np.int64),
-        **{c: features[c].to_numpy(float) for c in ("window_start_s", "window_end_s", "window_start_m", "window_end_m")},
+        **{c: features[c].to_numpy(float) if n else np.zeros(0)
+           for c in ("window_start_s", "window_end_s", "window_start_m", "window_end_m")},
         "has_reference": (features["has_reference"].to_numpy(bool) if "has_reference" in features
                           else np.full(n, r.has_ref)),
         "reference_run_id": (features["reference_run_id"].astype(str).to_numpy().astype(object)
                              if "reference_run_id" in features
                              else np.full(n, str((r.ref_meta or {}).get("run_id", "")), dtype=object)),
-        "label": np.where(np.isfinite(label), label, -1).astype("int8"),
+        "label": np.where(np.isfinite(label), label, -1).astype("int8"),  # -1: unlabelled
     }
 
 
