@@ -28,7 +28,7 @@ from pipeline.bandwidth import refuse_unsupported
 from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.engines import Engine, SerialEngine
 from pipeline.feature_config import SPEED_CHANNEL, FeaturizeConfig, kbf_channels
-from pipeline.kbf_features import estimator_model, kbf_estimates, kbf_window_columns, steady_state_filter  # noqa: F401
+from pipeline.kbf_features import estimator_model, kbf_window_columns
 from pipeline.progress import progress
 from pipeline.references import plan_references
 from railsim.params import VehicleParams

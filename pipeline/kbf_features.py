@@ -3,12 +3,11 @@
 Kalman-Bucy creep force and moment estimates (:mod:`features.kbf`) over a run's measured channels,
 their window RMS, the effective creep coefficients (:mod:`features.windows`, :mod:`features.transfer`)
 and the filter-consistency ``ood_`` columns (:mod:`features.kbf_consistency`). The model and the
-sampled filter are cached per process. Used by :mod:`pipeline.feature_table` (which re-exports
-:func:`estimator_model`, :func:`steady_state_filter` and :func:`kbf_estimates`).
+sampled filter are cached per process. Used by :mod:`pipeline.feature_table`, the scorer's worker warm-up
+and the feature figures.
 """
 
 from __future__ import annotations
-
 
 import numpy as np
 import pandas as pd

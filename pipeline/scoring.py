@@ -23,7 +23,8 @@ from features import windows
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle
 from pipeline.dataset import latest_rows, latest_runs, read_catalogue, read_run, read_run_row
 from pipeline.feature_config import load_featurize_config, with_noise_densities
-from pipeline.feature_table import estimator_model, featurize_run, steady_state_filter, used_channels
+from pipeline.feature_table import featurize_run, used_channels
+from pipeline.kbf_features import estimator_model, steady_state_filter
 from pipeline.model_io import LoadedModel
 from pipeline.positions import LAT, LON, SectionTable, apply_positions
 from pipeline.references import ReferenceCandidates, ReferencePolicy, reference_mask

@@ -27,7 +27,8 @@ from features import align, sprague_geers
 from features import kbf_model as km
 from pipeline.config import CONFIG_DIR, load_adhesion_levels, load_vehicle
 from pipeline.feature_config import load_featurize_config, with_noise_densities
-from pipeline.feature_table import kbf_estimates, remove_sensor_bias
+from pipeline.feature_table import remove_sensor_bias
+from pipeline.kbf_features import kbf_estimates
 from pipeline.report.paper_figures import find_run
 from pipeline.report.plotting import pyplot, save_png
 from pipeline.storage import read_parquet_metadata

@@ -294,7 +294,6 @@ def write_rejected(rejected: list[tuple[str, str]], out_dir: str | Path) -> Path
         path.unlink(missing_ok=True)
         return None
     lines = [json.dumps({"run_id": rid, "reason": reason}) for rid, reason in rejected]
-    path.parent.mkdir(parents=True, exist_ok=True)
     return write_text_atomic("\n".join(lines) + "\n", path)
 
 

@@ -79,7 +79,8 @@ def test_kbf_estimator_smoother_or_filter(runs, cfg):
     # configs/features.yaml kbf_estimator: both estimators selectable; each equals its features.kbf route
     from features.kbf import estimate_creep_forces
     from features.sprague_geers import sprague_geers
-    from pipeline.feature_table import estimator_model, kbf_estimates, remove_sensor_bias
+    from pipeline.feature_table import remove_sensor_bias
+    from pipeline.kbf_features import estimator_model, kbf_estimates
 
     vehicle = load_vehicle()
     dry = remove_sensor_bias(runs["r_dry"][0])
