@@ -42,9 +42,14 @@ damper_models: [friction, viscous, hydraulic]
 # creep law (railsim.dynamics):
 #   polach     - Polach, Wear 258 (2005) 992-1000 (today's), falling friction with slip speed
 #   kalker_she - Kalker's linear coefficients (Kalker 1990), reduced to the level's initial slope, with the
-#                Shen-Hedrick-Elkins saturation (Shen, Hedrick & Elkins, Proc. 8th IAVSD Symp. 1983, 591-605)
-creep_models: [polach, kalker_she]
-# cycle: vehicle n takes damper_models[(n-1) % 3] and creep_models[((n-1) // 3) % 2], so vehicles 1-6 hold
+#                Shen-Hedrick-Elkins saturation (Shen, Hedrick & Elkins, Proc. 8th IAVSD Symp. 1983, 591-605):
+#                Johnson-Vermeulen's cubic, full slip at 3x the linear force's ratio to mu Q
+#   kalker_carter - the same reduced Kalker law with Carter's exact two-dimensional saturation, a parabola
+#                with full slip at 2x (Carter, "On the action of a locomotive driving wheel", Proc. R. Soc.
+#                Lond. A 112 (1926) 151-157; Johnson, Contact Mechanics (1985) sec. 8.2). A third law, so
+#                that a leave-one-creep-law-out split still trains on two saturation shapes
+creep_models: [polach, kalker_she, kalker_carter]
+# cycle: vehicle n takes damper_models[(n-1) % 3] and creep_models[((n-1) // 3) % 3], so vehicles 1-9 hold
 # every damper x creep combination once [assumed: what a leave-one-family-out split needs]
 family_assignment: cycle
 # a draw whose linear critical speed (dry or very low, railsim.linear) is below this is drawn again [km/h]:

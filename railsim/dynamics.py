@@ -111,11 +111,13 @@ class PlanViewModel:
     the ``viscous`` yaw damper ``F = c_d u'`` is a damping term of the matrix (its force state stays
     0); the ``hydraulic`` one a Maxwell element ``F' = k_s (u' - F / c_d)`` in the force state, also
     linear; ``kalker_she`` replaces Polach's law by Kalker's linear law at the level's initial slope
-    saturated after Shen, Hedrick & Elkins (:func:`she_weight`), with constant friction mu0.
+    saturated after Shen, Hedrick & Elkins (:func:`she_weight`), with constant friction mu0;
+    ``kalker_carter`` the same linear law with Carter's saturation (:func:`saturated_kalker_weight`).
 
     References
     ----------
     Wickens, Fundamentals of Rail Vehicle Dynamics (2003), ch. 2-4.
+    Carter, "On the action of a locomotive driving wheel", Proc. R. Soc. Lond. A 112 (1926) 151-157.
     Wen, "Method for random vibration of hysteretic systems", J. Eng. Mech. (1976).
     Alonso, Gimenez & Gomez, "Yaw damper modelling and its influence on railway dynamic stability",
     Vehicle System Dynamics 49 (2011). Shen, Hedrick & Elkins, Proc. 8th IAVSD Symposium (1983).
@@ -163,7 +165,7 @@ class PlanViewModel:
         """Per-step inputs of :meth:`rhs_fast` from speed [m/s] (n_runs,) and Polach parameters (4, n_runs)."""
         V = np.asarray(V, dtype=float)
         inv_k = 1.0 / self._eps_k
-        if self.creep_model == "kalker_she":  # constant friction mu0 (Shen et al. 1983): no falling branch
+        if self.creep_model != "polach":  # saturated Kalker: constant friction mu0 (Shen et al. 1983), no falling branch
             return ((1.0 / V, self.l / V), np.zeros_like(mu0 * A), mu0 * inv_k + 0.0 * A, -B_s_m * V, kA, kS)
         return ((1.0 / V, self.l / V), mu0 * (1.0 - A) * inv_k, mu0 * A * inv_k, -B_s_m * V, kA, kS)
 
@@ -244,8 +246,8 @@ class PlanViewModel:
         s += m2                       # mu / eps_k, mu = mu0 [(1 - A) exp(-B w) + A]
         eps = eta / s                 # eps = (pi/4) G a b eta / (Q mu)
         eps += 1e-300
-        if self.creep_model == "kalker_she":
-            t1 = she_weight(eps, kA, kS)
+        if self.creep_model != "polach":
+            t1 = saturated_kalker_weight(eps, kA, kS, self.creep_model)
             Fc = t1 * xi_y
             Fc *= self._cF
             t1 *= xi_x
@@ -340,23 +342,42 @@ class PlanViewModel:
         return self.rhs_batch(X, yt, inputs_fn(t))[:, 0]
 
 
-def she_weight(eps, kA, kS):
-    """``2 (F/eta) / (-G a b)`` of Kalker's linear law with the Shen-Hedrick-Elkins saturation [-].
+#: saturation of Kalker's linear force per creep family: |F| / (mu Q) = beta (1 - c1 beta + c2 beta^2)
+#: below beta = beta_sat, 1 above (beta = |F_lin| / (mu Q)); (c1, c2, beta_sat)
+KALKER_SATURATION = {
+    # Johnson-Vermeulen's cubic 1 - (1 - beta/3)^3, as Shen, Hedrick & Elkins (1983) use it
+    "kalker_she": (1.0 / 3.0, 1.0 / 27.0, 3.0),
+    # Carter's exact two-dimensional solution 1 - (1 - beta/2)^2 (Carter 1926; Johnson, Contact
+    # Mechanics (1985) sec. 8.2): full slip at twice, not three times, the linear force's ratio
+    "kalker_carter": (0.25, 0.0, 2.0),
+}
+
+
+def saturated_kalker_weight(eps, kA, kS, law: str = "kalker_she"):
+    """``2 (F/eta) / (-G a b)`` of Kalker's linear law with the saturation of ``law`` [-].
 
     ``eps`` is Polach's (pi/4) G a b eta / (Q mu); the linear (Kalker) force is
     ``k (G a b) eta`` with ``k = (kA + kS)/2`` the level's reduction of Kalker's coefficients (the
-    same initial slope as the Polach level), so beta = |F_lin| / (mu Q) = (4/pi) k eps and
+    same initial slope as the Polach level), so beta = |F_lin| / (mu Q) = (4/pi) k eps and, with
+    (c1, c2, beta_sat) of :data:`KALKER_SATURATION`,
 
-        |F| = mu Q (beta - beta^2/3 + beta^3/27)   for beta < 3,   mu Q otherwise,
+        |F| = mu Q beta (1 - c1 beta + c2 beta^2)   for beta < beta_sat,   mu Q otherwise,
 
-    i.e. F/F_lin = 1 - beta/3 + beta^2/27 (beta < 3) or 1/beta. Shen, Hedrick & Elkins, "A comparison
-    of alternative creep force models for rail vehicle dynamic analysis", Proc. 8th IAVSD Symposium
-    (1983) 591-605. Branch-free (both sides are evaluated, then one is taken).
+    i.e. F/F_lin = 1 - c1 beta + c2 beta^2 or 1/beta. ``kalker_she``: beta - beta^2/3 + beta^3/27
+    (Shen, Hedrick & Elkins, "A comparison of alternative creep force models for rail vehicle dynamic
+    analysis", Proc. 8th IAVSD Symposium (1983) 591-605); ``kalker_carter``: beta - beta^2/4 (Carter
+    1926). Branch-free (both sides are evaluated, then one is taken).
     """
+    c1, c2, beta_sat = KALKER_SATURATION[law]
     k2 = kA + kS                       # 2 k
     beta = (2.0 / np.pi) * k2 * eps    # (4/pi) k eps
-    low = 1.0 - beta * (1.0 / 3.0) + beta * beta * (1.0 / 27.0)
-    return k2 * np.where(beta < 3.0, low, 1.0 / beta)
+    low = 1.0 - beta * c1 + beta * beta * c2
+    return k2 * np.where(beta < beta_sat, low, 1.0 / beta)
+
+
+def she_weight(eps, kA, kS):
+    """:func:`saturated_kalker_weight` of the Shen-Hedrick-Elkins law (``kalker_she``)."""
+    return saturated_kalker_weight(eps, kA, kS, "kalker_she")
 
 
 def mass_vector(v: VehicleParams) -> np.ndarray:

@@ -23,7 +23,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from railsim.dynamics import DAMPER_FORCE, N_DOF, N_STATES, PSI_BODY, PSI_BOGIE, PSI_WS, VEL, Y_BODY, Y_BOGIE, Y_WS
+from railsim.dynamics import (DAMPER_FORCE, KALKER_SATURATION, N_DOF, N_STATES, PSI_BODY, PSI_BOGIE, PSI_WS, VEL,
+                              Y_BODY, Y_BOGIE, Y_WS)
 
 __all__ = ["N_REC", "N_SC", "REC_NAMES", "SC_NAMES", "STATE_ROWS", "KernelConstants", "atan_nonneg", "exp_nonpos",
            "family_order", "fill_columns", "kernel_constants", "rk4_chunk", "rk4_chunk_one", "stack_constants",
@@ -54,7 +55,7 @@ _DF0 = DAMPER_FORCE[0]              # damper forces
 
 #: rows of the per-run scalar block (``KernelConstants.scalars``, one column per run)
 SC_NAMES = ("lam_r0", "C11sq", "C22sq", "cF", "cM", "inv_mw", "inv_Iw", "inv_Fb", "kd_arm", "damper_exponent",
-            "K_gy", "accelerometer_offset_m", "friction", "kalker_she")
+            "K_gy", "accelerometer_offset_m", "friction", "kalker", "sat_c1", "sat_c2", "sat_beta")
 N_SC = len(SC_NAMES)
 _SC_INVV, _SC_LV = N_SC, N_SC + 1   # rows of 1/V and l/V appended by rk4_chunk
 
@@ -97,7 +98,8 @@ def kernel_constants(model, accelerometer_offset_m: float) -> KernelConstants:
     scalars = np.array([
         model._lam_r0, model._C11sq, model._C22sq, model._cF, model._cM, model._inv_mw, model._inv_Iw,
         model._inv_Fb, model.k_d * model.arm_d, model.damper_exponent, model.K_gy, accelerometer_offset_m,
-        1.0 if model.damper_model == "friction" else 0.0, 1.0 if model.creep_model == "kalker_she" else 0.0,
+        1.0 if model.damper_model == "friction" else 0.0, 0.0 if model.creep_model == "polach" else 1.0,
+        *KALKER_SATURATION.get(model.creep_model, (0.0, 0.0, 0.0)),
     ], dtype=float)
     return KernelConstants(indptr, indices, A[rows, indices][:, None].copy(), scalars[:, None].copy(), A)
 
@@ -105,13 +107,14 @@ def kernel_constants(model, accelerometer_offset_m: float) -> KernelConstants:
 def family_order(friction, she) -> tuple[np.ndarray, np.ndarray]:
     """Order of a batch's runs by model family, and the bounds of the four segments :func:`rk4_chunk` takes.
 
-    Segments: 0 friction damper + Polach, 1 linear damper + Polach, 2 friction + Kalker-SHE,
-    3 linear + Kalker-SHE; the order is stable within a segment.
+    Segments: 0 friction damper + Polach, 1 linear damper + Polach, 2 friction + saturated Kalker,
+    3 linear + saturated Kalker; the order is stable within a segment. The saturated-Kalker laws
+    (Kalker-SHE, Kalker-Carter) share a segment: their saturation coefficients are per-run constants.
 
     Parameters
     ----------
     friction, she : array_like of bool, shape (n_runs,)
-        Run r has the friction yaw damper / the Kalker-SHE creep law.
+        Run r has the friction yaw damper / a saturated-Kalker creep law (any but Polach).
 
     Returns
     -------
@@ -195,7 +198,7 @@ def exp_nonpos(a):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _creep(x, yt, gy, p, sc, dx, F, w, r, she):
-    """Creep force and moment of wheelset ``w`` of run ``r`` into F and dx; ``she``: Kalker-SHE, else Polach."""
+    """Creep force and moment of wheelset ``w`` of run ``r`` into F and dx; ``she``: saturated Kalker, else Polach."""
     xi_y = x[_YWV0 + w, r] * sc[_SC_INVV, r] - x[_PW0 + w, r]
     xi_x = (x[_YW0 + w, r] - yt[w, r]) * sc[0, r] + x[_PWV0 + w, r] * sc[_SC_LV, r]
     xx = xi_x * xi_x
@@ -205,11 +208,11 @@ def _creep(x, yt, gy, p, sc, dx, F, w, r, she):
     mu_k = exp_nonpos(s * p[2, w, r]) * p[0, w, r] + p[1, w, r]   # mu / eps_k
     eps = eta / mu_k + 1e-300
     kA = p[3, w, r]
-    if she:  # Kalker linear + Shen-Hedrick-Elkins saturation (railsim.dynamics.she_weight)
+    if she:  # Kalker linear + its saturation law (railsim.dynamics.saturated_kalker_weight)
         k2 = kA + p[4, w, r]
         beta = (2.0 / np.pi) * k2 * eps
-        low = 1.0 - beta * (1.0 / 3.0) + beta * beta * (1.0 / 27.0)
-        t1 = k2 * (low if beta < 3.0 else 1.0 / beta)
+        low = 1.0 - beta * sc[14, r] + beta * beta * sc[15, r]
+        t1 = k2 * (low if beta < sc[16, r] else 1.0 / beta)
     else:
         t1 = kA * eps
         t1 = kA / (t1 * t1 + 1.0) + atan_nonneg(p[4, w, r] * eps) / eps
@@ -373,8 +376,8 @@ def _rhs_one(x, yt, gy, p, indptr, indices, values, sc, friction, dx, F):
         kA = p[3, w]
         k2 = kA + p[4, w]
         beta = (2.0 / np.pi) * k2 * eps
-        low = 1.0 - beta * (1.0 / 3.0) + beta * beta * (1.0 / 27.0)
-        t_she = k2 * (low if beta < 3.0 else 1.0 / beta)
+        low = 1.0 - beta * sc[14] + beta * beta * sc[15]
+        t_she = k2 * (low if beta < sc[16] else 1.0 / beta)
         t1 = kA * eps
         t1 = kA / (t1 * t1 + 1.0) + atan_nonneg(p[4, w] * eps) / eps
         t1 = t_she if she else t1

@@ -4,9 +4,9 @@ The nonlinear model of :mod:`railsim.dynamics` linearised about straight running
 (x = 0, y_t = 0): Polach's law becomes its initial slope, (kA + kS)/2 times
 Kalker's coefficients, and the friction yaw damper is stuck (its series
 stiffness acts; the slider's position is a neutral, zero-eigenvalue state).
-The creep family ``kalker_she`` has the same initial slope by construction; the viscous and
-hydraulic (Maxwell) yaw dampers are linear already, so their linear model is the model's own
-matrix (``damper="slipping"`` means something only for the friction damper).
+The creep families ``kalker_she`` and ``kalker_carter`` have the same initial slope by construction;
+the viscous and hydraulic (Maxwell) yaw dampers are linear already, so their linear model is the
+model's own matrix (``damper="slipping"`` means something only for the friction damper).
 """
 
 from __future__ import annotations

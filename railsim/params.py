@@ -22,7 +22,8 @@ GRAVITY_M_S2 = 9.81
 #: hydraulic (viscous in series with a stiffness, a Maxwell element)
 DAMPER_MODELS = ("friction", "viscous", "hydraulic")
 #: creep-law families: Polach (2005); Kalker's linear law with the Shen-Hedrick-Elkins (1983) saturation
-CREEP_MODELS = ("polach", "kalker_she")
+#: (Johnson-Vermeulen's cubic); Kalker's linear law with Carter's (1926) two-dimensional saturation (a parabola)
+CREEP_MODELS = ("polach", "kalker_she", "kalker_carter")
 
 
 class AdhesionLevel(IntEnum):

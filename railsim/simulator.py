@@ -372,7 +372,7 @@ class Simulator:
         """The kernel's pass: runs reordered into the family segments of :func:`railsim.kernel.family_order`."""
         n = len(specs)
         order, bounds = family_order([c.model.damper_model == "friction" for c in ctxs],
-                                     [c.model.creep_model == "kalker_she" for c in ctxs])
+                                     [c.model.creep_model != "polach" for c in ctxs])
         if np.array_equal(order, np.arange(n)):
             return self._simulate_group(specs, ctxs, record, x0, keep_raw, on_chunk, on_result, bounds)
         back = np.argsort(order)

@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.config import CONFIG_DIR, load_config
 from railsim.contact import contact_patch
-from railsim.dynamics import DAMPER_FORCE, PlanViewModel, she_weight
+from railsim.dynamics import DAMPER_FORCE, PlanViewModel, saturated_kalker_weight, she_weight
 from railsim.linear import creep_slope_factor, critical_speed_m_s, state_matrix
 from railsim.params import CREEP_MODELS, DAMPER_MODELS
 from railsim.scenarios import AdhesionProfile
@@ -48,9 +48,9 @@ def test_draw_is_deterministic_within_its_ranges(vehicle, levels, ranges):
         assert v.drawn["critical_speed_dry_kmh"] >= ranges.min_critical_speed_kmh
         drawn = json.loads(v.params_json())
         assert drawn["conicity"] == p.conicity and drawn["damper_model"] == p.damper_model
-    # vehicles 1-6 hold every damper x creep combination once (family_assignment: cycle)
+    # vehicles 1-9 hold every damper x creep combination once (family_assignment: cycle)
     combos = {(draw_vehicle(vehicle, ranges, n).damper_model, draw_vehicle(vehicle, ranges, n).creep_model)
-              for n in range(1, 7)}
+              for n in range(1, 10)}
     assert combos == set(FAMILIES)
 
 
@@ -83,9 +83,32 @@ def test_she_saturation_is_its_source_curve():
     assert she_weight(1e-12, kA, kS) == pytest.approx(kA + kS, rel=1e-9)
 
 
-def test_kalker_she_wheelset_forces_match_the_per_wheel_law(vehicle, levels):
+def test_carter_saturation_is_its_source_curve():
+    """Carter (1926), 2-D rolling contact: creepage xi = (mu a / R)(1 - sqrt(1 - T/(mu N))), i.e.
+    T / (mu N) = 1 - (1 - beta/2)^2 with beta = the linear force's ratio 2 xi R / (mu a); full slip at beta = 2
+    (Johnson, Contact Mechanics (1985) sec. 8.2)."""
+    kA, kS = 0.6, 0.2
+    k = 0.5 * (kA + kS)
+    beta = np.array([1e-9, 0.1, 0.5, 1.0, 1.5, 1.999, 2.0, 3.0, 10.0])
+    eps = beta * np.pi / (4 * k)
+    ratio = saturated_kalker_weight(eps, kA, kS, "kalker_carter") / (2 * k) * beta
+    # Carter's creepage relation inverted: xi / xi_c = 1 - sqrt(1 - T/(mu N)), with beta = 2 xi / xi_c
+    expected = np.where(beta < 2, beta - beta**2 / 4, 1.0)     # = 1 - (1 - beta/2)^2, without its cancellation
+    np.testing.assert_allclose(ratio, expected, rtol=1e-12)
+    np.testing.assert_allclose(ratio, np.where(beta < 2, 1 - (1 - beta / 2) ** 2, 1.0), rtol=1e-12, atol=1e-15)
+    assert expected[3] == pytest.approx(0.75)             # beta = 1: 3/4, against SHE's 19/27 = 0.704
+    xi_over_xic = 1 - np.sqrt(1 - ratio[beta < 2])        # the source's form, a second route
+    np.testing.assert_allclose(xi_over_xic, beta[beta < 2] / 2, rtol=1e-6, atol=1e-12)  # 1 - sqrt(1 - r) cancels
+    # the same initial slope as the Polach level and as Kalker-SHE; saturation sooner than SHE's everywhere
+    assert saturated_kalker_weight(1e-12, kA, kS, "kalker_carter") == pytest.approx(kA + kS, rel=1e-9)
+    mid = (beta > 0.01) & (beta < 3)
+    assert np.all(saturated_kalker_weight(eps[mid], kA, kS, "kalker_carter") > she_weight(eps[mid], kA, kS))
+
+
+@pytest.mark.parametrize("creep", ["kalker_she", "kalker_carter"])
+def test_kalker_she_wheelset_forces_match_the_per_wheel_law(vehicle, levels, creep):
     """Two routes: the model's per-wheelset creep (F_c, M_c) against the law applied to each wheel."""
-    v = dataclasses.replace(vehicle, creep_model="kalker_she")
+    v = dataclasses.replace(vehicle, creep_model=creep)
     patch = contact_patch(v)
     model = PlanViewModel(v, patch)
     lev = levels["low"]
@@ -107,7 +130,10 @@ def test_kalker_she_wheelset_forces_match_the_per_wheel_law(vehicle, levels):
             fx, fy = k * patch.f11_N * xi_x, k * patch.f22_N * xi_y   # Kalker, reduced to the level's slope
             f_lin = np.hypot(fx, fy)
             beta = f_lin / (lev.mu0 * Q)
-            sat = np.where(beta < 3, 1 - beta / 3 + beta**2 / 27, 1 / beta)
+            if creep == "kalker_she":      # Shen, Hedrick & Elkins (1983)
+                sat = np.where(beta < 3, 1 - beta / 3 + beta**2 / 27, 1 / beta)
+            else:                          # Carter (1926): 1 - (1 - beta/2)^2 over beta
+                sat = np.where(beta < 2, (1 - (1 - beta / 2) ** 2) / beta, 1 / beta)
             if side == 1:
                 Fy, Fx_r = -fy * sat, -fx * sat
             else:
@@ -207,15 +233,16 @@ def test_fleet_runs_metadata_and_batch_independence(vehicle, levels, ranges):
 
 
 def _fleet_specs(vehicle, levels, ranges, duration_s):
-    """Seven runs: the nominal vehicle and the six first drawn ones (every damper x creep family once)."""
-    cars = [None] + [draw_vehicle(vehicle, ranges, n, levels) for n in range(1, 7)]
-    cells = [(60, "dry"), (120, "wet"), (200, "low"), (220, "very_low"), (160, "dry"), (90, "low"), (180, "wet")]
+    """Ten runs: the nominal vehicle and the nine first drawn ones (every damper x creep family once)."""
+    cars = [None] + [draw_vehicle(vehicle, ranges, n, levels) for n in range(1, 10)]
+    cells = [(60, "dry"), (120, "wet"), (200, "low"), (220, "very_low"), (160, "dry"), (90, "low"), (180, "wet"),
+             (140, "very_low"), (210, "dry"), (100, "wet")]
     return [RunSpec(f"m{i}", kmh / 3.6, duration_s, AdhesionProfile.constant(lev), track_seed=1001 + i,
                     noise_seed=3 + i, vehicle=car) for i, (car, (kmh, lev)) in enumerate(zip(cars, cells))]
 
 
 def test_mixed_batch_in_one_kernel_pass_matches_numpy_reference(vehicle, levels, ranges):
-    """Two routes: one kernel pass over seven vehicles (per-run parameters and family switches) against the
+    """Two routes: one kernel pass over ten vehicles (per-run parameters and family switches) against the
     numpy path (one pass per vehicle); states within 1e-11 of their scale, the bound of tests/railsim/test_kernel.py.
     """
     specs = _fleet_specs(vehicle, levels, ranges, 1.0)
