@@ -271,7 +271,7 @@ def test_fleet_config_is_continuous_and_large():
         lim = cfg.spectrum_limits.get(s.track_spectrum)
         if lim and s.pass_index == 0:
             assert s.speed_m_s * 3.6 <= lim[0] + 1e-9 and s.irregularity_scale <= lim[1] + 1e-12
-    assert len({s.vehicle.vehicle_id for s in specs}) == 25
+    assert len({s.vehicle.vehicle_id for s in specs}) == 28   # mk3-000 and 27 drawn (3 of each damper x creep family)
     assert {s.pass_index for s in specs} == {0, 1, 2, 3}
 
 
