@@ -191,7 +191,7 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
         "step_detection_delay_m": _median(delays["delay_m"].dropna()) if len(delays) else float("nan"),
         "decision_threshold": decision}
     if folds:
-        result.update(_fold_metrics(table, y, folds, fold_predictions or {}, cfg))
+        result.update(_fold_metrics(table, y, folds, fold_predictions or {}, cfg, splits.breakdown_min_runs))
         fold_f1 = {f.name: result[f.name]["macro_f1"] for f in folds if f.name in result}
         worst = min(fold_f1, key=lambda k: (fold_f1[k], k)) if fold_f1 else None
         # "value", not "macro_f1": this entry is not a split of its own
@@ -202,8 +202,9 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
 
 
 def _fold_metrics(table: pd.DataFrame, y: np.ndarray, folds: list[Fold], preds: dict[str, FoldPrediction],
-                  cfg: EvaluateConfig) -> dict[str, dict[str, Any]]:
-    """The ``unseen_family`` entries: each fold model on its test windows (and their breakdowns)."""
+                  cfg: EvaluateConfig, min_runs: int = 1) -> dict[str, dict[str, Any]]:
+    """The ``unseen_family`` entries: each fold model on its test windows (and their breakdowns of at least
+    ``min_runs`` runs, ``SplitConfig.breakdown_min_runs``)."""
     out: dict[str, dict[str, Any]] = {}
     for fold in folds:
         p = preds.get(fold.name)
@@ -215,7 +216,7 @@ def _fold_metrics(table: pd.DataFrame, y: np.ndarray, folds: list[Fold], preds: 
         proba[fold.test] = p.proba[:n_test]
         mask = np.zeros(len(table), dtype=bool)
         mask[fold.test] = True
-        views = {fold.name: fold.test, **breakdowns(table, fold.name, mask)}
+        views = {fold.name: fold.test, **breakdowns(table, fold.name, mask, min_runs)}
         flags = None
         if p.ood_flags is not None:  # the fold model's own OOD detector on its test windows
             flags = np.zeros(len(table), dtype=bool)

@@ -120,8 +120,14 @@ class SplitConfig:
     unseen_vehicle: UnseenVehicleSplit = field(default_factory=UnseenVehicleSplit)
     interpolated_conditions: InterpolatedSplit = field(default_factory=InterpolatedSplit)
     unseen_family: FamilySplit = field(default_factory=FamilySplit)
+    #: a ``<split>@<speed>kmh`` / ``@scale<s>`` breakdown with fewer runs is not reported (its windows stay in the
+    #: split): on a continuous grid the rounding makes slivers, e.g. one repeat pass jittered above 225 km/h alone
+    #: in ``@250kmh``, whose macro-F1 would decide a model's worst split. 1: every breakdown (as before)
+    breakdown_min_runs: int = 1
 
     def __post_init__(self) -> None:
+        if self.breakdown_min_runs < 1:
+            raise ValueError(f"breakdown_min_runs must be >= 1, got {self.breakdown_min_runs!r}")
         overlap = set(self.train_sections) & set(self.unseen_sections)
         if overlap:
             raise ValueError(f"sections {sorted(overlap)} are both training and unseen: that would leak")
@@ -223,8 +229,9 @@ def _scale_band(table: pd.DataFrame) -> pd.Series:
     return (table["irregularity_scale"].astype(float) * 4).round() / 4
 
 
-def breakdowns(table: pd.DataFrame, name: str, mask: np.ndarray) -> dict[str, np.ndarray]:
-    """``<name>@<speed>kmh`` and ``<name>@scale<s>`` row indices of the rows in ``mask``."""
+def breakdowns(table: pd.DataFrame, name: str, mask: np.ndarray, min_runs: int = 1) -> dict[str, np.ndarray]:
+    """``<name>@<speed>kmh`` and ``<name>@scale<s>`` row indices of the rows in ``mask``, each breakdown of at
+    least ``min_runs`` runs (``run_id``; each row its own run without one)."""
     views: dict[str, np.ndarray] = {}
     speed = _speed_band_kmh(table).to_numpy()
     for v in sorted(set(speed[mask])):
@@ -233,6 +240,9 @@ def breakdowns(table: pd.DataFrame, name: str, mask: np.ndarray) -> dict[str, np
         scale = _scale_band(table).to_numpy()
         for s in sorted(set(scale[mask])):
             views[f"{name}@scale{s:g}"] = np.flatnonzero(mask & np.isclose(scale, s))
+    if min_runs > 1:
+        runs = table["run_id"].to_numpy() if "run_id" in table else np.arange(len(table))
+        views = {k: rows for k, rows in views.items() if len(pd.unique(runs[rows])) >= min_runs}
     return views
 
 
@@ -248,7 +258,7 @@ def split_views(table: pd.DataFrame, cfg: SplitConfig) -> dict[str, np.ndarray]:
         mask = (names == split).to_numpy()
         views[split] = np.flatnonzero(mask)
         if not split.startswith("misaligned"):
-            views.update(breakdowns(table, split, mask))
+            views.update(breakdowns(table, split, mask, cfg.breakdown_min_runs))
     return views
 
 

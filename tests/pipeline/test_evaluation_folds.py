@@ -20,7 +20,7 @@ from pipeline import folds as folds_module
 from pipeline.folds import run_folds
 from pipeline.model_io import model_input, save_model
 from pipeline.report.evaluation_plots import markdown_table
-from pipeline.splits import assign_splits, family_folds
+from pipeline.splits import assign_splits, family_folds, split_views
 from pipeline.stages.retrain import RetrainConfig, Steps
 
 CFG = EvaluateConfig(fold_workers=1)
@@ -147,6 +147,34 @@ def test_every_fold_is_scored_and_the_worst_reported(fleet, model):
         assert f"{f.name}@100kmh" in ev.metrics
     out = to_metrics_json([ev])
     assert summary_metrics(out)["threshold"]["macro_f1"]["unseen_family"] == pytest.approx(worst["value"])
+
+
+def test_breakdowns_of_fewer_runs_than_breakdown_min_runs_are_not_scored(fleet, model):
+    base = fleet_splits()
+    folds, _ = family_folds(fleet, base)
+    preds = run_folds(["threshold"], folds, TRAIN, base, fleet, None, None, n_workers=1)
+    # each fold breakdown's runs, counted here by its own route: nearest 50 km/h, nearest 0.25 of scale
+    counts = {}
+    for f in folds:
+        rows = fleet.iloc[f.test]
+        for v, g in rows.groupby((rows["speed_m_s"] * 3.6 / 50).round() * 50):
+            counts[f"{f.name}@{int(v)}kmh"] = g["run_id"].nunique()
+        for v, g in rows.groupby((rows["irregularity_scale"] * 4).round() / 4):
+            counts[f"{f.name}@scale{v:g}"] = g["run_id"].nunique()
+    sizes = sorted(set(counts.values()))
+    cut = sizes[len(sizes) // 2]
+    kw = dict(folds=folds, fold_predictions=preds["threshold"])
+    a = evaluate_model("threshold", model.model, _manifest(model), fleet, None, base, CFG, **kw).metrics
+    b = evaluate_model("threshold", model.model, _manifest(model), fleet, None,
+                       fleet_splits(breakdown_min_runs=cut), CFG, **kw).metrics
+    assert set(counts) <= set(a)
+    kept = {k for k in counts if k in b}
+    assert kept == {k for k, n in counts.items() if n >= cut} and 0 < len(kept) < len(counts)
+    assert all(len(set(fleet.iloc[ix]["run_id"])) >= cut for k, ix in
+               split_views(fleet, fleet_splits(breakdown_min_runs=cut)).items() if "@" in k)
+    for name in set(b) - {"_all"}:  # what stays is scored as before, folds and splits whole included
+        assert b[name]["macro_f1"] == a[name]["macro_f1"], name
+    assert {f.name for f in folds} <= set(b)
 
 
 def _ev(name, splits: dict[str, float]):

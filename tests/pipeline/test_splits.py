@@ -1,5 +1,7 @@
 """Splits by section and pass cannot leak; reference selection never picks the run itself."""
 
+from dataclasses import replace
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -58,6 +60,25 @@ def test_splits_do_not_overlap_and_views_cover_speeds():
     views = split_views(table, cfg)
     assert {"repeat_track@100kmh", "repeat_track@200kmh", "unseen_track@scale0.5"} <= set(views)
     assert len(views["repeat_track@100kmh"]) + len(views["repeat_track@200kmh"]) == len(views["repeat_track"])
+
+
+def test_breakdowns_of_too_few_runs_are_dropped_and_their_windows_stay_in_the_split():
+    # one more repeat pass alone at 240 km/h (nearest-50 band 250), as the fleet grid's 220 km/h cells jittered
+    # to 225-231 km/h made one-run @250kmh breakdowns that decided the worst split (docs/models.md)
+    cat = _catalogue()
+    extra = cat[cat["run_id"] == "S01-28-1.0-2-constant_dry"].assign(run_id="S01-240kmh-2", speed_m_s=240 / 3.6)
+    table = pd.concat([cat, extra], ignore_index=True)
+    table = table.loc[table.index.repeat(3)].reset_index(drop=True)
+    every = SplitConfig(train_sections=["S01"], train_passes=[0, 1], repeat_passes=[2], unseen_sections=["S04"])
+    assert every.breakdown_min_runs == 1  # the default: every breakdown, as before
+    v1, v2 = split_views(table, every), split_views(table, replace(every, breakdown_min_runs=2))
+    assert table.iloc[v1["repeat_track@250kmh"]]["run_id"].nunique() == 1
+    assert set(v1) - set(v2) == {"repeat_track@250kmh"}  # every other breakdown holds >= 2 runs
+    for name, rows in v2.items():
+        np.testing.assert_array_equal(rows, v1[name])
+    assert "S01-240kmh-2" in set(table.iloc[v2["repeat_track"]]["run_id"])
+    with pytest.raises(ValueError, match="breakdown_min_runs"):
+        replace(every, breakdown_min_runs=0)
 
 
 def test_leaky_split_config_is_rejected():
