@@ -71,11 +71,19 @@ def _stage_module(cmd: str) -> str:
     return COMMANDS[words[1]][0]
 
 
+#: the pipelines: the default one and the fleet grid experiment's (its paths are relative to fleet/)
+DVC_FILES = ("dvc.yaml", "fleet/dvc.yaml")
+
+
 def _dvc_stages():
-    stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
-    for name, stage in stages.items():
-        body = stage.get("do", stage)
-        yield name, body["cmd"], body.get("deps", [])
+    for dvc_file in DVC_FILES:
+        folder = (REPO / dvc_file).parent
+        stages = yaml.safe_load((REPO / dvc_file).read_text())["stages"]
+        for name, stage in stages.items():
+            body = stage.get("do", stage)
+            # deps as paths from the repository root, whichever folder the dvc.yaml sits in
+            deps = [str((folder / d).resolve().relative_to(REPO)) for d in body.get("deps", [])]
+            yield f"{dvc_file}:{name}", body["cmd"], deps
 
 
 @pytest.mark.parametrize("name, cmd, deps", list(_dvc_stages()), ids=[s[0] for s in _dvc_stages()])
@@ -89,4 +97,21 @@ def test_dvc_deps_cover_the_stage_imports(graph, name, cmd, deps):
         return any(path == d or path.startswith(d + "/") for d in dep_paths)
 
     missing = sorted(p for p in needed if not covered(p))
-    assert missing == [], f"dvc.yaml stage {name!r} does not list: {', '.join(missing)}"
+    assert missing == [], f"stage {name!r} does not list: {', '.join(missing)}"
+
+
+def test_the_fleet_pipeline_runs_the_default_stages_on_existing_configs():
+    """fleet/dvc.yaml: the same stages and subcommands as dvc.yaml, each --config/--splits file it names exists,
+    and every dep outside fleet/ exists (a renamed module or config would otherwise surface only at repro)."""
+    root = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    fleet = yaml.safe_load((REPO / "fleet/dvc.yaml").read_text())["stages"]
+    assert list(fleet) == list(root)
+    for name, stage in fleet.items():
+        words = stage["cmd"].split()
+        assert words[:2] == root[name]["cmd"].split()[:2], name
+        for flag in ("--config", "--splits"):
+            if flag in words:
+                assert (REPO / "fleet" / words[words.index(flag) + 1]).is_file(), (name, flag)
+        for dep in stage["deps"]:
+            if dep.startswith("../"):
+                assert (REPO / "fleet" / dep).exists(), (name, dep)
