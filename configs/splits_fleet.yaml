@@ -2,8 +2,9 @@
 # precedence as configs/splits.yaml (pipeline/splits.py): misaligned > unseen_vehicle > unseen_track >
 # interpolated_conditions > repeat_track > validation > train. Pass it with --splits to `adhesion train` and
 # `adhesion evaluate` (docs/models.md, "The fleet grid experiment"; fleet/dvc.yaml).
-# Runs per split of the 2,025 (measured on the simulated grid): train 247, validation 91, repeat_track 578,
-# interpolated_conditions 332, unseen_track 226, unseen_vehicle 551; 14 vehicles train, 4 validate, 7 are unseen.
+# Runs per split of the 2,025 (measured on the simulated grid, 27 drawn vehicles + nominal): train 264,
+# validation 78, repeat_track 606, interpolated_conditions 340, unseen_track 224, unseen_vehicle 513;
+# 16 vehicles train, 5 validate, 7 are unseen.
 train_sections: [S01, S02, S03, S04, S05, S09, S10, S11, S12, S13]   # simulate_fleet.yaml train_sections
 train_passes: [0, 1]                 # 0: the dry reference pass, 1: the condition pass
 repeat_passes: [2, 3]                # simulate_fleet.yaml repeat_passes: 2 -> passes 2 and 3 (later days)
@@ -11,13 +12,14 @@ unseen_sections: [S06, S07, S08, S14, S15]                           # simulate_
 validation:
   by: vehicle        # whole vehicles (splits.yaml's advice for a fleet): the decision threshold is fixed on
                      # coaches the model never saw, as it will be on a new one
-  fraction: 0.15     # [assumed] draws 4 of the 24 + nominal (mk3-010, -011, -015, -020): every damper and both
-                     # creep laws, so each unseen_family fold keeps validation vehicles of the other families
+  fraction: 0.15     # [assumed] draws 5 of the 27 + nominal (mk3-010, -011, -015, -020, -025): every damper and
+                     # every creep law, so each unseen_family fold keeps validation vehicles of the other families
   seed: 0
 unseen_vehicle:
   vehicles: []
   fraction: 0.2      # [assumed] draws 7 vehicles (mk3-006, -009, -013, -016, -017, -019, -024): 3 friction,
-                     # 3 hydraulic, 1 viscous damper; 3 polach, 4 kalker_she. 0.15 would draw 4 with no viscous one
+                     # 3 hydraulic, 1 viscous damper; 1 polach, 3 kalker_she, 3 kalker_carter. 0.15 would draw 4
+                     # with no viscous one
   seed: 0
   never: [mk3-000]   # the nominal vehicle always trains
 interpolated_conditions:
@@ -28,8 +30,8 @@ interpolated_conditions:
                                   # 100 km/h): inside the speed caps of fra6 (177), b176_low and b176_high (220);
                                   # fra4 (cap 129) has no run there, fra5 (cap 145) only its top 5 km/h
   scale_bands: [[0.6, 0.7]]       # [assumed] trained scales on both sides for fra5 (cap 0.8), fra6 (0.86) and the
-                                  # b176 spectra (1.3); fra4 (cap 0.34) has none. 0.6-0.75 held out 133 of the 630
-                                  # training-pass runs against 105, and left 230 training runs against 247
+                                  # b176 spectra (1.3); fra4 (cap 0.34) has none. 0.6-0.75 would hold out 133 of the
+                                  # 630 training-pass runs against 105, and leave 249 training runs against 264
 # The speed breakdowns round to the nearest 50 km/h, the scale ones to 0.25 (pipeline/splits.py): on this grid
 # repeat passes of 220 km/h cells jittered to 225-231 km/h made @250kmh breakdowns of 1-2 runs (111-222
 # windows) that decided every model's worst split (bogie_acc 0.000 on one run). The smallest real breakdown

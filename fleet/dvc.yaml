@@ -1,5 +1,5 @@
 # The fleet grid experiment (issue 10; docs/models.md "The fleet grid experiment"): the default pipeline's
-# commands (../dvc.yaml) on configs/simulate_fleet.yaml (2,025 runs of 60 s, 24 vehicles + nominal, continuous
+# commands (../dvc.yaml) on configs/simulate_fleet.yaml (2,025 runs of 60 s, 27 vehicles + nominal, continuous
 # speeds and irregularity scales) with configs/splits_fleet.yaml. Run from this folder, venv active:
 #     cd fleet && dvc repro
 # A separate pipeline, so the root `dvc repro` (defaults to ../dvc.yaml) never runs it. Paths are relative to
