@@ -126,6 +126,7 @@ stages:
       - models
       - pipeline/stages/evaluate.py
       - pipeline/evaluation.py
+      - pipeline/decision.py
       - pipeline/folds.py
       - pipeline/training.py
       - pipeline/feature_config.py

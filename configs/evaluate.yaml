@@ -1,6 +1,8 @@
 # Evaluation (pipeline/stages/evaluate.py, pipeline/evaluation.py, pipeline/folds.py).
 threshold_false_alarm_rate: 0.05  # the decision threshold on P(low) + P(very low): <= 5 % false alarms on the
                                   # validation dry/wet windows (issue 10 goal), fixed before any test split is scored
+threshold_scope: pooled           # pooled: the bound on all validation dry/wet windows together; vehicle: on each
+                                  # validation vehicle (the worst coach decides; pipeline/decision.py)
 oracle_false_alarm_rate: 0.02     # the "oracle" detection: threshold picked on each split itself at <= 2 % (issue 5);
                                   # an upper bound, reported as low_adhesion_detection_oracle, never a result
 sustained_windows: 3              # a step is detected at the first of this many consecutive low-adhesion windows

@@ -25,6 +25,7 @@ import pandas as pd
 from models import metrics
 from models.labels import is_low_adhesion, low_adhesion_score
 from pipeline.config import CONFIG_DIR, load_config, repo_path
+from pipeline.decision import THRESHOLD_SCOPES, fix_threshold, threshold_groups
 from pipeline.folds import FoldPrediction, run_folds
 from pipeline.model_io import LoadedModel, ModelInput, model_input
 from pipeline.splits import (FAMILY_PREFIX, TEST_SPLITS, Fold, SplitConfig, assign_splits, breakdowns, family_folds,
@@ -43,6 +44,7 @@ CHAMPION_METRICS = ("macro_f1_worst", "detection_rate_worst")
 @dataclass(frozen=True)
 class EvaluateConfig:
     threshold_false_alarm_rate: float = 0.05
+    threshold_scope: str = "pooled"
     oracle_false_alarm_rate: float = 0.02
     sustained_windows: int = 3
     models: list[str] = field(default_factory=lambda: ["threshold", "gradient_boosting", "cnn"])
@@ -59,6 +61,9 @@ class EvaluateConfig:
             raise ValueError("sustained_windows must be >= 1")
         if self.fold_workers < 1:
             raise ValueError("fold_workers must be >= 1")
+        if self.threshold_scope not in THRESHOLD_SCOPES:
+            raise ValueError(f"threshold_scope must be one of {', '.join(THRESHOLD_SCOPES)}, "
+                             f"got {self.threshold_scope!r}")
         if self.champion_metric not in CHAMPION_METRICS:
             raise ValueError(f"champion_metric must be one of {', '.join(CHAMPION_METRICS)} (higher is better), "
                              f"got {self.champion_metric!r}")
@@ -66,29 +71,6 @@ class EvaluateConfig:
 
 def load_evaluate_config(path: str | Path = DEFAULT_CONFIG) -> EvaluateConfig:
     return load_config(EvaluateConfig, path)
-
-
-def fix_threshold(y_val: np.ndarray, proba_val: np.ndarray, classes: np.ndarray,
-                  cfg: EvaluateConfig) -> dict[str, Any]:
-    """The decision threshold on P(low) + P(very low), fixed on validation windows beforehand.
-
-    The lowest threshold that flags at most ``threshold_false_alarm_rate`` of the validation
-    dry/wet windows (:func:`models.metrics.detection_at_far`); ``threshold`` is None when the
-    validation set holds no dry/wet window (then no split gets fixed-threshold rates).
-    """
-    y_val = np.asarray(y_val)
-    labelled = ~pd.isna(y_val)
-    y, p = y_val[labelled].astype(int), proba_val[labelled]
-    n_neg = int((~is_low_adhesion(y)).sum())
-    if n_neg == 0:
-        log.warning("no dry/wet validation windows: no decision threshold (configs/splits.yaml validation)")
-        return {"threshold": None, "chosen_on": "validation", "n_windows": int(len(y)), "n_negative": 0,
-                "max_false_alarm_rate": cfg.threshold_false_alarm_rate}
-    det = metrics.detection_at_far(y, low_adhesion_score(p, classes), cfg.threshold_false_alarm_rate)
-    return {"threshold": det.threshold, "chosen_on": "validation", "n_windows": int(len(y)),
-            "n_negative": det.n_negative, "n_positive": det.n_positive,
-            "max_false_alarm_rate": cfg.threshold_false_alarm_rate,
-            "validation_detection_rate": det.detection_rate, "validation_false_alarm_rate": det.false_alarm_rate}
 
 
 def split_metrics(y_true: np.ndarray, proba: np.ndarray, classes: np.ndarray, cfg: EvaluateConfig,
@@ -173,7 +155,8 @@ def evaluate_model(name: str, model, manifest: dict[str, Any], table: pd.DataFra
     views = split_views(table, splits)
     y = table["label"].to_numpy()
     val = np.flatnonzero((assign_splits(table, splits) == "validation").to_numpy())
-    decision = fix_threshold(y[val], proba[val], classes, cfg)
+    decision = fix_threshold(y[val], proba[val], classes, cfg.threshold_false_alarm_rate, cfg.threshold_scope,
+                             threshold_groups(table, val))
     result = _score_views(views, y, proba, classes, cfg, decision["threshold"],
                           ood_flags=None if ood is None else ood[1])
     eval_rows = np.unique(np.concatenate([views[k] for k in TEST_SPLITS if k in views] or [np.zeros(0, dtype=int)]))
@@ -211,7 +194,8 @@ def _fold_metrics(table: pd.DataFrame, y: np.ndarray, folds: list[Fold], preds: 
         if p is None:
             continue
         n_test = len(fold.test)
-        decision = fix_threshold(y[fold.validation], p.proba[n_test:], p.classes, cfg)
+        decision = fix_threshold(y[fold.validation], p.proba[n_test:], p.classes, cfg.threshold_false_alarm_rate,
+                                 cfg.threshold_scope, threshold_groups(table, fold.validation))
         proba = np.full((len(table), len(p.classes)), np.nan)
         proba[fold.test] = p.proba[:n_test]
         mask = np.zeros(len(table), dtype=bool)
