@@ -117,11 +117,13 @@ stages:
       - artifacts/models/gradient_boosting-body_imu:
           cache: false
   evaluate:
+    # --threshold-scope vehicle: validation here is whole vehicles (splits_fleet.yaml), so the threshold keeps
+    # the false-alarm bound on each of them; pooled gave the unseen vehicles 17 % false alarms (docs/models.md)
     cmd: >-
       adhesion evaluate --features data/features/features.parquet --raw data/features/raw_windows.npz
       --models artifacts/models --metrics metrics/evaluate.json --summary metrics/summary --plots plots
       --table metrics/evaluate.md --config ../configs/evaluate.yaml --splits ../configs/splits_fleet.yaml
-      --no-mlflow
+      --threshold-scope vehicle --no-mlflow
     deps:
       - data/features
       - artifacts/models/threshold

@@ -18,12 +18,13 @@ the plots :mod:`pipeline.report.evaluation_plots`.
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 from pipeline import tracking
 from pipeline.dataset import read_feature_table
+from pipeline.decision import THRESHOLD_SCOPES
 from pipeline.evaluation import (DEFAULT_CONFIG, EvaluateConfig, format_summary, load_evaluate_config, run,
                                  summary_metrics, to_metrics_json)
 from pipeline.model_io import load_model
@@ -43,11 +44,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--table", type=Path, default=None, help="Markdown table of every split to write (README)")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="evaluate config (default: %(default)s)")
     p.add_argument("--splits", type=Path, default=DEFAULT_SPLITS, help="splits config (default: %(default)s)")
+    p.add_argument("--threshold-scope", choices=THRESHOLD_SCOPES, default=None,
+                   help="override the config's threshold_scope: the false-alarm bound on all validation windows "
+                        "(pooled) or on each validation vehicle (vehicle)")
     p.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow")
 
 
 def run_cli(args: argparse.Namespace) -> int:
     cfg = load_evaluate_config(args.config)
+    if args.threshold_scope is not None:
+        cfg = replace(cfg, threshold_scope=args.threshold_scope)
     splits = load_splits(args.splits)
     table, raw, meta = read_feature_table(args.features, args.raw)
     evals = run(cfg, splits, table, raw, args.models, feature_config=meta.get("config"))

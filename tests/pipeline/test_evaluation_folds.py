@@ -73,6 +73,23 @@ def test_threshold_does_not_move_when_the_test_splits_change(fleet, model):
     assert b["unseen_track"]["low_adhesion_false_alarm_rate"] > a["unseen_track"]["low_adhesion_false_alarm_rate"]
 
 
+def test_vehicle_scope_keeps_the_bound_on_every_validation_vehicle_and_in_every_fold(fleet, model):
+    splits = fleet_splits()
+    cfg = replace(CFG, threshold_scope="vehicle")
+    ev = evaluate_model("threshold", model.model, _manifest(model), fleet, None, splits, cfg)
+    dec = ev.metrics["_all"]["decision_threshold"]
+    pooled = evaluate_model("threshold", model.model, _manifest(model), fleet, None, splits, CFG)
+    assert dec["scope"] == "vehicle" and dec["threshold"] >= pooled.metrics["_all"]["decision_threshold"]["threshold"]
+    val = (assign_splits(fleet, splits) == "validation").to_numpy()
+    score = low_adhesion_score(ev.proba, ev.classes)
+    y = fleet["label"].to_numpy()
+    vehicles = fleet["vehicle_id"].to_numpy()
+    for v in np.unique(vehicles[val]):
+        rows = val & (vehicles == v)
+        assert detection_at_threshold(y[rows], score[rows], dec["threshold"]).false_alarm_rate <= 0.05
+    assert dec["deciding_group"] in set(vehicles[val]) and dec["n_groups"] == len(set(vehicles[val]))
+
+
 def test_no_validation_no_fixed_rates(fleet, model):
     splits = fleet_splits(validation={"fraction": 0.0})
     ev = evaluate_model("threshold", model.model, _manifest(model), fleet, None, splits, CFG)
@@ -217,7 +234,8 @@ def test_markdown_table_has_the_baseline_first_and_every_split(fleet, model):
     assert not any(line.split(" |")[0].endswith(("@scale0.5", "@scale1")) for line in lines)  # JSON only
 
 
-def test_evaluate_stage_writes_folds_summary_and_table(tmp_path, fleet, model):
+@pytest.mark.parametrize("scope", [None, "vehicle"])
+def test_evaluate_stage_writes_folds_summary_and_table(tmp_path, fleet, model, scope):
     fleet.to_parquet(tmp_path / "features.parquet")
     save_model(model.model, tmp_path / "models" / "threshold", input_spec=model.input)
     (tmp_path / "train.yaml").write_text(yaml.safe_dump({"feature_prefixes": ["sg_magnitude__"],
@@ -233,8 +251,10 @@ def test_evaluate_stage_writes_folds_summary_and_table(tmp_path, fleet, model):
                  "--metrics", str(tmp_path / "evaluate.json"), "--summary", str(tmp_path / "summary"),
                  "--plots", str(tmp_path / "plots"), "--table", str(tmp_path / "evaluate.md"),
                  "--config", str(tmp_path / "evaluate.yaml"), "--splits", str(tmp_path / "splits.yaml"),
-                 "--no-mlflow"]) == 0
+                 "--no-mlflow", *(["--threshold-scope", scope] if scope else [])]) == 0
     detail = json.loads((tmp_path / "evaluate.json").read_text())["threshold"]
+    folds = [v for k, v in detail.items() if k.startswith("unseen_family:") and "@" not in k]
+    assert {d["decision_threshold"]["scope"] for d in [detail, *folds]} == {scope or "pooled"}
     assert sum(k.startswith("unseen_family:") and "@" not in k for k in detail) == 10
     summary = json.loads((tmp_path / "summary" / "threshold.json").read_text())
     assert summary["rank"] == 1 and summary["threshold"] == detail["decision_threshold"]["threshold"]
