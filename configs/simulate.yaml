@@ -17,14 +17,13 @@ degrade_fraction: 0.05          # passes >= 1: track degradation (railsim.track.
 track_seed_base: 1000           # track seed of section S<k> = base + k
 noise_seed_base: 50000          # noise seeds are base + a run counter
 # Fleet variation (issue 10; docs/simulator.md "Fleet variation"). Every run, reference passes included,
-# is driven by one vehicle drawn (fleet_seed, section) from mk3-000 (nominal) and mk3-001..027, the
-# deterministic draws of configs/variants.yaml: vehicles 1-27 hold each yaw-damper x creep-law family
-# combination three times (3 x 3 x 3), so a leave-one-family-out split trains on about twelve drawn
-# vehicles and tests on about nine, and unseen_vehicle holds out 7 vehicles (54 runs), not one. The 212
-# runs are the same cells as with 9 vehicles (fewer runs per vehicle, about 7.6); 9 vehicles gave gradient
-# boosting a worst split of 0.335 against 0.428 here and the CNN 0.471 against 0.390 (docs/models.md).
+# is driven by one vehicle drawn (fleet_seed, section) from mk3-000 (nominal) and mk3-001..036, the
+# deterministic draws of configs/variants.yaml: vehicles 1-36 hold each yaw-damper x creep-law family
+# combination three times (4 x 3 x 3), so a leave-one-family-out split trains on two dozen drawn
+# vehicles, and unseen_vehicle holds out several vehicles, not one. The 212 runs are the same cells as
+# with 9 vehicles (fewer runs per vehicle, about 5.7); docs/models.md has the numbers of 9, 27 and 36.
 # A dry reference therefore mostly comes from another vehicle of the class than the runs compared with it.
-fleet_size: 27                  # [assumed] 3 vehicles of every damper x creep combination, as simulate_fleet.yaml
+fleet_size: 36                  # [assumed] 3 vehicles of every damper x creep combination, as simulate_fleet.yaml
 include_nominal: true
 variants: configs/variants.yaml
 fleet_seed: 4242                # [assumed]

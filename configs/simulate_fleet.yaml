@@ -1,7 +1,7 @@
 # The large fleet grid (issue 10): `adhesion simulate --config configs/simulate_fleet.yaml --out data/sim_fleet`
 # (or `dvc exp run -S` onto a copy of the simulate stage). Same keys and pass semantics as
 # configs/simulate.yaml (pass 0 dry reference, 1 condition, 2.. repeat passes on later days), but
-# 27 mk3 vehicles (every damper x creep combination three times), every track spectrum family, and
+# 36 mk3 vehicles (every damper x creep combination three times), every track spectrum family, and
 # continuous speeds and irregularity scales instead of two values of each.
 # Runs: 15 sections x 9 cells x (1 reference + 6 scenarios) + 10 training sections x 2 repeats x 9 cells x 6
 # = 945 + 1,080 = 2,025 runs of 60 s.
@@ -17,7 +17,7 @@ speed_jitter: 0.05
 degrade_fraction: 0.05
 track_seed_base: 1000
 noise_seed_base: 50000
-fleet_size: 27                  # [assumed] a small fleet: 3 vehicles of each of the 9 damper x creep combinations
+fleet_size: 36                  # [assumed] a small fleet: 3 vehicles of each of the 12 damper x creep combinations
 include_nominal: true
 variants: configs/variants.yaml
 fleet_seed: 4243

@@ -38,7 +38,11 @@ bias_std_factor: [0.5, 3.0]
 #   hydraulic - viscous damper in series with its end-mount stiffness, a Maxwell element, one extra state per
 #               damper (Alonso, Gimenez & Gomez, "Yaw damper modelling and its influence on railway dynamic
 #               stability", Vehicle System Dynamics 49 (2011) 1367-1387)
-damper_models: [friction, viscous, hydraulic]
+#   blowoff   - the hydraulic damper with its relief (blow-off) valve: bilinear damping, c_d up to the blow-off
+#               force and yaw_damper_blowoff_ratio x c_d above it (the same source: real yaw dampers saturate
+#               this way). A second nonlinear damper, so that leaving the friction damper out of training
+#               still trains on a damper whose force saturates
+damper_models: [friction, viscous, hydraulic, blowoff]
 # creep law (railsim.dynamics):
 #   polach     - Polach, Wear 258 (2005) 992-1000 (today's), falling friction with slip speed
 #   kalker_she - Kalker's linear coefficients (Kalker 1990), reduced to the level's initial slope, with the
@@ -49,7 +53,7 @@ damper_models: [friction, viscous, hydraulic]
 #                Lond. A 112 (1926) 151-157; Johnson, Contact Mechanics (1985) sec. 8.2). A third law, so
 #                that a leave-one-creep-law-out split still trains on two saturation shapes
 creep_models: [polach, kalker_she, kalker_carter]
-# cycle: vehicle n takes damper_models[(n-1) % 3] and creep_models[((n-1) // 3) % 3], so vehicles 1-9 hold
+# cycle: vehicle n takes damper_models[(n-1) % 4] and creep_models[((n-1) // 4) % 3], so vehicles 1-12 hold
 # every damper x creep combination once [assumed: what a leave-one-family-out split needs]
 family_assignment: cycle
 # a draw whose linear critical speed (dry or very low, railsim.linear) is below this is drawn again [km/h]:

@@ -2,7 +2,7 @@
 
 The same right-hand side as :meth:`railsim.dynamics.PlanViewModel.rhs_fast` (linear part,
 Polach or Kalker-Shen-Hedrick-Elkins creep per wheelset, elasto-plastic friction yaw damper or the
-linear viscous / hydraulic ones in the matrix: the families of ``VehicleParams``) and the same classic RK4 step as
+linear viscous / hydraulic ones in the matrix (blowoff: the hydraulic one plus its relief valve): the families of ``VehicleParams``) and the same classic RK4 step as
 :func:`railsim.integrate.rk4_step`, compiled with numba over a whole chunk of steps. Every loop
 runs over the batch's runs innermost, on the (n_states, n_runs) layout of the numpy path, so the
 compiler turns it into SIMD code: the elementary functions are branch-free polynomials
@@ -55,7 +55,8 @@ _DF0 = DAMPER_FORCE[0]              # damper forces
 
 #: rows of the per-run scalar block (``KernelConstants.scalars``, one column per run)
 SC_NAMES = ("lam_r0", "C11sq", "C22sq", "cF", "cM", "inv_mw", "inv_Iw", "inv_Fb", "kd_arm", "damper_exponent",
-            "K_gy", "accelerometer_offset_m", "friction", "kalker", "sat_c1", "sat_c2", "sat_beta")
+            "K_gy", "accelerometer_offset_m", "friction", "kalker", "sat_c1", "sat_c2", "sat_beta", "blow_Fb",
+            "blow_k")
 N_SC = len(SC_NAMES)
 _SC_INVV, _SC_LV = N_SC, N_SC + 1   # rows of 1/V and l/V appended by rk4_chunk
 
@@ -99,7 +100,7 @@ def kernel_constants(model, accelerometer_offset_m: float) -> KernelConstants:
         model._lam_r0, model._C11sq, model._C22sq, model._cF, model._cM, model._inv_mw, model._inv_Iw,
         model._inv_Fb, model.k_d * model.arm_d, model.damper_exponent, model.K_gy, accelerometer_offset_m,
         1.0 if model.damper_model == "friction" else 0.0, 0.0 if model.creep_model == "polach" else 1.0,
-        *KALKER_SATURATION.get(model.creep_model, (0.0, 0.0, 0.0)),
+        *KALKER_SATURATION.get(model.creep_model, (0.0, 0.0, 0.0)), model.F_b, model.k_blow,
     ], dtype=float)
     return KernelConstants(indptr, indices, A[rows, indices][:, None].copy(), scalars[:, None].copy(), A)
 
@@ -263,6 +264,15 @@ def _rhs(x, yt, gy, p, indptr, indices, values, sc, bounds, dx, F):
                 q *= du
                 q = q if Fd * du > 0.0 else 0.0
                 dx[_DF0 + j, r] -= q * sc[8, r]
+    # relief valve of the blowoff damper (linear-damper segments 1 and 3; blow_k is 0 for viscous and hydraulic
+    # runs, whose rates then lose -+0.0: unchanged bit for bit)
+    for j in range(2):
+        for g in (1, 3):
+            for r in range(np.uint64(bounds[g]), np.uint64(bounds[g + 1])):
+                Fd = x[_DF0 + j, r]
+                e = abs(Fd) - sc[17, r]
+                if e > 0.0:
+                    dx[_DF0 + j, r] -= (e if Fd > 0.0 else -e) * sc[18, r]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -398,6 +408,12 @@ def _rhs_one(x, yt, gy, p, indptr, indices, values, sc, friction, dx, F):
             q *= du
             q = q if Fd * du > 0.0 else 0.0
             dx[_DF0 + j] -= q * sc[8]
+    else:  # the blowoff damper's relief valve (blow_k = 0: viscous, hydraulic)
+        for j in range(2):
+            Fd = x[_DF0 + j]
+            e = abs(Fd) - sc[17]
+            if e > 0.0:
+                dx[_DF0 + j] -= (e if Fd > 0.0 else -e) * sc[18]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

@@ -19,8 +19,9 @@ from enum import IntEnum
 GRAVITY_M_S2 = 9.81
 
 #: yaw-damper model families (docs/simulator.md): elasto-plastic friction (Bouc-Wen), linear viscous,
-#: hydraulic (viscous in series with a stiffness, a Maxwell element)
-DAMPER_MODELS = ("friction", "viscous", "hydraulic")
+#: hydraulic (viscous in series with a stiffness, a Maxwell element), blowoff (the hydraulic one whose
+#: relief valve opens at the blow-off force: bilinear damping, a second nonlinear damper beside friction)
+DAMPER_MODELS = ("friction", "viscous", "hydraulic", "blowoff")
 #: creep-law families: Polach (2005); Kalker's linear law with the Shen-Hedrick-Elkins (1983) saturation
 #: (Johnson-Vermeulen's cubic); Kalker's linear law with Carter's (1926) two-dimensional saturation (a parabola)
 CREEP_MODELS = ("polach", "kalker_she", "kalker_carter")
@@ -116,6 +117,7 @@ class VehicleParams:
     creep_model: str = "polach"
     yaw_damper_damping_N_s_m: float = 3.0e5          # viscous / hydraulic damper coefficient [N s/m]
     yaw_damper_series_stiffness_N_m: float = 1.0e7   # hydraulic: series (end-mount) stiffness [N/m]
+    yaw_damper_blowoff_ratio: float = 0.1            # blowoff: damping above the blow-off force / below [-]
 
     def __post_init__(self) -> None:
         if self.damper_model not in DAMPER_MODELS:

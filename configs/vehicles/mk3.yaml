@@ -45,3 +45,8 @@ creep_model: polach                         # polach | kalker_she
 # structure; value assumed)
 yaw_damper_damping_N_s_m: 3.0e+5
 yaw_damper_series_stiffness_N_m: 1.0e+7
+# [assumed] the blowoff damper (damper_model: blowoff): the hydraulic one whose relief valve opens at the
+# breakout force above (11.86 kN, reached at ~40 mm/s of damper speed with 300 kN s/m), damping 10 % of
+# c_d beyond it: the bilinear force-velocity law of yaw dampers with blow-off valves (Alonso, Gimenez &
+# Gomez, VSD 49 (2011): structure; values assumed)
+yaw_damper_blowoff_ratio: 0.1

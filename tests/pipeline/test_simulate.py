@@ -271,7 +271,7 @@ def test_fleet_config_is_continuous_and_large():
         lim = cfg.spectrum_limits.get(s.track_spectrum)
         if lim and s.pass_index == 0:
             assert s.speed_m_s * 3.6 <= lim[0] + 1e-9 and s.irregularity_scale <= lim[1] + 1e-12
-    assert len({s.vehicle.vehicle_id for s in specs}) == 28   # mk3-000 and 27 drawn (3 of each damper x creep family)
+    assert len({s.vehicle.vehicle_id for s in specs}) == 37   # mk3-000 and 36 drawn (3 of each damper x creep family)
     assert {s.pass_index for s in specs} == {0, 1, 2, 3}
 
 
@@ -284,7 +284,7 @@ def test_single_run_of_a_fleet_vehicle_on_another_spectrum(tmp_path, configs):
     (f,) = list(out.glob("*.parquet"))
     meta = read_parquet_metadata(f)
     assert (meta["vehicle_id"], meta["damper_model"], meta["creep_model"], meta["track_spectrum"],
-            meta["variant_seed"]) == ("mk3-005", "viscous", "kalker_she", "fra6", 7005)
+            meta["variant_seed"]) == ("mk3-005", "friction", "kalker_she", "fra6", 7005)  # (5-1) % 4, (5-1) // 4
     assert main(["simulate", "--simulator-config", str(sim), "--duration-s", "0.3", "--track-spectrum", "fra9",
                  "--out", str(tmp_path / "bad")]) == 1
 

@@ -9,7 +9,8 @@ import pytest
 
 from pipeline.config import CONFIG_DIR, load_config
 from railsim.contact import contact_patch
-from railsim.dynamics import DAMPER_FORCE, PlanViewModel, saturated_kalker_weight, she_weight
+from railsim.dynamics import (DAMPER_FORCE, N_STATES, PSI_BOGIE, VEL, PlanViewModel, saturated_kalker_weight,
+                              she_weight)
 from railsim.linear import creep_slope_factor, critical_speed_m_s, state_matrix
 from railsim.params import CREEP_MODELS, DAMPER_MODELS
 from railsim.scenarios import AdhesionProfile
@@ -48,9 +49,9 @@ def test_draw_is_deterministic_within_its_ranges(vehicle, levels, ranges):
         assert v.drawn["critical_speed_dry_kmh"] >= ranges.min_critical_speed_kmh
         drawn = json.loads(v.params_json())
         assert drawn["conicity"] == p.conicity and drawn["damper_model"] == p.damper_model
-    # vehicles 1-9 hold every damper x creep combination once (family_assignment: cycle)
+    # vehicles 1-12 hold every damper x creep combination once (family_assignment: cycle)
     combos = {(draw_vehicle(vehicle, ranges, n).damper_model, draw_vehicle(vehicle, ranges, n).creep_model)
-              for n in range(1, 10)}
+              for n in range(1, 1 + len(FAMILIES))}
     assert combos == set(FAMILIES)
 
 
@@ -175,6 +176,43 @@ def test_every_family_critical_speed_above_220_kmh_at_dry(vehicle, levels, dampe
     assert vc > 220.0
 
 
+def test_blowoff_damper_rate_is_the_bilinear_maxwell_law(vehicle):
+    """Two routes: the RHS's damper-force rate against k_s (b_d u' - v(F)) written out, v the bilinear law."""
+    v = dataclasses.replace(vehicle, damper_model="blowoff")
+    model = PlanViewModel(v, contact_patch(v))
+    c, r, Fb, ks, b = (v.yaw_damper_damping_N_s_m, v.yaw_damper_blowoff_ratio, v.yaw_damper_breakout_N,
+                       v.yaw_damper_series_stiffness_N_m, v.yaw_damper_arm_m)
+
+    def valve(F):  # relative speed of the damper's ends that a force F needs [m/s]
+        return F / c if abs(F) <= Fb else np.sign(F) * (Fb / c + (abs(F) - Fb) / (r * c))
+
+    p4 = [np.full((4, 1), x) for x in (0.3, 0.4, 0.6, 1.0, 0.4)]  # mu0, A, B, kA, kS (any: no creepage here)
+    packed = model.pack_inputs(np.array([50.0]), *p4)
+    for F, dpsi in ((0.5 * Fb, 0.01), (1.5 * Fb, 0.03), (-3.0 * Fb, -0.02), (-0.9 * Fb, 0.05)):
+        X = np.zeros((N_STATES, 1))
+        X[DAMPER_FORCE[0], 0] = F
+        X[VEL + PSI_BOGIE[0], 0] = dpsi
+        dX = model.rhs_fast(X, np.zeros((4, 1)), np.zeros((4, 1)), packed)
+        assert dX[DAMPER_FORCE[0], 0] == pytest.approx(ks * (b * dpsi - valve(F)), rel=1e-12)
+
+
+def test_blowoff_valve_at_work_kernel_matches_numpy(vehicle, levels):
+    """Two routes with the valve open for most of the run (blow-off at 300 N): kernel against numpy, and the
+    run no longer the hydraulic damper's."""
+    specs = [RunSpec(f"b{i}", kmh / 3.6, 1.0, AdhesionProfile.constant(lev), track_seed=1001 + i)
+             for i, (kmh, lev) in enumerate([(120, "wet"), (220, "very_low")])]
+    X = {}
+    for damper in ("blowoff", "hydraulic"):
+        v = dataclasses.replace(vehicle, damper_model=damper, yaw_damper_breakout_N=300.0)
+        for e in ("numpy", "numba"):
+            sim = Simulator(v, levels, SimulatorSettings(settle_s=0.5, engine=e))
+            X[damper, e] = sim.simulate_batch(specs, record=False)
+    scale = np.abs(X["blowoff", "numpy"]).max(axis=1, keepdims=True) + 1e-30
+    assert np.max(np.abs(X["blowoff", "numba"] - X["blowoff", "numpy"]) / scale) < 1e-11
+    assert np.abs(X["hydraulic", "numpy"][list(DAMPER_FORCE)]).max() > 300.0  # the hydraulic damper exceeds it
+    assert not np.allclose(X["blowoff", "numpy"], X["hydraulic", "numpy"], rtol=1e-3)
+
+
 def test_hydraulic_damper_tends_to_viscous_for_a_stiff_mount(vehicle):
     """Two routes: the Maxwell element with a very stiff mount has the viscous damper's eigenvalues."""
     visc = dataclasses.replace(vehicle, damper_model="viscous")
@@ -209,7 +247,7 @@ def test_track_spectra_psd_and_realisation():
 
 def test_fleet_runs_metadata_and_batch_independence(vehicle, levels, ranges):
     sim = Simulator(vehicle, levels, SimulatorSettings(settle_s=0.2))
-    cars = [draw_vehicle(vehicle, ranges, n, levels) for n in (1, 2, 6)]
+    cars = [draw_vehicle(vehicle, ranges, n, levels) for n in (1, 2, 7)]
     specs = [RunSpec(f"v{i}", 150 / 3.6, 0.5, AdhesionProfile.constant("wet"), track_seed=1002, noise_seed=9 + i,
                      vehicle=car, track_spectrum=sp)
              for i, (car, sp) in enumerate(zip(cars + [None], ["fra5", "b176_low", "b176_high", None]))]
@@ -233,10 +271,10 @@ def test_fleet_runs_metadata_and_batch_independence(vehicle, levels, ranges):
 
 
 def _fleet_specs(vehicle, levels, ranges, duration_s):
-    """Ten runs: the nominal vehicle and the nine first drawn ones (every damper x creep family once)."""
-    cars = [None] + [draw_vehicle(vehicle, ranges, n, levels) for n in range(1, 10)]
+    """Thirteen runs: the nominal vehicle and the twelve first drawn ones (every damper x creep family once)."""
+    cars = [None] + [draw_vehicle(vehicle, ranges, n, levels) for n in range(1, 1 + len(FAMILIES))]
     cells = [(60, "dry"), (120, "wet"), (200, "low"), (220, "very_low"), (160, "dry"), (90, "low"), (180, "wet"),
-             (140, "very_low"), (210, "dry"), (100, "wet")]
+             (140, "very_low"), (210, "dry"), (100, "wet"), (150, "low"), (190, "very_low"), (80, "dry")]
     return [RunSpec(f"m{i}", kmh / 3.6, duration_s, AdhesionProfile.constant(lev), track_seed=1001 + i,
                     noise_seed=3 + i, vehicle=car) for i, (car, (kmh, lev)) in enumerate(zip(cars, cells))]
 
