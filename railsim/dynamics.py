@@ -111,10 +111,10 @@ class PlanViewModel:
     the ``viscous`` yaw damper ``F = c_d u'`` is a damping term of the matrix (its force state stays
     0); the ``hydraulic`` one a Maxwell element ``F' = k_s (u' - F / c_d)`` in the force state, also
     linear; the ``blowoff`` one the same Maxwell element with a relief valve, bilinear damping
-    ``F' = k_s (u' - v(F))``, ``v(F) = F / c_d`` up to the blow-off force ``F_b`` (the breakout force's
-    parameter) and ``sgn(F) (F_b / c_d + (|F| - F_b) / (r c_d))`` above it, ``r`` =
-    ``yaw_damper_blowoff_ratio``: the matrix holds the hydraulic part, the RHS subtracts
-    ``k_s (1 / (r c_d) - 1 / c_d) sgn(F) max(|F| - F_b, 0)``; ``kalker_she`` replaces Polach's law by Kalker's linear law at the level's initial slope
+    ``F' = k_s (u' - v(F))``, ``v(F) = F / c_d`` up to the blow-off force ``F_o = c_d v_o``
+    (``v_o`` = ``yaw_damper_blowoff_speed_m_s``) and ``sgn(F) (v_o + (|F| - F_o) / (r c_d))`` above it,
+    ``r`` = ``yaw_damper_blowoff_ratio``: the matrix holds the hydraulic part, the RHS subtracts
+    ``k_s (1 / (r c_d) - 1 / c_d) sgn(F) max(|F| - F_o, 0)``; ``kalker_she`` replaces Polach's law by Kalker's linear law at the level's initial slope
     saturated after Shen, Hedrick & Elkins (:func:`she_weight`), with constant friction mu0;
     ``kalker_carter`` the same linear law with Carter's saturation (:func:`saturated_kalker_weight`).
 
@@ -147,7 +147,9 @@ class PlanViewModel:
         self.F_b = max(v.yaw_damper_breakout_N, 1e-9)
         self.c_d = v.yaw_damper_damping_N_s_m
         self.k_s = v.yaw_damper_series_stiffness_N_m
-        # blowoff: rate of the relief valve's extra travel per newton above F_b, times k_s [1/s]; 0 otherwise
+        # blowoff: the valve's opening force F_o [N] and k_s times its extra travel rate per newton above it
+        # [1/s]; k_blow = 0 for every other damper
+        self.F_blow = self.c_d * v.yaw_damper_blowoff_speed_m_s
         self.k_blow = (self.k_s * (1.0 / (v.yaw_damper_blowoff_ratio * self.c_d) - 1.0 / self.c_d)
                        if self.damper_model == "blowoff" else 0.0)
         self.mass = mass_vector(v)
@@ -288,9 +290,9 @@ class PlanViewModel:
         acc += gy_term
         acc += Fc * self._inv_mw
         dX[_PWV] += Mc * self._inv_Iw
-        if self.damper_model == "blowoff":  # the relief valve: k_s (1/(r c_d) - 1/c_d) sgn(F) max(|F| - F_b, 0)
+        if self.damper_model == "blowoff":  # the relief valve: k_s (1/(r c_d) - 1/c_d) sgn(F) max(|F| - F_o, 0)
             F = X[_DF]
-            dX[_DF] -= np.copysign(np.maximum(np.abs(F) - self.F_b, 0.0), F) * self.k_blow
+            dX[_DF] -= np.copysign(np.maximum(np.abs(F) - self.F_blow, 0.0), F) * self.k_blow
         if self.damper_model != "friction":  # viscous and hydraulic dampers are linear (in the A matrix)
             return (dX, Fc, Mc) if return_forces else dX
         # plastic part of the friction damper: subtract k_d u' ((1 + sgn(F u'))/2) |F/F_b|^n

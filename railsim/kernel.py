@@ -100,7 +100,7 @@ def kernel_constants(model, accelerometer_offset_m: float) -> KernelConstants:
         model._lam_r0, model._C11sq, model._C22sq, model._cF, model._cM, model._inv_mw, model._inv_Iw,
         model._inv_Fb, model.k_d * model.arm_d, model.damper_exponent, model.K_gy, accelerometer_offset_m,
         1.0 if model.damper_model == "friction" else 0.0, 0.0 if model.creep_model == "polach" else 1.0,
-        *KALKER_SATURATION.get(model.creep_model, (0.0, 0.0, 0.0)), model.F_b, model.k_blow,
+        *KALKER_SATURATION.get(model.creep_model, (0.0, 0.0, 0.0)), model.F_blow, model.k_blow,
     ], dtype=float)
     return KernelConstants(indptr, indices, A[rows, indices][:, None].copy(), scalars[:, None].copy(), A)
 

@@ -117,6 +117,7 @@ class VehicleParams:
     creep_model: str = "polach"
     yaw_damper_damping_N_s_m: float = 3.0e5          # viscous / hydraulic damper coefficient [N s/m]
     yaw_damper_series_stiffness_N_m: float = 1.0e7   # hydraulic: series (end-mount) stiffness [N/m]
+    yaw_damper_blowoff_speed_m_s: float = 0.01       # blowoff: damper speed at which the relief valve opens [m/s]
     yaw_damper_blowoff_ratio: float = 0.1            # blowoff: damping above the blow-off force / below [-]
 
     def __post_init__(self) -> None:

@@ -45,8 +45,11 @@ creep_model: polach                         # polach | kalker_she
 # structure; value assumed)
 yaw_damper_damping_N_s_m: 3.0e+5
 yaw_damper_series_stiffness_N_m: 1.0e+7
-# [assumed] the blowoff damper (damper_model: blowoff): the hydraulic one whose relief valve opens at the
-# breakout force above (11.86 kN, reached at ~40 mm/s of damper speed with 300 kN s/m), damping 10 % of
-# c_d beyond it: the bilinear force-velocity law of yaw dampers with blow-off valves (Alonso, Gimenez &
-# Gomez, VSD 49 (2011): structure; values assumed)
+# [assumed] the blowoff damper (damper_model: blowoff): the hydraulic one whose relief valve opens at
+# 10 mm/s of damper speed (3 kN with 300 kN s/m) and damps at 10 % of c_d beyond it: the bilinear
+# force-velocity law of yaw dampers with blow-off valves (Alonso, Gimenez & Gomez, VSD 49 (2011):
+# structure; values assumed). Opening at the friction breakout force (11.86 kN, 40 mm/s) was tried: the
+# damper speed on our grid is 4-22 mm/s RMS, so that valve opened in 0-5 % of the time and the family
+# was the hydraulic one (measured on 20 s runs, 100-220 km/h)
+yaw_damper_blowoff_speed_m_s: 0.01
 yaw_damper_blowoff_ratio: 0.1

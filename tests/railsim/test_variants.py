@@ -180,7 +180,8 @@ def test_blowoff_damper_rate_is_the_bilinear_maxwell_law(vehicle):
     """Two routes: the RHS's damper-force rate against k_s (b_d u' - v(F)) written out, v the bilinear law."""
     v = dataclasses.replace(vehicle, damper_model="blowoff")
     model = PlanViewModel(v, contact_patch(v))
-    c, r, Fb, ks, b = (v.yaw_damper_damping_N_s_m, v.yaw_damper_blowoff_ratio, v.yaw_damper_breakout_N,
+    c, r, Fb, ks, b = (v.yaw_damper_damping_N_s_m, v.yaw_damper_blowoff_ratio,
+                       v.yaw_damper_damping_N_s_m * v.yaw_damper_blowoff_speed_m_s,
                        v.yaw_damper_series_stiffness_N_m, v.yaw_damper_arm_m)
 
     def valve(F):  # relative speed of the damper's ends that a force F needs [m/s]
@@ -203,7 +204,7 @@ def test_blowoff_valve_at_work_kernel_matches_numpy(vehicle, levels):
              for i, (kmh, lev) in enumerate([(120, "wet"), (220, "very_low")])]
     X = {}
     for damper in ("blowoff", "hydraulic"):
-        v = dataclasses.replace(vehicle, damper_model=damper, yaw_damper_breakout_N=300.0)
+        v = dataclasses.replace(vehicle, damper_model=damper, yaw_damper_blowoff_speed_m_s=1e-3)  # F_o = 300 N
         for e in ("numpy", "numba"):
             sim = Simulator(v, levels, SimulatorSettings(settle_s=0.5, engine=e))
             X[damper, e] = sim.simulate_batch(specs, record=False)
