@@ -2,9 +2,10 @@
 # precedence as configs/splits.yaml (pipeline/splits.py): misaligned > unseen_vehicle > unseen_track >
 # interpolated_conditions > repeat_track > validation > train. Pass it with --splits to `adhesion train` and
 # `adhesion evaluate` (docs/models.md, "The fleet grid experiment"; fleet/dvc.yaml).
-# Runs per split of the 2,025 (measured on the simulated grid, 27 drawn vehicles + nominal): train 264,
-# validation 78, repeat_track 606, interpolated_conditions 340, unseen_track 224, unseen_vehicle 513;
-# 16 vehicles train, 5 validate, 7 are unseen.
+# Runs per split of the 2,025 (the grid's specs, 36 drawn vehicles + nominal): train 258, validation 96,
+# repeat_track 601, interpolated_conditions 334, unseen_track 232, unseen_vehicle 504; 20 vehicles train,
+# 8 validate, 9 are unseen (27 drawn vehicles, before the blowoff damper: 264 / 78 / 606 / 340 / 224 / 513
+# runs; 16, 5 and 7 vehicles).
 train_sections: [S01, S02, S03, S04, S05, S09, S10, S11, S12, S13]   # simulate_fleet.yaml train_sections
 train_passes: [0, 1]                 # 0: the dry reference pass, 1: the condition pass
 repeat_passes: [2, 3]                # simulate_fleet.yaml repeat_passes: 2 -> passes 2 and 3 (later days)
@@ -12,14 +13,14 @@ unseen_sections: [S06, S07, S08, S14, S15]                           # simulate_
 validation:
   by: vehicle        # whole vehicles (splits.yaml's advice for a fleet): the decision threshold is fixed on
                      # coaches the model never saw, as it will be on a new one
-  fraction: 0.15     # [assumed] draws 5 of the 27 + nominal (mk3-010, -011, -015, -020, -025): every damper and
-                     # every creep law, so each unseen_family fold keeps validation vehicles of the other families
+  fraction: 0.15     # [assumed] draws 8 of the 36 + nominal (mk3-010, -011, -015, -020, -025, -030, -031, -032):
+                     # every damper and every creep law, so each unseen_family fold keeps validation vehicles of
+                     # the other families
   seed: 0
 unseen_vehicle:
   vehicles: []
-  fraction: 0.2      # [assumed] draws 7 vehicles (mk3-006, -009, -013, -016, -017, -019, -024): 3 friction,
-                     # 3 hydraulic, 1 viscous damper; 1 polach, 3 kalker_she, 3 kalker_carter. 0.15 would draw 4
-                     # with no viscous one
+  fraction: 0.2      # [assumed] draws 9 vehicles (mk3-006, -009, -013, -016, -017, -019, -024, -028, -033):
+                     # 4 friction, 3 blowoff, 1 hydraulic, 1 viscous damper; 3 of each creep law
   seed: 0
   never: [mk3-000]   # the nominal vehicle always trains
 interpolated_conditions:
