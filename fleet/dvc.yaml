@@ -9,7 +9,8 @@
 # `dvc params diff` / `dvc exp show` gain no fleet columns. The deps mirror ../dvc.yaml's (the stage imports,
 # tests/test_architecture.py checks both files).
 # Measured 2026-12-22 on the shared 2-core machine: 14 min 18 s wall, 1,149 CPU-s, load 1.7-4.4 (24 vehicles);
-# 18 min 37 s, 1,520 CPU-s, load 0.1-3.4 with 27 vehicles and three creep laws (docs/models.md).
+# 18 min 37 s, 1,520 CPU-s, load 0.1-3.4 with 27 vehicles and three creep laws; 19 min 15 s, 1,457 CPU-s,
+# load 1.9-2.9 with 36 vehicles and four dampers (docs/models.md).
 stages:
   simulate:
     cmd: adhesion simulate --config ../configs/simulate_fleet.yaml --out data/sim --unstable set-aside
