@@ -130,21 +130,34 @@ def detection_at_far(y_true, score, max_false_alarm_rate: float = 0.02) -> Detec
         raise ValueError(f"score has shape {s.shape} but y_true has {yt.shape}")
     if not 0.0 <= max_false_alarm_rate <= 1.0:
         raise ValueError(f"max_false_alarm_rate must be in [0, 1], got {max_false_alarm_rate!r}")
-    positive = is_low_adhesion(yt)
-    valid = np.isfinite(s)
-    s_neg = np.sort(s[~positive & valid])[::-1]
-    n_neg, n_pos = int((~positive).sum()), int(positive.sum())
-    k = int(np.floor(max_false_alarm_rate * n_neg + 1e-9))
-    if k >= s_neg.size:  # the bound allows flagging every (finite) negative: flag everything
-        threshold = float(np.min(s[valid])) if valid.any() else float("nan")
-    else:
-        cut = s_neg[k]
-        above = s[valid & (s > cut)]
-        threshold = float(0.5 * (cut + above.min())) if above.size else float(np.nextafter(cut, np.inf))
-    flagged = valid & (s >= threshold)
-    far = float(flagged[~positive].mean()) if n_neg else float("nan")
-    det = float(flagged[positive].mean()) if n_pos else float("nan")
-    return DetectionResult(det, far, threshold, float(max_false_alarm_rate), n_pos, n_neg)
+    threshold = threshold_above(s, false_alarm_cut(yt, s, max_false_alarm_rate))
+    return detection_at_threshold(yt, s, threshold, max_false_alarm_rate)
+
+
+def false_alarm_cut(y_true, score, max_false_alarm_rate: float) -> float:
+    """The negative score a threshold must exceed to flag at most ``max_false_alarm_rate`` of the negatives.
+
+    :math:`s_{(k+1)}` of :func:`detection_at_far` (negative scores sorted descending, :math:`k =
+    \\lfloor \\text{FAR}_{max} \\, n_{neg} \\rfloor`, NaN scores counted as negatives never flagged); -inf when
+    the bound allows flagging every finite negative. ``y_true`` and ``score`` as there, already arrays.
+    """
+    negative = ~is_low_adhesion(y_true)
+    s_neg = np.sort(score[negative & np.isfinite(score)])[::-1]
+    k = int(np.floor(max_false_alarm_rate * int(negative.sum()) + 1e-9))
+    return float(s_neg[k]) if k < s_neg.size else float("-inf")
+
+
+def threshold_above(score, cut: float) -> float:
+    """The threshold that flags exactly the finite scores above ``cut`` (-inf: all of them).
+
+    Midway between ``cut`` and the next larger score (:func:`detection_at_far`'s placement), just above
+    ``cut`` when none is larger, the lowest finite score for -inf (NaN when there is none).
+    """
+    finite = score[np.isfinite(score)]
+    if cut == float("-inf"):
+        return float(finite.min()) if finite.size else float("nan")
+    above = finite[finite > cut]
+    return float(0.5 * (cut + above.min())) if above.size else float(np.nextafter(cut, np.inf))
 
 
 def detection_at_threshold(y_true, score, threshold: float,

@@ -36,29 +36,29 @@ def fix_threshold(y_val: np.ndarray, proba_val: np.ndarray, classes: np.ndarray,
     score of any validation window. ``threshold`` is None when the validation set holds no dry/wet
     window (then no split gets fixed-threshold rates).
     """
+    if scope not in THRESHOLD_SCOPES:
+        raise ValueError(f"scope must be one of {', '.join(THRESHOLD_SCOPES)}, got {scope!r}")
+    if scope == "vehicle" and groups is None:
+        raise ValueError("threshold_scope 'vehicle' needs the validation windows' vehicles")
     y_val = np.asarray(y_val)
     labelled = ~pd.isna(y_val)
     y, p = y_val[labelled].astype(int), proba_val[labelled]
-    n_neg = int((~is_low_adhesion(y)).sum())
-    base = {"chosen_on": "validation", "scope": scope, "n_windows": int(len(y)),
-            "max_false_alarm_rate": max_false_alarm_rate}
-    if n_neg == 0:
+    out: dict[str, Any] = {"chosen_on": "validation", "scope": scope, "n_windows": int(len(y)),
+                           "max_false_alarm_rate": max_false_alarm_rate}
+    if not (~is_low_adhesion(y)).any():
         log.warning("no dry/wet validation windows: no decision threshold (configs/splits.yaml validation)")
-        return {"threshold": None, **base, "n_negative": 0}
-    if scope not in THRESHOLD_SCOPES:
-        raise ValueError(f"scope must be one of {', '.join(THRESHOLD_SCOPES)}, got {scope!r}")
+        return {"threshold": None, **out, "n_negative": 0}
     score = low_adhesion_score(p, classes)
-    det = metrics.detection_at_far(y, score, max_false_alarm_rate)
-    out = dict(base)
     if scope == "vehicle":
-        if groups is None:
-            raise ValueError("threshold_scope 'vehicle' needs the validation windows' vehicles")
         g = np.asarray(groups)[labelled]
-        cuts = {str(k): _cut(y[g == k], score[g == k], max_false_alarm_rate)
+        cuts = {str(k): metrics.false_alarm_cut(y[g == k], score[g == k], max_false_alarm_rate)
                 for k in pd.unique(g) if (~is_low_adhesion(y[g == k])).any()}
-        worst = max(cuts, key=lambda k: (cuts[k], k))
-        det = metrics.detection_at_threshold(y, score, _just_above(score, cuts[worst]), max_false_alarm_rate)
-        out.update({"n_groups": len(cuts), "deciding_group": worst})
+        deciding = max(cuts, key=lambda k: (cuts[k], k))
+        cut = cuts[deciding]
+        out.update({"n_groups": len(cuts), "deciding_group": deciding})
+    else:
+        cut = metrics.false_alarm_cut(y, score, max_false_alarm_rate)
+    det = metrics.detection_at_threshold(y, score, metrics.threshold_above(score, cut), max_false_alarm_rate)
     out.update({"threshold": det.threshold, "n_negative": det.n_negative, "n_positive": det.n_positive,
                 "validation_detection_rate": det.detection_rate, "validation_false_alarm_rate": det.false_alarm_rate})
     return out
@@ -72,19 +72,3 @@ def threshold_groups(table: pd.DataFrame, rows: np.ndarray) -> np.ndarray:
     veh = table["vehicle_id"].to_numpy()[rows]
     return np.where(pd.isna(veh), run, veh.astype(str))
 
-
-def _cut(y: np.ndarray, score: np.ndarray, max_false_alarm_rate: float) -> float:
-    """The negative score a threshold must exceed to flag at most the bound's share of the negatives
-    (:func:`models.metrics.detection_at_far`'s s_(k+1)); -inf when the bound allows flagging them all."""
-    s_neg = np.sort(score[~is_low_adhesion(y) & np.isfinite(score)])[::-1]
-    k = int(np.floor(max_false_alarm_rate * int((~is_low_adhesion(y)).sum()) + 1e-9))
-    return float(s_neg[k]) if k < s_neg.size else float("-inf")
-
-
-def _just_above(score: np.ndarray, cut: float) -> float:
-    """The lowest threshold that flags no window at or below ``cut``, midway to the next score."""
-    finite = score[np.isfinite(score)]
-    if cut == float("-inf"):
-        return float(finite.min()) if finite.size else float("nan")
-    above = finite[finite > cut]
-    return float(0.5 * (cut + above.min())) if above.size else float(np.nextafter(cut, np.inf))
