@@ -7,7 +7,8 @@ bin_length_m: 200.0          # length of a distance bin of sections.parquet alon
 state_window_h: 6.0          # adhesion changes within hours (leaf fall, dew): the last 6 h are "now"
 state_half_life_h: 2.0       # a pass 2 h old counts half as much as one just now
 timeline_period_h: 24.0      # the per-day view (periods aligned to UTC midnight)
-runs_per_partition: 4        # runs per work unit; peak memory ~ one partition per worker
+runs_per_partition: 8        # runs per work unit at most; peak memory ~ one partition per worker
+samples_per_partition: 48000  # and run samples at most (8 min at 100 Hz; a longer run is a partition alone); null: no cap
 engine: local                # local (process pool on this machine) | dask
 n_workers: 2                 # local processes, or LocalCluster workers for --engine dask
 scheduler_timeout_s: 10.0    # give up on an unreachable --scheduler after this long

@@ -260,7 +260,7 @@ def remove_sensor_bias(df: pd.DataFrame, columns: Iterable[str] | None = None) -
 
 #: the last few references with their bias removed: (the reference frame, columns, the result)
 _UNBIASED_REFERENCES: list[tuple[pd.DataFrame, tuple[str, ...], pd.DataFrame]] = []
-_UNBIASED_KEPT = 4
+_UNBIASED_KEPT = 16  #: as many as a scorer keeps references (pipeline.scoring._REFERENCES_KEPT)
 
 
 def _reference_without_bias(ref_df: pd.DataFrame, columns: Iterable[str]) -> pd.DataFrame:

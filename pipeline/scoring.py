@@ -44,7 +44,8 @@ class ScoreConfig:
     """Settings of the score stage (``configs/score.yaml``)."""
 
     bin_length_m: float = 200.0
-    runs_per_partition: int = 4
+    runs_per_partition: int = 8
+    samples_per_partition: int | None = 48_000  #: a partition's run samples at most (a longer run: alone)
     engine: str = "local"
     n_workers: int = 2
     scheduler_timeout_s: float = 10.0
@@ -61,6 +62,8 @@ class ScoreConfig:
             raise ValueError(f"bin_length_m must be positive, got {self.bin_length_m!r}")
         if self.runs_per_partition < 1:
             raise ValueError(f"runs_per_partition must be >= 1, got {self.runs_per_partition!r}")
+        if self.samples_per_partition is not None and self.samples_per_partition < 1:
+            raise ValueError(f"samples_per_partition must be >= 1 or null, got {self.samples_per_partition!r}")
         if self.engine not in ("local", "dask"):
             raise ValueError(f"engine must be 'local' or 'dask', got {self.engine!r}")
         if self.n_workers < 1:

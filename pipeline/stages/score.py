@@ -49,7 +49,7 @@ from pipeline.dataset import read_catalogue
 from pipeline.engines import SerialEngine, make_engine
 from pipeline.feature_config import DEFAULT_SENSOR_SETS, DEFAULT_SET, load_sensor_sets
 from pipeline.model_choice import choose_model
-from pipeline.partitions import (ScoreResult, file_digest, fingerprint, finalize, format_summary, model_identity,
+from pipeline.partitions import (Merger, ScoreResult, file_digest, fingerprint, format_summary, model_identity,
                                  plan_partitions, prepare_work)
 from pipeline.positions import load_section_table
 from pipeline.progress import progress
@@ -76,7 +76,7 @@ def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn
     t0 = time.perf_counter()
     out = Path(out)
     catalogue = source.catalogue()
-    parts = plan_partitions(catalogue, cfg.runs_per_partition)
+    parts = plan_partitions(catalogue, cfg.runs_per_partition, cfg.samples_per_partition)
     if not parts:
         raise ValueError("nothing to score: the dataset's catalogue is empty")
     # a new version keeps its run_id: the content hashes tell a resumed run that the data changed
@@ -89,13 +89,19 @@ def run(cfg: ScoreConfig, source: Any, model: Any, out: str | Path, featurize_fn
     if skipped:
         log.info("resuming: %d of %d partitions already done", skipped, len(parts))
     engine = engine or SerialEngine()
-    for _ in progress(engine.map_unordered(score_task, todo), "score", total=len(todo), unit="partition"):
-        pass
-    engine.release()  # a Dask cluster shuts down while the partitions are merged
-
     if as_of is None:
         as_of = latest_run_time(catalogue.to_dict("records"))
-    result = finalize(out, paths, cfg, as_of=as_of)
+    # the final merge goes on while the workers score: each partition is merged as soon as it and every
+    # partition before it are done (partitions.Merger), so the outputs do not depend on the finishing order
+    with Merger(out, len(parts), cfg, as_of=as_of) as merger:
+        queued = {t.index for t in todo}
+        for i, p in enumerate(paths):
+            if i not in queued:  # finished by an earlier, interrupted call
+                merger.add(i, p)
+        for k, _ in progress(engine.map_unordered(score_task, todo), "score", total=len(todo), unit="partition"):
+            merger.add(todo[k].index, paths[todo[k].index])
+        engine.release()  # a Dask cluster shuts down while the last partitions are merged
+        result = merger.close()
     if report:
         write_report(result.sections, result.summary, result.report_path, timeline=result.timeline)
     s = result.summary
