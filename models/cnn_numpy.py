@@ -22,8 +22,13 @@ from numpy.lib.stride_tricks import sliding_window_view
 BN_EPS = 1e-5
 #: indices of the Conv1d layers in ``features`` (each followed by its BatchNorm1d and ReLU)
 CONV_LAYERS = (0, 3, 6)
-#: windows per matrix product (bounds the patch matrix at ~60 MB for the default network)
-BATCH = 2048
+#: windows per matrix product: the patch matrix of the first convolution is ~7.5 MB for the default network,
+#: so a block's layers stay in the cache (888 windows, one thread: 2048 a block 39 ms, 512 18 ms, 256 17 ms,
+#: 64 20 ms, 32 34 ms; docs/scoring.md). A window's logits can change in the last bits with the size of its
+#: block (the BLAS kernel that size gets), so the same windows in the same order give the same logits.
+BATCH = 256
+#: windows standardised at a time (float64 temporaries of ~1.5 MB for the default network's inputs)
+STANDARDISE_ROWS = 128
 #: the constructor parameters of :class:`models.torch_model.CNNClassifier` (tested equal to its ``get_params``)
 CNN_PARAMS = ("n_channels", "width", "kernel_size", "first_stride", "max_epochs", "batch_size", "lr",
               "weight_decay", "validation_fraction", "patience", "n_threads", "random_state")
@@ -164,19 +169,35 @@ class CNNPredictor:
         if names is not None and self.feature_names_in_ is not None \
                 and [str(c) for c in names] != [str(c) for c in self.feature_names_in_]:
             raise ValueError("CNN: the input's column names differ from those it was fitted on")
-        X = np.asarray(X, dtype=np.float64)
+        X = np.asarray(X)
+        if X.dtype.kind != "f":
+            X = X.astype(np.float64)
         if X.ndim != 2:
             raise ValueError(f"CNN: expected a 2-D input (windows, values), got shape {X.shape}")
         if X.shape[1] != self.n_features_in_:
             raise ValueError(f"X has {X.shape[1]} features, but the CNN is expecting {self.n_features_in_} features")
-        if np.isinf(X).any():
-            raise ValueError("CNN: input contains infinity")
         return X
+
+    def _standardised(self, X: np.ndarray) -> np.ndarray:
+        """:func:`standardised` of the channel windows of ``X`` (in float64, as the estimator), float32 out.
+
+        Row block by row block: the float64 temporaries of a partition's windows (~10 MB) no longer leave
+        the cache between the passes; elementwise, so the same values as one call over all rows.
+        """
+        out = np.empty((X.shape[0], self.n_channels, X.shape[1] // self.n_channels), dtype=np.float32)
+        for a in range(0, X.shape[0], STANDARDISE_ROWS):
+            x = np.asarray(X[a:a + STANDARDISE_ROWS], dtype=np.float64)
+            if np.isinf(x).any():
+                raise ValueError("CNN: input contains infinity")
+            out[a:a + STANDARDISE_ROWS] = standardised(channel_windows(x, self.n_channels), self.channel_mean_,
+                                                       self.channel_std_)
+        return out
 
     def predict_proba(self, X) -> np.ndarray:
         """Softmax class probabilities, columns in ``classes_`` order [-]."""
-        X3 = channel_windows(self._check(X), self.n_channels)
-        return self.numpy_net_.predict_proba(standardised(X3, self.channel_mean_, self.channel_std_))
+        X = self._check(X)
+        channel_windows(X[:0], self.n_channels)  # a column count that is not a multiple: the error up front
+        return self.numpy_net_.predict_proba(self._standardised(X))
 
     def predict(self, X) -> np.ndarray:
         """Most probable class of each window."""

@@ -43,6 +43,9 @@ META_COLUMNS = [
     "has_kbf", "misalignment_s",
 ]
 
+#: the metadata columns of a ``tabular=False`` table (besides the window geometry and the labels)
+RAW_ONLY_META = ("run_id", "reference_run_id", "has_reference", "has_kbf")
+
 
 @dataclass
 class RunFeatures:
@@ -86,8 +89,8 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
         paper's Fig. 7 robustness check) [s].
     tabular : bool
         False skips the S&G, statistics and KBF columns (the table then has only the
-        window geometry, ids, reference and label columns) for models that read the
-        raw windows alone (scoring with the CNN).
+        window geometry, :data:`RAW_ONLY_META` and the label columns) for models that read
+        the raw windows alone (scoring with the CNN).
     channels : iterable of str, optional
         The run channels to use (a sensor set, or what a run has). Only the columns computable from
         them are computed (:func:`pipeline.feature_config.column_channels`); the others are NaN and
@@ -199,6 +202,9 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
         change = np.flatnonzero(levels[1:] != levels[:-1])
         meta["level_change_s"] = time_s[change[0] + 1] if len(change) else np.nan
         meta["level_change_m"] = dist_m[change[0] + 1] if len(change) else np.nan
+    if not tabular:  # what a raw-window model's scorer reads of the table (pipeline.window_scores), no more:
+        # each further metadata column cost ~70 us of pandas a run, a third of a CNN's featurizing
+        meta = {k: meta[k] for k in RAW_ONLY_META if k in meta}
     # One DataFrame constructor (column-by-column assignment cost ~20 % of a run's features).
     columns = {**{k: np.full(nw, v, dtype=object if isinstance(v, str) or v is None else None)
                   for k, v in meta.items()}, **out}
