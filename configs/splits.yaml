@@ -20,9 +20,16 @@ unseen_sections: [S04, S05]
 validation:
   by: run            # run: hash of run_id. A fleet grid should use `vehicle` (a threshold fixed on vehicles
                      # the model never saw transfers to new vehicles); runs without vehicle_id fall back to run
-  fraction: 0.15     # [assumed] about 15 % of the training runs: on the default grid 9 of 84 (1 dry reference,
-                     # 2 dry, 2 wet, 2 low, 1 step, 1 varying; none very low), 999 windows
-  seed: 0
+  fraction: 0.15     # [assumed] about 15 % of the training runs
+  seed: 13           # the draw must leave every unseen_family fold validation windows of every level (a fold
+                     # fixes its threshold on the validation runs of the OTHER families). Chosen by that
+                     # criterion alone, before any model was scored with it: the smallest seed whose draw on
+                     # the default grid (69 training runs) holds at most 1.3 x 15 % of them and gives every
+                     # fold >= 40 windows of each level. Seed 0 drew 5 runs, all on b176_low (that fold had no
+                     # threshold; the hydraulic fold no wet window); seed 13 draws 11 runs (1,221 windows), both
+                     # spectra, the three creep laws and three dampers (no viscous run: that fold fixes its threshold
+                     # on the other families' anyway), the worst fold (friction) 47 / 102 / 275 / 131 windows by level.
+                     # docs/models.md "The validation draw"
 unseen_vehicle:
   vehicles: []       # named held-out vehicles (vehicle_id), in addition to the hashed fraction
   fraction: 0.2      # [assumed] about one vehicle in five of a fleet, drawn by hash of vehicle_id
