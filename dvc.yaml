@@ -35,6 +35,7 @@ stages:
       - pipeline/bandwidth.py
       - features/kbf_model.py
       - pipeline/dataset.py
+      - pipeline/frames.py
       - pipeline/run_identity.py
       - pipeline/locks.py
       - pipeline/adapters
@@ -62,6 +63,7 @@ stages:
       - pipeline/bandwidth.py
       - pipeline/references.py
       - pipeline/dataset.py
+      - pipeline/frames.py
       - pipeline/engines.py
       - pipeline/dask_probe.py
       - pipeline/progress.py
@@ -98,6 +100,7 @@ stages:
       - pipeline/engines.py
       - pipeline/dask_probe.py
       - pipeline/dataset.py
+      - pipeline/frames.py
       - pipeline/storage.py
       - pipeline/config.py
       - railsim/params.py
@@ -142,6 +145,7 @@ stages:
       - pipeline/splits.py
       - pipeline/tracking.py
       - pipeline/dataset.py
+      - pipeline/frames.py
       - pipeline/storage.py
       - pipeline/config.py
       - railsim/params.py

@@ -41,6 +41,7 @@ stages:
       - ../pipeline/bandwidth.py
       - ../features/kbf_model.py
       - ../pipeline/dataset.py
+      - ../pipeline/frames.py
       - ../pipeline/run_identity.py
       - ../pipeline/locks.py
       - ../pipeline/adapters
@@ -68,6 +69,7 @@ stages:
       - ../pipeline/bandwidth.py
       - ../pipeline/references.py
       - ../pipeline/dataset.py
+      - ../pipeline/frames.py
       - ../pipeline/engines.py
       - ../pipeline/dask_probe.py
       - ../pipeline/progress.py
@@ -100,6 +102,7 @@ stages:
       - ../pipeline/engines.py
       - ../pipeline/dask_probe.py
       - ../pipeline/dataset.py
+      - ../pipeline/frames.py
       - ../pipeline/storage.py
       - ../pipeline/config.py
       - ../railsim/params.py
@@ -151,6 +154,7 @@ stages:
       - ../pipeline/splits.py
       - ../pipeline/tracking.py
       - ../pipeline/dataset.py
+      - ../pipeline/frames.py
       - ../pipeline/storage.py
       - ../pipeline/config.py
       - ../railsim/params.py

@@ -36,6 +36,7 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
+from pipeline.frames import ColumnFrame
 from pipeline.storage import METADATA_KEY, atomic_path, code_version, read_parquet_metadata, write_parquet_atomic
 
 log = logging.getLogger(__name__)
@@ -243,9 +244,13 @@ def read_run(dataset_dir: str | Path, run_id: str, columns: list[str] | None = N
     return read_run_row(dataset_dir, _row(cat, run_id, dataset_dir, version), columns=columns)
 
 
-def read_run_row(dataset_dir: str | Path, row: Any, columns: list[str] | None = None
-                 ) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """:func:`read_run` of the run version whose catalogue row (a Series or a dict) is ``row``."""
+def read_run_row(dataset_dir: str | Path, row: Any, columns: list[str] | None = None, light: bool = False
+                 ) -> tuple[pd.DataFrame | ColumnFrame, dict[str, Any]]:
+    """:func:`read_run` of the run version whose catalogue row (a Series or a dict) is ``row``.
+
+    ``light``: the columns as a :class:`pipeline.frames.ColumnFrame` (numpy, no pandas), for a reader
+    that only cuts them into windows.
+    """
     path = Path(dataset_dir) / row["path"]
     # one file holds one run version (run_relpath): opened once for its metadata and its columns (no row
     # filter, which would make pyarrow build a dataset over the file and double the read time)
@@ -255,7 +260,7 @@ def read_run_row(dataset_dir: str | Path, row: Any, columns: list[str] | None = 
     meta = json.loads(raw) if raw else {}
     meta.update({k: _plain(v) for k, v in row.items() if k not in meta or k in
                  ("duration_s", "n_samples", "version", "is_latest", "path", "channels")})
-    return table.to_pandas(), meta
+    return (ColumnFrame.from_arrow(table) if light else table.to_pandas()), meta
 
 
 def _plain(v):

@@ -28,6 +28,7 @@ from pipeline.bandwidth import refuse_unsupported
 from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.engines import Engine, SerialEngine
 from pipeline.feature_config import SPEED_CHANNEL, FeaturizeConfig, kbf_channels
+from pipeline.frames import ColumnFrame
 from pipeline.kbf_features import estimator_model, kbf_window_columns
 from pipeline.progress import progress
 from pipeline.references import plan_references
@@ -119,6 +120,9 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     held = memo.setdefault("inputs", inputs)
     if not (all(a is b for a, b in zip(held[0], inputs[0])) and held[1] == inputs[1]):
         raise ValueError("featurize_run: `shared` was filled by a call on other inputs")
+    if tabular:  # the tabular features use pandas; a light ColumnFrame (pipeline.frames) serves the raw windows only
+        run_df = run_df.to_pandas() if isinstance(run_df, ColumnFrame) else run_df
+        ref_df = ref_df.to_pandas() if isinstance(ref_df, ColumnFrame) else ref_df
 
     def usable(*chs: str) -> bool:
         return avail is None or all(c in avail for c in chs)
@@ -244,13 +248,15 @@ def _reference_free(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeConfig
     return free, has_kbf
 
 
-def remove_sensor_bias(df: pd.DataFrame, columns: Iterable[str] | None = None) -> pd.DataFrame:
+def remove_sensor_bias(df: pd.DataFrame | ColumnFrame, columns: Iterable[str] | None = None
+                       ) -> pd.DataFrame | ColumnFrame:
     """Subtract each sensor channel's run mean (gyro bias ~1 deg/s dwarfs a wheelset's few mrad/s).
 
     Sensor channels are the measured ones of docs/contracts.md: ``ws*``, ``bogie*`` and ``body_*``
     columns that are not truth-only (creep, gravitational) and not ``true_*``. On straight track
     their true mean is about zero, so the run mean estimates the bias. With ``columns``, only
     those columns (plus time, distance, speed and the level) are kept, which is much cheaper.
+    A :class:`pipeline.frames.ColumnFrame` in gives one out.
     """
     truth_only = ("_creep_force_N", "_creep_moment_Nm", "_gravitational_force_N")
     keep = list(df.columns) if columns is None else [
@@ -261,7 +267,7 @@ def remove_sensor_bias(df: pd.DataFrame, columns: Iterable[str] | None = None) -
         if c.startswith(("ws", "bogie", "body_")) and not c.endswith(truth_only):
             x = x.astype(float) - np.nanmean(x.astype(float))
         data[c] = x
-    return pd.DataFrame(data, copy=False)
+    return ColumnFrame(data) if isinstance(df, ColumnFrame) else pd.DataFrame(data, copy=False)
 
 
 #: the last few references with their bias removed: (the reference frame, columns, the result)

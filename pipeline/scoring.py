@@ -103,7 +103,7 @@ class DatasetSource:
 
     def __init__(self, dataset: str | Path, references: str | Path | None = None, reference_policy: Any = None,
                  positions: SectionTable | None = None, columns: Sequence[str] | None = None,
-                 cache_key: str | None = None):
+                 cache_key: str | None = None, light: bool = False):
         self.dataset = str(dataset)
         self.references = str(references or dataset)
         self.reference_policy = reference_policy
@@ -113,6 +113,9 @@ class DatasetSource:
         #: identity of the catalogues (and section table): with one, each process keeps them and a few
         #: references across the tasks of a scoring call, instead of reading them again per task
         self.cache_key = cache_key
+        #: runs as light numpy frames (pipeline.frames), for a featurizer that only cuts raw windows; not with a
+        #: section table (map-matching needs pandas)
+        self.light = bool(light) and positions is None
 
     def catalogue(self) -> pd.DataFrame:
         """The runs to score: the latest version of every run in the dataset."""
@@ -162,7 +165,7 @@ class DatasetSource:
             have = self._cached(f"channels:{dataset}", lambda: _channels_by_run(rows)).get(run_id)
             columns = None if have is None else [c for c in self.columns if c in have]
         kw = {} if columns is None else {"columns": columns}
-        df, meta = (read_run_row(dataset, latest[run_id], **kw) if run_id in latest
+        df, meta = (read_run_row(dataset, latest[run_id], light=self.light, **kw) if run_id in latest
                     else read_run(dataset, run_id, catalogue=rows, **kw))  # not there: read_run's error
         return apply_positions(df, {**meta, "run_id": run_id}, self.positions)
 

@@ -193,7 +193,8 @@ def run_cli(args: argparse.Namespace) -> int:
     data_id = ":".join(file_digest(Path(d) / "catalogue.parquet") for d in (args.dataset, args.references or args.dataset))
     source = DatasetSource(args.dataset, args.references, reference_policy=fcfg.reference, positions=positions,
                            columns=featurizer_columns(*configs, tabular=tabular, channels=channels),
-                           cache_key=data_id + ":" + (file_digest(repo_path(cfg.sections_table)) if positions else "-"))
+                           cache_key=data_id + ":" + (file_digest(repo_path(cfg.sections_table)) if positions else "-"),
+                           light=not tabular)  # a raw-window model's runs as numpy columns (pipeline.frames)
     featurize_fn = default_featurize_fn(*configs, tabular=tabular, channels=channels)
     # Warm here (forked workers inherit it) and in every worker that is not forked from this process.
     warm = (str(model_dir), *map(str, configs), tabular)

@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from pipeline.config import CONFIG_DIR, load_vehicle
@@ -119,3 +120,23 @@ def test_shared_memo_gives_the_same_misaligned_copies(runs, cfg):
         featurize_run(vlow, vmeta, dry, dmeta, cfg, vehicle, channels=["bogie1_lateral_acc_m_s2"], shared=shared)
     with pytest.raises(ValueError, match="other inputs"):  # another config
         featurize_run(vlow, vmeta, dry, dmeta, dataclasses.replace(cfg), vehicle, shared=shared)
+
+
+def test_light_column_frames_give_the_same_features_as_dataframes(runs, cfg):
+    # the scorer of a raw-window model reads runs as pipeline.frames.ColumnFrame (numpy from Arrow): the same
+    # table and raw windows as from pandas; a tabular call converts them and matches too
+    import pyarrow as pa
+
+    from pipeline.frames import ColumnFrame
+
+    (dry, dmeta), (vlow, vmeta) = runs["r_dry"], runs["r_very_low"]
+
+    def light(df):
+        return ColumnFrame.from_arrow(pa.Table.from_pandas(df, preserve_index=False))
+
+    for tabular in (False, True):
+        a = featurize_run(vlow, vmeta, dry, dmeta, cfg, load_vehicle(), tabular=tabular)
+        b = featurize_run(light(vlow), vmeta, light(dry), dmeta, cfg, load_vehicle(), tabular=tabular)
+        pd.testing.assert_frame_equal(a.table, b.table, check_exact=True)
+        np.testing.assert_array_equal(a.raw, b.raw)
+    assert "sg_magnitude__bogie1_lateral_acc_m_s2" in b.table  # the tabular call really ran
