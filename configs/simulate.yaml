@@ -30,3 +30,7 @@ fleet_seed: 4242                # [assumed]
 # Track spectrum of section S<k>: track_spectra[(k - 1) % 2]: S01, S03, S05 ERRI B176 low (the calibrated
 # level), S02, S04 FRA class 6 (about 2x its RMS over 3-70 m): both families in training and unseen sections.
 track_spectra: [b176_low, fra6]
+# [issue 10] between the trained speeds and scales (the independent simulator's 160 km/h and 0.75): each
+# training section once more at this cell, a dry reference pass and pass 1 of every scenario (21 runs). They
+# only test (configs/splits.yaml interpolated_conditions bands), so the models train on what they did before.
+interpolated_cells: [[160.0, 0.75]]

@@ -64,6 +64,9 @@ class GridConfig:
     scale_range: list[float] = field(default_factory=list)      # [lo, hi]: continuous scales instead of the list
     cells_per_section: int = 0           # with the ranges: (speed, scale) cells drawn per section
     spectrum_limits: dict[str, list[float]] = field(default_factory=dict)  # spectrum -> [max km/h, max scale]
+    #: [km/h, scale] cells run on the training sections for the interpolated_conditions split only (a dry
+    #: reference pass and pass 1 of every scenario; configs/splits.yaml's bands keep them out of training)
+    interpolated_cells: list[list[float]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:
@@ -95,6 +98,9 @@ class GridConfig:
             if sp not in TRACK_SPECTRA or len(lim) != 2 or not (lim[0] > 0 and lim[1] >= 0):
                 raise ValueError(f"spectrum_limits.{sp}: expected a spectrum of {', '.join(TRACK_SPECTRA)} "
                                  f"-> [max speed km/h > 0, max scale >= 0], got {lim!r}")
+        for cell in self.interpolated_cells:
+            if len(cell) != 2 or not (cell[0] > 0 and cell[1] >= 0):
+                raise ValueError(f"interpolated_cells: expected [speed km/h > 0, scale >= 0], got {cell!r}")
         if bool(self.speed_range_kmh) != bool(self.scale_range) or bool(self.speed_range_kmh) != (
                 self.cells_per_section > 0):
             raise ValueError("speed_range_kmh, scale_range and cells_per_section > 0 go together (continuous cells)")
@@ -227,6 +233,17 @@ def grid_specs(cfg: GridConfig, vehicle=None, levels=None) -> list[RunSpec]:
                         add(section, p, sc, kmh, scale,
                             speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter),
                             degrade=cfg.degrade_fraction, cell=cell)
+    # Conditions between the trained ones (the interpolated_conditions split), after every other run so that
+    # those keep their seeds: each training section at each cell, its own dry reference pass and pass 1.
+    for section in cfg.train_sections if cfg.interpolated_cells else []:
+        k = _section_number(section)
+        jit = np.random.default_rng([cfg.track_seed_base + k, 2])
+        pick = np.random.default_rng([cfg.fleet_seed, k, 2])
+        for kmh, scale in cfg.interpolated_cells:
+            add(section, 0, "constant_dry", float(kmh), float(scale))
+            for sc in cfg.scenarios:
+                add(section, 1, sc, float(kmh), float(scale),
+                    speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter), degrade=cfg.degrade_fraction)
     ids = [s.run_id for s in specs]
     if len(set(ids)) != len(ids):
         raise ValueError("simulate grid: duplicate run ids (repeated speeds, scales or scenarios in the config?)")

@@ -236,7 +236,7 @@ def test_fleet_grid_metadata_reaches_the_catalogue_and_does_not_depend_on_worker
 def test_default_grid_varies_vehicles_and_families_at_todays_size():
     """Issue 10: several vehicles and two alternatives on each family axis, on both sides of the split keys."""
     specs = grid_specs(load_config(GridConfig, DEFAULT_GRID_PATH))
-    assert 200 <= len(specs) <= 220  # today's 212 runs of 60 s: dvc repro time does not grow
+    assert 220 <= len(specs) <= 240  # today's 212 + 21 interpolated runs of 60 s: dvc repro time does not grow
     train = [s for s in specs if s.section in ("S01", "S02", "S03")]
     unseen = [s for s in specs if s.section in ("S04", "S05")]
     for axis in (lambda s: s.vehicle.damper_model, lambda s: s.vehicle.creep_model, lambda s: s.track_spectrum):
@@ -397,3 +397,30 @@ def test_arrow_columns_are_pa_array_without_importing_pandas(tmp_path):
             "assert rc == 0; assert 'pandas' not in sys.modules, 'pandas imported'")
     repo = Path(__file__).resolve().parents[2]
     subprocess.run([sys.executable, "-c", code], check=True, cwd=repo, env={**os.environ, "PYTHONPATH": str(repo)})
+
+
+def test_interpolated_cells_come_last_and_leave_the_other_runs_unchanged():
+    """The interpolated_conditions runs of the default grid (issue 10: 160 km/h, irregularity 0.75) are added after
+    every other run, so those keep their seeds and vehicles; each falls in the split's bands, on a training section."""
+    import dataclasses
+
+    from pipeline.splits import assign_splits, load_splits
+
+    cfg = load_config(GridConfig, DEFAULT_GRID_PATH)
+    assert cfg.interpolated_cells == [[160.0, 0.75]]
+    specs = grid_specs(cfg)
+    without = grid_specs(dataclasses.replace(cfg, interpolated_cells=[]))
+    key = lambda s: (s.run_id, s.noise_seed, s.speed_m_s, s.track_seed, s.vehicle.vehicle_id)  # noqa: E731
+    assert [key(s) for s in specs[:len(without)]] == [key(s) for s in without]
+    extra = specs[len(without):]
+    assert len(extra) == len(cfg.train_sections) * (1 + len(cfg.scenarios))
+    assert {s.section for s in extra} == set(cfg.train_sections)
+    assert all(s.irregularity_scale == 0.75 and 130 < s.speed_m_s * 3.6 < 180 for s in extra)
+    # their split, from their metadata alone: interpolated_conditions (or unseen_vehicle, which comes first)
+    table = pd.DataFrame({"run_id": [s.run_id for s in extra], "section": [s.section for s in extra],
+                          "pass_index": [s.pass_index for s in extra], "vehicle_id": [s.vehicle.vehicle_id for s in extra],
+                          "speed_m_s": [s.speed_m_s for s in extra], "irregularity_scale": [s.irregularity_scale for s in extra]})
+    names = set(assign_splits(table, load_splits()))
+    assert "interpolated_conditions" in names and names <= {"interpolated_conditions", "unseen_vehicle"}
+    with pytest.raises(ValueError, match="interpolated_cells"):
+        dataclasses.replace(cfg, interpolated_cells=[[160.0]])
