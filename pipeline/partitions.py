@@ -153,8 +153,9 @@ class Merger:
     def __enter__(self) -> "Merger":
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.abort() if exc[0] is not None else None
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is not None:  # an error before close: windows.parquet stays as it was
+            self.abort()
 
     def add(self, index: int, path: Path) -> None:
         """Partition ``index`` is finished at ``path``; merge it and every waiting successor."""
