@@ -32,6 +32,7 @@ per-run work is :mod:`pipeline.scoring`, run on an engine (:mod:`pipeline.engine
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import time
 from dataclasses import asdict, replace
@@ -39,6 +40,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 # The featurizer's numerics, imported here so that forked workers inherit them.
 import features.align  # noqa: F401
@@ -199,7 +201,12 @@ def run_cli(args: argparse.Namespace) -> int:
     # Warm here (forked workers inherit it) and in every worker that is not forked from this process.
     warm = (str(model_dir), *map(str, configs), tabular)
     warm_worker(*warm)
-    with make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
+    # One worker is one core, as each of the local engine's workers is kept to one native thread: in this process
+    # the BLAS pool would add a second, spinning thread for the CNN's small products (the same wall time at about
+    # twice the CPU-s on the default grid, docs/scoring.md)
+    serial = cfg.engine == "local" and cfg.n_workers <= 1
+    with threadpool_limits(1) if serial else contextlib.nullcontext(), \
+            make_engine(cfg.engine, n_workers=cfg.n_workers, scheduler=args.scheduler,
                      timeout_s=cfg.scheduler_timeout_s, setup=warm_worker, setup_args=warm) as engine:
         result = run(cfg, source, str(model_dir), args.out, featurize_fn, engine=engine,
                      model_id=":".join([model_identity(str(model_dir)), file_digest(fcfg_path),

@@ -127,3 +127,29 @@ def test_cli_runs_too_short_for_one_window_end_with_a_clear_error(fleet, capsys,
     assert rc == 1 and "scored 3 runs" not in captured.out
     assert "nothing scored: 3 run(s), 0 windows; every run is shorter than one 5 s feature window" in captured.err
     assert "longest: short_" in captured.err and "3.00 s" in captured.err
+
+
+def test_one_worker_scores_on_one_native_thread(fleet, tmp_path, monkeypatch):
+    # --workers 1 scores in this process; like each local worker it keeps BLAS to one thread (a second one only
+    # spun: the same wall time at about twice the CPU-s), and the limit ends with the call
+    from threadpoolctl import threadpool_info
+
+    import pipeline.stages.score as stage
+    from pipeline.cli import main
+
+    if not (fleet / "model").exists():
+        _fit_model(fleet)
+    seen = []
+    real_run = stage.run
+
+    def spy(*a, **k):
+        seen.append({i["internal_api"]: i["num_threads"] for i in threadpool_info()})
+        return real_run(*a, **k)
+
+    monkeypatch.setattr(stage, "run", spy)
+    before = {i["internal_api"]: i["num_threads"] for i in threadpool_info()}
+    rc = main(["score", "--dataset", str(fleet / "ds"), "--model", str(fleet / "model"), "--out", str(tmp_path / "o"),
+               "--workers", "1", "--no-report"])
+    assert rc == 0 and len(seen) == 1
+    assert seen[0] and all(n == 1 for n in seen[0].values())
+    assert {i["internal_api"]: i["num_threads"] for i in threadpool_info()} == before
