@@ -13,7 +13,13 @@ gradient_boosting:
   # pays it (issue 10's 5-minute budget)
   max_iter: 150
   learning_rate: 0.08
-  max_leaf_nodes: 31
+  # Chosen on the training split alone (bench/family_cv.py, docs/models.md "Tree size chosen by nested
+  # family folds"): leave each damper, creep-law and spectrum family out of the TRAINING runs, fit on the
+  # rest, score the left-out family's training runs; the worst of the 9 inner folds decides. Of 16 settings
+  # (leaves 7/31, min_samples_leaf 20/200, l2 1/10, feature share 1/0.3) small trees with big leaves
+  # transferred best: inner worst 0.425 against 0.353 for the 31 leaves / 20 samples used before.
+  max_leaf_nodes: 7
+  min_samples_leaf: 200
   l2_regularization: 1.0
   calibration: isotonic
   cv: 3                # calibration folds: three boosters, each calibrated (isotonic) on its held-out third of the
@@ -21,9 +27,11 @@ gradient_boosting:
                        # 1.5 CPU-s a fit) but measured worse on 2026-12-22: worst split 0.382 -> 0.311 (paper_full),
                        # 0.163 -> 0.086 (bogie_acc), 0.118 -> 0.102 (body_imu). Fine for a quick `dvc exp run -S`.
   n_threads: 1         # OpenMP spin-waiting made fits ~15x slower on the shared 2-core machine (docs/models.md)
-# Per sensor set (configs/sensor_sets.yaml), the gradient_boosting keys that differ for its model (none today:
-# bogie_acc's 150 iterations became everyone's).
-gradient_boosting_by_set: {}
+# Per sensor set (configs/sensor_sets.yaml), the gradient_boosting keys that differ for its model. The same
+# inner folds on each set's own columns: bogie_acc 0.128 -> 0.167 with the small trees (kept), body_imu
+# 0.146 -> 0.135 (so it keeps the trees of before).
+gradient_boosting_by_set:
+  body_imu: {max_leaf_nodes: 31, min_samples_leaf: 20}
 cnn:
   max_epochs: 25
   batch_size: 128

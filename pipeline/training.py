@@ -42,6 +42,7 @@ class GradientBoostingSettings:
     max_iter: int = 300
     learning_rate: float = 0.08
     max_leaf_nodes: int = 31
+    min_samples_leaf: int = 20
     l2_regularization: float = 1.0
     calibration: str = "isotonic"
     cv: int = 3          # calibration folds; 1: one grouped hold-out split (models/classifier.py)
