@@ -1,6 +1,7 @@
 """Nested leave-one-family-out on the training split: the tree size of configs/train.yaml's gradient boosting.
 
     .venv/bin/python bench/family_cv.py [--features data/features/features.parquet] [--set paper_full]
+                                        [--splits configs/splits.yaml] [--train-config configs/train.yaml]
 
 Not a speed benchmark: the selection procedure behind ``gradient_boosting.max_leaf_nodes`` and
 ``min_samples_leaf`` (docs/models.md "Tree size chosen by nested family folds"). It reads only the
@@ -66,12 +67,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--features", type=Path, default=REPO / "data/features/features.parquet")
     ap.add_argument("--set", default="paper_full", help="sensor set whose columns the booster gets")
+    ap.add_argument("--splits", type=Path, default=None, help="splits config (default configs/splits.yaml)")
+    ap.add_argument("--train-config", type=Path, default=None, help="train config (default configs/train.yaml)")
     ap.add_argument("--only-current-and", nargs="*", metavar="KEY=VALUE",
                     help="instead of the grid, compare the current setting with this one")
     args = ap.parse_args(argv)
     table = pd.read_parquet(args.features)
     feature_config = json.loads(pq.read_schema(args.features).metadata[b"adhesion"])["config"]
-    cfg, tc = load_splits(), load_train_config()
+    cfg = load_splits(args.splits) if args.splits else load_splits()
+    tc = load_train_config(args.train_config) if args.train_config else load_train_config()
     columns = feature_columns(table, tc)
     if args.set != "paper_full":
         columns = load_sensor_sets()[args.set].columns(columns, feature_config)
