@@ -213,6 +213,13 @@ def grid_specs(cfg: GridConfig, vehicle=None, levels=None) -> list[RunSpec]:
             degrade_seed=kseed * 100 + pass_index, extra={"scenario_details": details},
             vehicle=car, track_spectrum=spectrum))
 
+    def add_cell(section, kmh, scale, jit, cell=None):
+        """A cell's dry reference pass (0) and pass 1 of every scenario, at jittered speeds over a degraded track."""
+        add(section, 0, "constant_dry", kmh, scale, cell=cell)
+        for sc in cfg.scenarios:
+            add(section, 1, sc, kmh, scale, speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter),
+                degrade=cfg.degrade_fraction, cell=cell)
+
     for section in list(cfg.train_sections) + list(cfg.unseen_sections):
         # Every pass after the reference runs at a slightly different speed over a slightly changed
         # track, as a fleet's later runs do: a model trained only on passes identical to their
@@ -222,10 +229,7 @@ def grid_specs(cfg: GridConfig, vehicle=None, levels=None) -> list[RunSpec]:
         pick = np.random.default_rng([cfg.fleet_seed, k])
         cells = _cells(cfg, k, _spectrum(cfg, k))
         for kmh, scale, cell in cells:
-            add(section, 0, "constant_dry", kmh, scale, cell=cell)
-            for sc in cfg.scenarios:
-                add(section, 1, sc, kmh, scale, speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter),
-                    degrade=cfg.degrade_fraction, cell=cell)
+            add_cell(section, kmh, scale, jit, cell)
         if section in cfg.train_sections:
             for p in range(2, 2 + cfg.repeat_passes):
                 for kmh, scale, cell in cells:
@@ -240,10 +244,7 @@ def grid_specs(cfg: GridConfig, vehicle=None, levels=None) -> list[RunSpec]:
         jit = np.random.default_rng([cfg.track_seed_base + k, 2])
         pick = np.random.default_rng([cfg.fleet_seed, k, 2])
         for kmh, scale in cfg.interpolated_cells:
-            add(section, 0, "constant_dry", float(kmh), float(scale))
-            for sc in cfg.scenarios:
-                add(section, 1, sc, float(kmh), float(scale),
-                    speed_factor=1.0 + jit.uniform(-cfg.speed_jitter, cfg.speed_jitter), degrade=cfg.degrade_fraction)
+            add_cell(section, float(kmh), float(scale), jit)
     ids = [s.run_id for s in specs]
     if len(set(ids)) != len(ids):
         raise ValueError("simulate grid: duplicate run ids (repeated speeds, scales or scenarios in the config?)")
