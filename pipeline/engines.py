@@ -175,9 +175,19 @@ class LocalEngine(Engine):
 
 
 #: settings of the LocalCluster this engine starts: the worker's statistical profiler samples every task
-#: thread's stack each 10 ms for the dashboard (which is off), at a cost measured in CPU seconds per task
+#: thread's stack each 10 ms for the dashboard (which is off), at a cost measured in CPU seconds per task;
+#: no HTTP routes (prometheus, health, the dashboard's statics: nobody can see a private cluster's pages)
 LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
-                        "distributed.admin.system-monitor.interval": "2s"}
+                        "distributed.admin.system-monitor.interval": "2s",
+                        "distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+
+#: the HTTP server a scheduler starts even without a dashboard: on a free loopback port, not 8787 (a second
+#: LocalCluster on the machine, e.g. two scoring calls at once, otherwise warns "Port 8787 is already in use")
+LOCAL_HTTP_ADDRESS = "127.0.0.1:0"
+
+#: how often a LocalCluster's nanny looks whether its forked worker has started [s] (distributed's 0.05 is
+#: up to 50 ms of every call's start-up; the worker is up about 40 ms after the fork)
+NANNY_POLL_S = 0.005
 
 
 class DaskEngine(Engine):
@@ -243,16 +253,21 @@ class DaskEngine(Engine):
             # Forked, not spawned (distributed's default): a spawned worker imports pandas, scipy, torch
             # and the pipeline again (~4 s each, the two at once on two cores) before its first task.
             method = "fork" if processes and sys.platform.startswith("linux") else None
+            # the setup plugin goes with each worker's arguments: it runs as the worker starts, before it
+            # registers, instead of in a round trip (register_plugin) after every worker has joined
+            plugins = (_setup_plugin(setup, tuple(setup_args), processes),) if setup is not None else ()
             with dask.config.set({**LOCAL_CLUSTER_CONFIG,
                                   **({"distributed.worker.multiprocessing-method": method} if method else {})}):
                 self._cluster = LocalCluster(
                     n_workers=self.n_workers, threads_per_worker=1, processes=processes,
                     host="127.0.0.1", protocol="tcp", dashboard_address=None,
+                    scheduler_kwargs={"dashboard_address": LOCAL_HTTP_ADDRESS},
+                    worker_class=_nanny_class() if processes else None, plugins=plugins,
                     silence_logs=logging.WARNING,
                 )
             self._client = Client(self._cluster, set_as_default=False)
-        if setup is not None:  # once per worker, now and on every worker that joins later
-            self._client.register_plugin(_setup_plugin(setup, tuple(setup_args), processes or self._cluster is None))
+        if setup is not None and scheduler:  # once per worker, now and on every worker that joins later
+            self._client.register_plugin(_setup_plugin(setup, tuple(setup_args), True))
         _OPEN_DASK.add(id(self))
 
     def release(self) -> None:
@@ -336,6 +351,14 @@ def guided_chunks(n: int, n_slots: int, max_size: int = MAX_CHUNK) -> list[range
 def _run_chunk(fn: Callable, tasks: list) -> list:
     """One Dask task: ``fn`` over several of ours, in order (the first error stops the chunk)."""
     return [fn(task) for task in tasks]
+
+
+def _nanny_class():
+    """distributed's Nanny, looking every :data:`NANNY_POLL_S` for its worker's start (a private attribute:
+    if distributed renames it, the nanny polls at its own pace again, nothing else changes)."""
+    from distributed import Nanny  # noqa: PLC0415 (lazy: dask only for --engine dask)
+
+    return type("PipelineNanny", (Nanny,), {"_init_msg_interval": NANNY_POLL_S})
 
 
 def _setup_plugin(fn: Callable, args: tuple, limit_threads: bool):

@@ -186,3 +186,18 @@ def test_dask_engine_shuts_down_in_the_background_after_release():
     engine.close()
     assert engine._client.status == "closed" and engine._cluster.status.name == "closed"
     engine.close()  # closing again is harmless
+
+
+def test_two_local_clusters_at_once_bind_free_loopback_ports():
+    # two scoring calls at once each start a LocalCluster: neither may take the fixed dashboard port 8787
+    # (the second warned "Port 8787 is already in use") nor listen beyond the loopback interface
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the port warning would fail here
+        with make_engine("dask", n_workers=1, processes=False) as a, \
+                make_engine("dask", n_workers=1, processes=False) as b:
+            assert dict(a.map_unordered(_square, [2])) == dict(b.map_unordered(_square, [2])) == {0: 4}
+            for engine in (a, b):
+                http = engine._cluster.scheduler.http_server
+                assert http.address == "127.0.0.1" and http.port != 8787
