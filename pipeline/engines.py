@@ -184,7 +184,6 @@ LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distribute
 #: the HTTP server a scheduler starts even without a dashboard: on a free loopback port, not 8787 (a second
 #: LocalCluster on the machine, e.g. two scoring calls at once, otherwise warns "Port 8787 is already in use")
 LOCAL_HTTP_ADDRESS = "127.0.0.1:0"
-
 #: how often a LocalCluster's nanny looks whether its forked worker has started [s] (distributed's 0.05 is
 #: up to 50 ms of every call's start-up; the worker is up about 40 ms after the fork)
 NANNY_POLL_S = 0.005
