@@ -6,10 +6,12 @@
 Every measurement runs ``python -m pipeline score`` in a fresh subprocess, so imports, the
 model load, the worker pool and the final merge are included, as an operator sees them:
 
-- the default grid (``--dataset``, e.g. 212 runs of 60 s, 529 track-km): local engine on 2
-  workers with and without the report, and a Dask LocalCluster of 2 workers (without the
-  report, as the local run it is compared with): track-km/min end to end and the
-  ratio Dask / local; windows.parquet and sections.parquet compared across the engines;
+- the default grid (``--dataset``, e.g. 233 runs of 60 s, 585 track-km): local engine on 2
+  workers with and without the report, and ``--pairs`` back-to-back pairs of the local engine
+  and a Dask LocalCluster of 2 workers (without the report): track-km/min end to end and the
+  ratio Dask / local per pair and its median; windows.parquet and sections.parquet compared
+  across the engines; the same pairs for the long runs and for ``--large DIR`` (e.g. the fleet
+  grid, 2,020 runs, 4,061 track-km, with its own model ``--large-model``);
 - long runs: ``--long-runs`` runs of ``--tile`` x 60 s (a dry run and a low-adhesion run of
   one section tiled end to end, time and distance continued), local and Dask: the same
   throughput for long runs as for short ones is the goal;
@@ -188,6 +190,10 @@ def main() -> None:
     p.add_argument("--baseline", type=Path, default=None, metavar="DIR",
                    help="another checkout (e.g. main) whose code scores the one run too, alternating with this one")
     p.add_argument("--one-run-only", action="store_true", help="only the one-run start-up")
+    p.add_argument("--pairs", type=int, default=3, help="back-to-back local / Dask pairs per dataset (median ratio)")
+    p.add_argument("--large", type=Path, default=None, metavar="DIR",
+                   help="a larger ingested dataset for the Dask / local pairs too (e.g. fleet/data/dataset)")
+    p.add_argument("--large-model", type=Path, default=REPO / "fleet" / "artifacts" / "models" / "cnn")
     args = p.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     ds, model, w = args.dataset.resolve(), args.model.resolve(), args.work
@@ -229,16 +235,31 @@ def main() -> None:
     print(f"short vs long runs (local): {rate(grid):,.0f} vs {rate(long_l):,.0f} track-km/min "
           f"(goal >= {GOAL_KM_MIN:,.0f} for both)")
     if not args.skip_dask:
-        grid_d = score(ds, model, w / "grid_dask", engine="dask")
-        print(line("default grid, Dask LocalCluster, 2 workers, no report", grid_d), flush=True)
-        long_d = score(long_ds, model, w / "long_dask", engine="dask")
-        print(line("long runs, Dask LocalCluster, 2 workers, no report", long_d), flush=True)
-        print(f"Dask / local: default grid {rate(grid_d) / rate(grid):.2f}x, long runs "
-              f"{rate(long_d) / rate(long_l):.2f}x (goal >= 0.9x); CPU-s Dask / local "
-              f"{grid_d['cpu_s'] / grid['cpu_s']:.2f}x, {long_d['cpu_s'] / long_l['cpu_s']:.2f}x")
-        print(f"identical windows.parquet and sections.parquet across engines: grid "
-              f"{same_outputs(grid['out'], grid_d['out'])}, long runs {same_outputs(long_l['out'], long_d['out'])}")
+        fleets = [("default grid", ds, grid), ("long runs", long_ds, long_l)]
+        if args.large is not None:
+            fleets.append((f"large dataset {args.large}", args.large.resolve(), None))
+        for name, data, first_local in fleets:
+            dask_vs_local(name, data, args.large_model.resolve() if name.startswith("large") else model, w,
+                          args.pairs, first_local)
     print(f"load after {os.getloadavg()}")
+
+
+def dask_vs_local(name: str, data: Path, model: Path, w: Path, pairs: int, first_local: dict | None) -> None:
+    """``pairs`` back-to-back pairs (local, then Dask; the first local run may be one already taken): each
+    pair's ratio of track-km/min, their median, CPU seconds, and whether the outputs are identical."""
+    ratios, cpu = [], []
+    tag = name.split()[0]
+    for k in range(pairs):
+        loc = first_local if (k == 0 and first_local is not None) else score(data, model, w / f"{tag}_local")
+        dsk = score(data, model, w / f"{tag}_dask", engine="dask")
+        print(line(f"{name}, pair {k + 1}: local engine", loc), flush=True)
+        print(line(f"{name}, pair {k + 1}: Dask LocalCluster, 2 workers, no report", dsk), flush=True)
+        ratios.append(rate(dsk) / rate(loc))
+        cpu.append(dsk["cpu_s"] / loc["cpu_s"])
+        same = same_outputs(loc["out"], dsk["out"])
+    print(f"Dask / local, {name}: {', '.join(f'{r:.2f}x' for r in ratios)} (median {statistics.median(ratios):.2f}x; "
+          f"goal >= 0.9x); CPU-s {statistics.median(cpu):.2f}x; identical windows.parquet and sections.parquet "
+          f"(last pair): {same}", flush=True)
 
 
 if __name__ == "__main__":
