@@ -11,9 +11,10 @@ training runs (macro-F1 over the four levels), for every setting of a small grid
 setting's worst and mean inner fold beside the current config's, with the fit time. No test split,
 validation run or fold test window is read, so choosing by it is not choosing on the test data.
 
-The booster is scikit-learn's ``HistGradientBoostingClassifier`` with the config's iterations and
-learning rate, without the pipeline's isotonic calibration (three times the fits): the settings are
-compared with each other, side by side, not with the pipeline's numbers.
+The model is the pipeline's ``GradientBoostingAdhesionClassifier`` (multi-class, or ``ordinal``: one
+binary booster per level threshold) with the config's iterations and learning rate, without its isotonic
+calibration (three times the fits): the settings are compared with each other, side by side, not with
+the pipeline's numbers.
 """
 
 from __future__ import annotations
@@ -31,13 +32,14 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 GRID = {"max_leaf_nodes": [7, 31], "min_samples_leaf": [20, 200], "l2_regularization": [1.0, 10.0],
-        "max_features": [1.0, 0.3]}
+        "max_features": [1.0, 0.3], "ordinal": [False, True]}
 
 
 def inner_folds(table, cfg, columns, params, gb) -> tuple[list[float], float]:
     """Macro-F1 of each inner family fold (training rows only) and the CPU seconds of its fits."""
-    from sklearn.ensemble import HistGradientBoostingClassifier
     from sklearn.metrics import f1_score
+
+    from models.classifier import GradientBoostingAdhesionClassifier
 
     from pipeline.splits import assign_splits
 
@@ -50,8 +52,9 @@ def inner_folds(table, cfg, columns, params, gb) -> tuple[list[float], float]:
             fit, test = train & (fam != value), train & (fam == value)
             if not fit.any() or not test.any():
                 continue
-            model = HistGradientBoostingClassifier(max_iter=gb.max_iter, learning_rate=gb.learning_rate,
-                                                   random_state=0, **params).fit(X[fit], y[fit])
+            model = GradientBoostingAdhesionClassifier(max_iter=gb.max_iter, learning_rate=gb.learning_rate,
+                                                       calibration="none", n_threads=1, random_state=0, **params)
+            model.fit(X[fit], y[fit])
             scores.append(float(f1_score(y[test], model.predict(X[test]), average="macro", labels=[0, 1, 2, 3])))
     return scores, time.process_time() - t0
 
@@ -81,7 +84,7 @@ def main(argv=None) -> int:
         columns = load_sensor_sets()[args.set].columns(columns, feature_config)
     gb = tc.gradient_boosting
     current = {"max_leaf_nodes": gb.max_leaf_nodes, "min_samples_leaf": gb.min_samples_leaf,
-               "l2_regularization": gb.l2_regularization, "max_features": 1.0}
+               "l2_regularization": gb.l2_regularization, "max_features": gb.max_features, "ordinal": gb.ordinal}
     if args.only_current_and is not None:
         other = dict(current, **{k: float(v) if "." in v else int(v) for k, v in (kv.split("=") for kv in args.only_current_and)})
         settings = [current, other]

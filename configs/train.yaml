@@ -21,6 +21,12 @@ gradient_boosting:
   max_leaf_nodes: 7
   min_samples_leaf: 200
   l2_regularization: 1.0
+  # ordinal: true (Frank & Hall 2001: one booster per level threshold, P(level > k); models/classifier.py)
+  # won every one of the 16 pairs of the same inner folds (best 0.537 with l2 10 against 0.425 here), but on
+  # the held-out splits the champion rule (worst split) rejects it: 0.437 against 0.450, with the pre-fixed
+  # threshold's detection 0.35-0.62 against 0.59-0.77 (folds 0.569-0.722 against 0.521-0.660; docs/models.md
+  # "Ordinal gradient boosting"). Off; `-S gradient_boosting.ordinal=true` (with calibration sigmoid) tries it.
+  ordinal: false
   calibration: isotonic
   cv: 3                # calibration folds: three boosters, each calibrated (isotonic) on its held-out third of the
                        # runs, averaged. 1 (one booster on 2/3, calibrated on 1/3) costs a third of the fit (3.8 ->
@@ -29,7 +35,9 @@ gradient_boosting:
   n_threads: 1         # OpenMP spin-waiting made fits ~15x slower on the shared 2-core machine (docs/models.md)
 # Per sensor set (configs/sensor_sets.yaml), the gradient_boosting keys that differ for its model. The same
 # inner folds on each set's own columns: bogie_acc 0.128 -> 0.167 with the small trees (kept), body_imu
-# 0.146 -> 0.135 (so it keeps the trees of before).
+# 0.146 -> 0.135 (so it keeps the trees of before). Their inner folds do not take the ordinal model either:
+# bogie_acc 0.110 with it (l2 10) against 0.167, body_imu 0.128 against 0.146 (`bench/family_cv.py --set S
+# --only-current-and ...`).
 gradient_boosting_by_set:
   body_imu: {max_leaf_nodes: 31, min_samples_leaf: 20}
 cnn:

@@ -12,6 +12,16 @@ sigmoid or none selectable): the low-adhesion score P(low) + P(very low) is
 thresholded at a 2 % false-alarm rate, which needs probabilities that mean
 something. Pass ``groups`` (e.g. ``run_id``) to :meth:`fit` so calibration
 folds never put windows of one run on both sides.
+
+With ``ordinal=True`` the four levels are treated as ordered (dry > wet > low >
+very low adhesion; Frank, E., Hall, M. (2001), A simple approach to ordinal
+classification, ECML, LNCS 2167, pp. 145-156): one calibrated binary booster per
+threshold estimates P(level > k), those are made non-increasing in k, and the level
+probabilities are their differences. Each booster learns one direction, "less
+adhesion than this", shared by all levels on its side, where the multi-class booster
+learns each level against the others: on nested family folds of the training split
+the ordinal model transferred better (docs/models.md "Ordinal gradient boosting").
+P(low) + P(very low) is then one booster's output, P(level > wet).
 """
 
 from __future__ import annotations
@@ -41,7 +51,7 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         ``band_power__*``), or, in a frame without any of those, every numeric
         column except bookkeeping ones (``label``, ``window_*``, ...). NumPy
         input is used as is. [-]
-    learning_rate, max_iter, max_leaf_nodes, min_samples_leaf, l2_regularization
+    learning_rate, max_iter, max_leaf_nodes, min_samples_leaf, l2_regularization, max_features
         Passed to :class:`~sklearn.ensemble.HistGradientBoostingClassifier`. [-]
     calibration : {"isotonic", "sigmoid", "none"}, default "isotonic"
         Probability calibration of :class:`~sklearn.calibration.CalibratedClassifierCV`;
@@ -53,6 +63,9 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         booster fitted on about two thirds of the data, calibrated on the remaining
         third; half and half where only two groups or too few samples of a class
         allow two folds), at a third of the boosting cost of 3. [-]
+    ordinal : bool, default False
+        Frank and Hall's ordinal decomposition over the sorted labels (above): one
+        calibrated binary booster per threshold between consecutive classes. [-]
     n_threads : int or None, default None
         OpenMP threads of the booster during fit/predict (None: all cores). Set 1
         when several processes share a small machine: OpenMP spin-waiting on
@@ -64,8 +77,9 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
     ----------
     classes_ : ndarray
         Sorted class labels.
-    estimator_ : CalibratedClassifierCV or HistGradientBoostingClassifier
-        The fitted model.
+    estimator_ : CalibratedClassifierCV or HistGradientBoostingClassifier, or a list of them
+        The fitted model; with ``ordinal`` one binary model per threshold, the k-th
+        predicting P(label > classes_[k]).
     n_iter_ : int
         Boosting iterations (the largest over calibration folds).
     feature_columns_ : list of str or None
@@ -78,16 +92,18 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
     input_kind = "features"
 
     def __init__(self, feature_columns=None, learning_rate=0.1, max_iter=200, max_leaf_nodes=31,
-                 min_samples_leaf=20, l2_regularization=0.0, calibration="isotonic", cv=3,
-                 n_threads=None, random_state=None):
+                 min_samples_leaf=20, l2_regularization=0.0, max_features=1.0, calibration="isotonic", cv=3,
+                 ordinal=False, n_threads=None, random_state=None):
         self.feature_columns = feature_columns
         self.learning_rate = learning_rate
         self.max_iter = max_iter
         self.max_leaf_nodes = max_leaf_nodes
         self.min_samples_leaf = min_samples_leaf
         self.l2_regularization = l2_regularization
+        self.max_features = max_features
         self.calibration = calibration
         self.cv = cv
+        self.ordinal = ordinal
         self.n_threads = n_threads
         self.random_state = random_state
 
@@ -117,7 +133,7 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         return HistGradientBoostingClassifier(
             learning_rate=self.learning_rate, max_iter=self.max_iter, max_leaf_nodes=self.max_leaf_nodes,
             min_samples_leaf=self.min_samples_leaf, l2_regularization=self.l2_regularization,
-            early_stopping=False, random_state=self.random_state)
+            max_features=self.max_features, early_stopping=False, random_state=self.random_state)
 
     def fit(self, X, y, groups=None):
         """Fit booster and calibration; ``groups`` (n_samples,) keeps each group in one fold. Returns self."""
@@ -136,13 +152,24 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
 
     def _fit(self, X, y, groups):
         check_classification_targets(y)
-        self.classes_, counts = np.unique(y, return_counts=True)
+        self.classes_ = np.unique(y)
         if len(self.classes_) < 2:
             raise ValueError("GradientBoostingAdhesionClassifier needs at least 2 classes in y, got 1 class "
                              f"({self.classes_[0]!r})")
+        if self.ordinal:  # one binary model per threshold: P(y > classes_[k])
+            fits = [self._fit_one(X, (y > c).astype(np.int64), groups) for c in self.classes_[:-1]]
+            self.estimator_ = [model for model, _ in fits]
+            self.n_iter_ = max(n for _, n in fits)
+        else:
+            self.estimator_, self.n_iter_ = self._fit_one(X, y, groups)
+        return self
+
+    def _fit_one(self, X, y, groups):
+        """The booster, calibrated as configured, on ``y``; and its boosting iterations (largest over folds)."""
+        counts = np.unique(y, return_counts=True)[1]
         if self.calibration == "none":
             model = self._booster().fit(X, y)
-            self.n_iter_ = int(model.n_iter_)
+            n_iter = int(model.n_iter_)
         else:
             n_splits = int(self.cv)
             if n_splits < 1:
@@ -165,15 +192,16 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
                 splits = splits[:1]
             model = CalibratedClassifierCV(self._booster(), method=self.calibration, cv=splits)
             model.fit(X, y)
-            self.n_iter_ = max(int(c.estimator.n_iter_) for c in model.calibrated_classifiers_)
-        self.estimator_ = model
-        return self
+            n_iter = max(int(c.estimator.n_iter_) for c in model.calibrated_classifiers_)
+        return model, n_iter
 
     def predict_proba(self, X) -> np.ndarray:
         """Calibrated class probabilities, columns in ``classes_`` order [-]."""
         check_is_fitted(self)
         X = self._select(X, fitting=False)
         X = validate_data(self, X, ensure_all_finite="allow-nan", dtype=np.float64, reset=False)
+        if self.ordinal:
+            return self._ordinal_proba(X)
         proba = np.zeros((X.shape[0], len(self.classes_)))
         with self._threads():
             inner = self.estimator_.predict_proba(X)
@@ -181,6 +209,27 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         proba[:, columns] = inner
         total = proba.sum(axis=1, keepdims=True)
         return proba / np.where(total > 0, total, 1.0)
+
+    def exceedance_proba(self, X) -> np.ndarray:
+        """Ordinal models: P(label > classes_[k]) for k = 0 .. n_classes - 2, non-increasing in k [-]."""
+        check_is_fitted(self)
+        if not self.ordinal:
+            raise ValueError("exceedance_proba needs a model fitted with ordinal=True")
+        X = validate_data(self, self._select(X, fitting=False), ensure_all_finite="allow-nan", dtype=np.float64,
+                          reset=False)
+        return self._exceedance(X)
+
+    def _exceedance(self, X) -> np.ndarray:
+        with self._threads():
+            above = np.column_stack([m.predict_proba(X)[:, list(m.classes_).index(1)] for m in self.estimator_])
+        # each threshold's booster is fitted alone: where a later one says more than an earlier one, take the
+        # earlier (P(y > k + 1) <= P(y > k) always), so that no level gets a negative probability
+        return np.minimum.accumulate(above, axis=1)
+
+    def _ordinal_proba(self, X) -> np.ndarray:
+        above = self._exceedance(X)
+        ones = np.ones((above.shape[0], 1))
+        return np.hstack([ones, above]) - np.hstack([above, np.zeros_like(ones)])
 
     def predict(self, X) -> np.ndarray:
         """Most probable class of each window."""

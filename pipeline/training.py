@@ -44,8 +44,10 @@ class GradientBoostingSettings:
     max_leaf_nodes: int = 31
     min_samples_leaf: int = 20
     l2_regularization: float = 1.0
+    max_features: float = 1.0  # share of the features each split considers
     calibration: str = "isotonic"
     cv: int = 3          # calibration folds; 1: one grouped hold-out split (models/classifier.py)
+    ordinal: bool = False  # one binary booster per level threshold (Frank & Hall; models/classifier.py)
     n_threads: int = 1
 
 

@@ -113,3 +113,50 @@ def test_single_hold_out_calibration_is_the_first_grouped_fold(feature_table, mo
     assert len(one.estimator_.calibrated_classifiers_) == 1 and len(three.estimator_.calibrated_classifiers_) == 3
     with pytest.raises(ValueError, match="cv must be >= 1"):
         GradientBoostingAdhesionClassifier(cv=0, **SMALL).fit(feature_table, y, groups=groups)
+
+
+ORDINAL = dict(SMALL, ordinal=True)
+
+
+def test_ordinal_probabilities_are_differences_of_one_booster_per_threshold(split_tables):
+    """Frank & Hall (2001): P(level > k) from one binary model per threshold; two routes to each of them."""
+    train, test = split_tables
+    groups = train["run_id"]
+    ordinal = GradientBoostingAdhesionClassifier(**ORDINAL).fit(train, train["label"], groups=groups)
+    above = ordinal.exceedance_proba(test)
+    assert above.shape == (len(test), 3)
+    assert np.all(np.diff(above, axis=1) <= 0)  # P(y > k + 1) <= P(y > k)
+    # route 2: the same booster fitted alone on the binary question "level > k"
+    alone = np.column_stack([
+        GradientBoostingAdhesionClassifier(**SMALL).fit(train, (train["label"] > k).astype(int), groups=groups)
+        .predict_proba(test)[:, 1] for k in range(3)])
+    assert_allclose(above, np.minimum.accumulate(alone, axis=1), atol=0)
+    p = ordinal.predict_proba(test)
+    assert p.min() >= 0.0
+    assert_allclose(p.sum(axis=1), 1.0, atol=1e-12)
+    assert_allclose(p[:, 0], 1.0 - above[:, 0], atol=1e-15)
+    # the low-adhesion score is the "level > wet" booster itself
+    assert_allclose(low_adhesion_score(p, ordinal.classes_), above[:, 1], atol=1e-12)
+    y = test["label"].to_numpy()
+    assert macro_f1(y, ordinal.predict(test)) > 0.95
+
+
+def test_ordinal_non_increasing_fix_where_two_boosters_disagree():
+    """Where a later threshold's booster says more than an earlier one, the earlier bounds it: no level
+    gets a negative probability (the raw boosters can cross; here they must, by construction)."""
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (400, 1))
+    # levels 0 / 2 depend on x, level 1 is rare noise: the "> 0" and "> 1" boosters see nearly the same split
+    y = np.where(x[:, 0] > 0, 2, 0)
+    y[rng.random(400) < 0.05] = 1
+    clf = GradientBoostingAdhesionClassifier(calibration="none", **ORDINAL).fit(x, y)
+    raw = np.column_stack([m.predict_proba(x)[:, 1] for m in clf.estimator_])
+    assert np.any(raw[:, 1] > raw[:, 0])  # the boosters do cross somewhere
+    p = clf.predict_proba(x)
+    assert p.min() >= 0.0 and np.allclose(p.sum(axis=1), 1.0)
+
+
+def test_exceedance_needs_an_ordinal_model(feature_table):
+    clf = GradientBoostingAdhesionClassifier(**SMALL).fit(feature_table, feature_table["label"])
+    with pytest.raises(ValueError, match="ordinal=True"):
+        clf.exceedance_proba(feature_table)

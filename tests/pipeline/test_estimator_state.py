@@ -32,6 +32,7 @@ MODELS = {
                                                              random_state=0),
     "gb_none": lambda: GradientBoostingAdhesionClassifier(max_iter=20, calibration="none", n_threads=1,
                                                           random_state=0),
+    "gb_ordinal": lambda: GradientBoostingAdhesionClassifier(max_iter=20, ordinal=True, n_threads=1, random_state=0),
 }
 
 
