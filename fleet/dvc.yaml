@@ -85,7 +85,7 @@ stages:
     cmd: >-
       adhesion train --keys threshold gradient_boosting cnn gradient_boosting-bogie_acc gradient_boosting-body_imu
       --features data/features/features.parquet --raw data/features/raw_windows.npz --out artifacts/models
-      --splits ../configs/splits_fleet.yaml --no-mlflow
+      --splits ../configs/splits_fleet.yaml --config ../configs/train_fleet.yaml --no-mlflow
     deps:
       - data/features
       - ../models
@@ -109,6 +109,7 @@ stages:
       - ../configs/sensor_sets.yaml
       - ../configs/splits_fleet.yaml
       - ../configs/train.yaml
+      - ../configs/train_fleet.yaml
     outs:
       - artifacts/models/threshold:
           cache: false
@@ -127,7 +128,7 @@ stages:
       adhesion evaluate --features data/features/features.parquet --raw data/features/raw_windows.npz
       --models artifacts/models --metrics metrics/evaluate.json --summary metrics/summary --plots plots
       --table metrics/evaluate.md --config ../configs/evaluate.yaml --splits ../configs/splits_fleet.yaml
-      --threshold-scope vehicle --no-mlflow
+      --threshold-scope vehicle --train-config ../configs/train_fleet.yaml --no-mlflow
     deps:
       - data/features
       - artifacts/models/threshold
@@ -161,6 +162,7 @@ stages:
       - ../configs/splits_fleet.yaml
       - ../configs/evaluate.yaml
       - ../configs/train.yaml
+      - ../configs/train_fleet.yaml
     # plain outs, not DVC metrics or plots: the root `dvc metrics show` stays the default grid's five rows
     # (`dvc metrics show fleet/metrics/summary/*.json` or metrics/evaluate.md here show these)
     outs:

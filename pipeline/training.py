@@ -21,7 +21,7 @@ import pandas as pd
 
 from models.factory import FAMILIES, make_model, model_class
 from models.ood import AGGREGATES, MahalanobisOOD
-from pipeline.config import CONFIG_DIR, load_config
+from pipeline.config import CONFIG_DIR, ConfigError, build_dataclass, read_yaml
 from pipeline.feature_config import SPEED_CHANNEL, SensorSet, channels_of_columns, column_channels, kbf_channels
 from pipeline.model_io import ModelInput, feature_columns_of, model_input
 from pipeline.splits import SplitConfig, assign_splits
@@ -107,8 +107,37 @@ class TrainConfig:
             raise ValueError(f"min_label_fraction must be in [0.5, 1], got {self.min_label_fraction!r}")
 
 
+#: the key by which a train config names the file it overrides (:func:`read_with_base`)
+BASE_KEY = "base"
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over``'s keys replaced; mappings are merged key by key, everything else replaced."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def read_with_base(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The YAML mapping of ``path``, where a top-level ``base: FILE`` (relative to it) names a config whose
+    keys this one overrides: mappings key by key (``gradient_boosting: {ordinal: true}`` changes one setting),
+    anything else whole (configs/train_fleet.yaml). A base may have a base; a cycle is a ConfigError."""
+    path = Path(path).resolve()
+    if path in _seen:
+        raise ConfigError(f"{path}: base cycle: {' -> '.join(map(str, (*_seen, path)))}")
+    data = read_yaml(path)
+    if BASE_KEY not in data:
+        return data
+    base = data.pop(BASE_KEY)
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: {BASE_KEY}: expected a file name, got {base!r}")
+    return _merged(read_with_base(path.parent / base, (*_seen, path)), data)
+
+
 def load_train_config(path: str | Path = DEFAULT_CONFIG) -> TrainConfig:
-    return load_config(TrainConfig, path)
+    """The train config of ``path``; it may override a ``base`` file (:func:`read_with_base`)."""
+    return build_dataclass(TrainConfig, read_with_base(path), source=str(path))
 
 
 def feature_columns(table: pd.DataFrame, cfg: TrainConfig) -> list[str]:

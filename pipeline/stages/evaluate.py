@@ -47,6 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold-scope", choices=THRESHOLD_SCOPES, default=None,
                    help="override the config's threshold_scope: the false-alarm bound on all validation windows "
                         "(pooled) or on each validation vehicle (vehicle)")
+    p.add_argument("--train-config", type=Path, default=None,
+                   help="override the config's train_config: the recipe the fold refits use (the train stage's own)")
     p.add_argument("--no-mlflow", action="store_true", help="do not log to MLflow")
 
 
@@ -54,6 +56,8 @@ def run_cli(args: argparse.Namespace) -> int:
     cfg = load_evaluate_config(args.config)
     if args.threshold_scope is not None:
         cfg = replace(cfg, threshold_scope=args.threshold_scope)
+    if args.train_config is not None:
+        cfg = replace(cfg, train_config=str(args.train_config.resolve()))
     splits = load_splits(args.splits)
     table, raw, meta = read_feature_table(args.features, args.raw)
     evals = run(cfg, splits, table, raw, args.models, feature_config=meta.get("config"))

@@ -51,3 +51,35 @@ def test_adhesion_level_parse():
     assert AdhesionLevel.parse(1) is AdhesionLevel.WET
     with pytest.raises(ValueError, match="unknown adhesion level 'icy'"):
         AdhesionLevel.parse("icy")
+
+
+def test_a_base_file_is_overridden_mapping_by_mapping(tmp_path):
+    from dataclasses import asdict, replace
+
+    from pipeline.training import load_train_config, read_with_base
+
+    # the fleet's train config is the default one with three gradient-boosting keys and two sets replaced
+    default, fleet = load_train_config(), load_train_config(load_train_config.__defaults__[0].parent / "train_fleet.yaml")
+    changed = {"l2_regularization": 10.0, "ordinal": True, "calibration": "sigmoid"}
+    assert fleet.gradient_boosting == replace(default.gradient_boosting, **changed)
+    assert replace(fleet, gradient_boosting=default.gradient_boosting, gradient_boosting_by_set={}) == \
+        replace(default, gradient_boosting_by_set={})
+    # a set's overrides merge into the base's (body_imu keeps its trees from train.yaml)
+    assert fleet.gradient_boosting_by_set["body_imu"]["max_leaf_nodes"] == \
+        default.gradient_boosting_by_set["body_imu"]["max_leaf_nodes"]
+    assert asdict(fleet)["cnn"] == asdict(default)["cnn"]
+    # lists are replaced whole, a base may have a base, a cycle and a bad base are one-line errors
+    (tmp_path / "a.yaml").write_text("x: {p: 1, q: [1, 2]}\ny: 1\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\nx: {q: [3]}\n")
+    (tmp_path / "c.yaml").write_text("base: b.yaml\ny: 2\n")
+    assert read_with_base(tmp_path / "c.yaml") == {"x": {"p": 1, "q": [3]}, "y": 2}
+    (tmp_path / "d.yaml").write_text("base: e.yaml\n")
+    (tmp_path / "e.yaml").write_text("base: d.yaml\n")
+    with pytest.raises(ConfigError, match="base cycle"):
+        read_with_base(tmp_path / "d.yaml")
+    (tmp_path / "f.yaml").write_text("base: [a.yaml]\n")
+    with pytest.raises(ConfigError, match=r"f\.yaml: base: expected a file name"):
+        read_with_base(tmp_path / "f.yaml")
+    (tmp_path / "g.yaml").write_text("base: missing.yaml\n")
+    with pytest.raises(ConfigError, match=r"missing\.yaml: config file not found"):
+        read_with_base(tmp_path / "g.yaml")
