@@ -35,15 +35,12 @@ GRID = {"max_leaf_nodes": [7, 31], "min_samples_leaf": [20, 200], "l2_regulariza
         "max_features": [1.0, 0.3], "ordinal": [False, True]}
 
 
-def inner_folds(table, cfg, columns, params, gb) -> tuple[list[float], float]:
-    """Macro-F1 of each inner family fold (training rows only) and the CPU seconds of its fits."""
+def inner_folds(table, cfg, columns, params, gb, train) -> tuple[list[float], float]:
+    """Macro-F1 of each inner family fold (rows of the boolean mask ``train`` only) and the CPU seconds of
+    its fits."""
     from sklearn.metrics import f1_score
 
     from models.classifier import GradientBoostingAdhesionClassifier
-
-    from pipeline.splits import assign_splits
-
-    train = (assign_splits(table, cfg) == "train").to_numpy()
     X, y = table[columns].to_numpy(float), table["label"].to_numpy(int)
     scores, t0 = [], time.process_time()
     for axis in cfg.unseen_family.axes:
@@ -64,7 +61,7 @@ def main(argv=None) -> int:
     import pyarrow.parquet as pq
 
     from pipeline.feature_config import load_sensor_sets
-    from pipeline.splits import load_splits
+    from pipeline.splits import assign_splits, load_splits
     from pipeline.training import feature_columns, load_train_config
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -93,8 +90,9 @@ def main(argv=None) -> int:
     print(f"{args.features}: {len(table)} windows, set {args.set} ({len(columns)} columns), inner folds on the "
           f"training split; config now {current}")
     rows = []
+    train = (assign_splits(table, cfg) == "train").to_numpy()  # once: the same rows for every setting
     for params in settings:
-        scores, cpu_s = inner_folds(table, cfg, columns, params, gb)
+        scores, cpu_s = inner_folds(table, cfg, columns, params, gb, train)
         rows.append((min(scores), float(np.mean(scores)), params))
         mark = "  <- configs/train.yaml" if params == current else ""
         print(f"  {params}: inner worst {min(scores):.3f}, mean {np.mean(scores):.3f} over {len(scores)} folds "
