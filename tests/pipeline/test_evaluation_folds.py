@@ -234,14 +234,17 @@ def test_markdown_table_has_the_baseline_first_and_every_split(fleet, model):
     assert not any(line.split(" |")[0].endswith(("@scale0.5", "@scale1")) for line in lines)  # JSON only
 
 
-@pytest.mark.parametrize("scope", [None, "vehicle"])
-def test_evaluate_stage_writes_folds_summary_and_table(tmp_path, fleet, model, scope):
+@pytest.mark.parametrize("scope, flag", [(None, False), ("vehicle", False), (None, True)])
+def test_evaluate_stage_writes_folds_summary_and_table(tmp_path, fleet, model, scope, flag):
     fleet.to_parquet(tmp_path / "features.parquet")
     save_model(model.model, tmp_path / "models" / "threshold", input_spec=model.input)
     (tmp_path / "train.yaml").write_text(yaml.safe_dump({"feature_prefixes": ["sg_magnitude__"],
                                                          "extra_features": []}))
-    (tmp_path / "evaluate.yaml").write_text(yaml.safe_dump({"models": ["threshold"], "fold_workers": 1,
-                                                            "train_config": str(tmp_path / "train.yaml")}))
+    # flag: the config names a recipe that does not exist and --train-config the real one (the fold refits
+    # read it, so the call fails unless the flag wins)
+    (tmp_path / "evaluate.yaml").write_text(yaml.safe_dump({
+        "models": ["threshold"], "fold_workers": 1,
+        "train_config": str(tmp_path / ("missing.yaml" if flag else "train.yaml"))}))
     splits = {"train_sections": ["S01", "S02"], "unseen_sections": ["S04"],
               "validation": {"fraction": 0.2}, "unseen_vehicle": {"vehicles": ["mk3-007"]},
               "interpolated_conditions": {"speed_bands_kmh": [[130, 180]], "scale_bands": [[0.6, 0.9]]},
@@ -251,7 +254,8 @@ def test_evaluate_stage_writes_folds_summary_and_table(tmp_path, fleet, model, s
                  "--metrics", str(tmp_path / "evaluate.json"), "--summary", str(tmp_path / "summary"),
                  "--plots", str(tmp_path / "plots"), "--table", str(tmp_path / "evaluate.md"),
                  "--config", str(tmp_path / "evaluate.yaml"), "--splits", str(tmp_path / "splits.yaml"),
-                 "--no-mlflow", *(["--threshold-scope", scope] if scope else [])]) == 0
+                 "--no-mlflow", *(["--threshold-scope", scope] if scope else []),
+                 *(["--train-config", str(tmp_path / "train.yaml")] if flag else [])]) == 0
     detail = json.loads((tmp_path / "evaluate.json").read_text())["threshold"]
     folds = [v for k, v in detail.items() if k.startswith("unseen_family:") and "@" not in k]
     assert {d["decision_threshold"]["scope"] for d in [detail, *folds]} == {scope or "pooled"}
