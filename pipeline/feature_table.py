@@ -270,9 +270,11 @@ def remove_sensor_bias(df: pd.DataFrame | ColumnFrame, columns: Iterable[str] | 
     return ColumnFrame(data) if isinstance(df, ColumnFrame) else pd.DataFrame(data, copy=False)
 
 
+#: references a process keeps: the scorer's reference frames (pipeline.scoring) and, as many, their bias-removed
+#: copies here (a 60 s reference of the read columns is ~0.5 MB)
+REFERENCES_KEPT = 16
 #: the last few references with their bias removed: (the reference frame, columns, the result)
 _UNBIASED_REFERENCES: list[tuple[pd.DataFrame, tuple[str, ...], pd.DataFrame]] = []
-_UNBIASED_KEPT = 16  #: as many as a scorer keeps references (pipeline.scoring._REFERENCES_KEPT)
 
 
 def _reference_without_bias(ref_df: pd.DataFrame, columns: Iterable[str]) -> pd.DataFrame:
@@ -289,7 +291,7 @@ def _reference_without_bias(ref_df: pd.DataFrame, columns: Iterable[str]) -> pd.
             return out
     out = remove_sensor_bias(ref_df, key)
     _UNBIASED_REFERENCES.append((ref_df, key, out))
-    del _UNBIASED_REFERENCES[:-_UNBIASED_KEPT]
+    del _UNBIASED_REFERENCES[:-REFERENCES_KEPT]
     return out
 
 

@@ -23,7 +23,7 @@ from features import windows
 from pipeline.config import CONFIG_DIR, load_config, load_vehicle
 from pipeline.dataset import latest_rows, latest_runs, read_catalogue, read_run, read_run_row
 from pipeline.feature_config import load_featurize_config, with_noise_densities
-from pipeline.feature_table import featurize_run, used_channels
+from pipeline.feature_table import REFERENCES_KEPT, featurize_run, used_channels
 from pipeline.kbf_features import estimator_model, steady_state_filter
 from pipeline.model_io import LoadedModel
 from pipeline.positions import LAT, LON, SectionTable, apply_positions
@@ -183,7 +183,7 @@ class DatasetSource:
         kept = self._cached("references", dict)
         if ref_id not in kept:
             # runs are sorted by section; a section has one reference per speed band: keep a few
-            while len(kept) >= _REFERENCES_KEPT:
+            while len(kept) >= REFERENCES_KEPT:
                 kept.pop(next(iter(kept)))
             kept[ref_id] = self._read(self.references, ref_id)
         return kept[ref_id]
@@ -194,7 +194,6 @@ class DatasetSource:
 
 #: per process: the catalogues and references of the current scoring call (DatasetSource.cache_key)
 _PROCESS_MEMO: dict[tuple, dict] = {}
-_REFERENCES_KEPT = 16  #: references a process keeps (a 60 s reference of the read columns is ~0.5 MB)
 
 
 def _channels_by_run(rows: pd.DataFrame) -> dict[str, set[str]]:

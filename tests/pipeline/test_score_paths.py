@@ -198,7 +198,7 @@ def test_a_reference_used_again_gives_the_features_of_a_fresh_copy(dataset):
     for got in (first, again):
         pd.testing.assert_frame_equal(got.table, fresh.table, check_exact=True)
         np.testing.assert_array_equal(got.raw, fresh.raw)
-    assert len(feature_table._UNBIASED_REFERENCES) <= feature_table._UNBIASED_KEPT
+    assert len(feature_table._UNBIASED_REFERENCES) <= feature_table.REFERENCES_KEPT
 
 
 def test_a_detector_without_table_columns_flags_the_same_without_the_table():
