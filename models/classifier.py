@@ -195,11 +195,15 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
             n_iter = max(int(c.estimator.n_iter_) for c in model.calibrated_classifiers_)
         return model, n_iter
 
+    def _validated(self, X) -> np.ndarray:
+        """``X`` checked against the fitted model: its columns selected, as a float array (NaN allowed)."""
+        check_is_fitted(self)
+        return validate_data(self, self._select(X, fitting=False), ensure_all_finite="allow-nan", dtype=np.float64,
+                             reset=False)
+
     def predict_proba(self, X) -> np.ndarray:
         """Calibrated class probabilities, columns in ``classes_`` order [-]."""
-        check_is_fitted(self)
-        X = self._select(X, fitting=False)
-        X = validate_data(self, X, ensure_all_finite="allow-nan", dtype=np.float64, reset=False)
+        X = self._validated(X)
         if self.ordinal:
             return self._ordinal_proba(X)
         proba = np.zeros((X.shape[0], len(self.classes_)))
@@ -215,9 +219,7 @@ class GradientBoostingAdhesionClassifier(ClassifierMixin, BaseEstimator):
         check_is_fitted(self)
         if not self.ordinal:
             raise ValueError("exceedance_proba needs a model fitted with ordinal=True")
-        X = validate_data(self, self._select(X, fitting=False), ensure_all_finite="allow-nan", dtype=np.float64,
-                          reset=False)
-        return self._exceedance(X)
+        return self._exceedance(self._validated(X))
 
     def _exceedance(self, X) -> np.ndarray:
         with self._threads():
