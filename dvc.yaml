@@ -56,6 +56,7 @@ stages:
       - data/dataset
       - features
       - railsim/params.py
+      - railsim/contact.py
       - pipeline/stages/featurize.py
       - pipeline/feature_config.py
       - pipeline/feature_table.py
@@ -104,6 +105,9 @@ stages:
       - pipeline/storage.py
       - pipeline/config.py
       - railsim/params.py
+      - features/creep_ml.py
+      - features/kbf.py
+      - railsim/contact.py
       - configs/sensor_sets.yaml
     params:
       - configs/splits.yaml:
@@ -149,6 +153,9 @@ stages:
       - pipeline/storage.py
       - pipeline/config.py
       - railsim/params.py
+      - features/creep_ml.py
+      - features/kbf.py
+      - railsim/contact.py
     params:
       - configs/splits.yaml:
       - configs/evaluate.yaml:

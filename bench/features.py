@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/features.py                 # throughput + ratios (prints both)
     .venv/bin/python bench/features.py --n 1e7 --kbf-n 2e6
-    .venv/bin/python bench/features.py --report RUN.parquet [RUN.parquet ...]   # Table IV + creep coefficient
+    .venv/bin/python bench/features.py --report RUN.parquet [RUN.parquet ...]   # Table IV + creep coefficients
 
 Throughput: ``features.sprague_geers.windowed`` on 10^7 samples against a direct
 per-window numpy loop (measured on a slice, scaled per sample); the modal
@@ -24,6 +24,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from features import creep_ml  # noqa: E402
 from features import kbf_model as km  # noqa: E402
 from features.kbf import (SteadyStateFilter, SteadyStateSmoother, discrete_steady_state_gain, discretize,  # noqa: E402
                           estimate_creep_forces)
@@ -202,6 +203,16 @@ def report(paths) -> None:
         slope = initial_slope_N(contact_patch(vehicle), p.kA, p.kS, "x")
         print(f"|   | {level.label} | true moment, true states | - | | | | | {np.nanmedian(f11_true) / 1e6:.3f} "
               f"(configured initial slope {float(slope) / 1e6:.3f}) | |")
+        # the maximum-likelihood adhesion factor (features/creep_ml.py, measured sensors, no track alignment):
+        # f11 = kappa f11_Kalker against the configured initial slope
+        f11_kalker = contact_patch(vehicle).f11_N
+        for k in (1, 2):
+            z = df[list(creep_ml.measurement_names(k))].to_numpy()
+            _, whole = creep_ml.window_log_kappa(z, float(df["speed_m_s"].median()), vehicle, k, 500, 500, 1, 100.0,
+                                                 _FEATURES_CFG.creep_ml)
+            f11_ml = float(np.exp(whole)) * f11_kalker
+            print(f"|   | {level.label} | ML adhesion factor, ws{k} | - | measured | | | | | "
+                  f"{f11_ml / 1e6:.3f} ({f11_ml / float(slope) - 1:+.0%} against {float(slope) / 1e6:.3f}) | |")
 
 
 def main(argv=None) -> int:

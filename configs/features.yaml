@@ -47,6 +47,20 @@ kbf_wheelsets: [1, 2]    # FF and FR of the front bogie (half-vehicle estimator)
 # Per KBF wheelset the table holds kbf_F_rms, kbf_M_rms, creep_coeff_eff (eq. 4 on the full creepage, the nominal
 # vehicle's conicity) and kbf_yaw_creep_coeff (eq. 4 on the yaw-rate creepage l dpsi / V alone: no conicity, no
 # track alignment; features/transfer.py, docs/features.md "Features that transfer"). No setting: always built.
+# The maximum-likelihood adhesion factor (features/creep_ml.py; docs/features.md "Maximum-likelihood adhesion
+# factor"): per KBF wheelset a bank of steady-state Kalman filters of the wheelset + bogie + track model with
+# the linear creep law at kappa x Kalker's coefficients, one filter per kappa of a log grid; the window's and the
+# whole run's most likely kappa are the columns creep_ml_log_kappa__ws{k} and creep_ml_log_kappa_run__ws{k}.
+creep_ml:
+  kappa_min: 0.01          # [assumed] grid: Polach's (kA + kS)/2 is 0.04-0.70 over the four levels
+  kappa_max: 3.0
+  n_kappa: 16
+  # [assumed] maximum-likelihood values of a joint fit (kappa and these) on the nominal coach's S11 200 km/h runs
+  bogie_lateral_q: 1.5e-3  # white lateral acceleration intensity of the bogie [m^2/s^3]
+  bogie_yaw_q: 4.0e-4      # white yaw acceleration intensity of the bogie [rad^2/s^3]
+  track_scale: 0.7         # alignment amplitude over ERRI B176 low interference [-]
+  noise_band_Hz: [30.0, 38.0]  # [assumed] the run's own noise floor: above the vehicle's motion, below the 40 Hz anti-alias cut
+  skip_s: 1.0              # filter start transient left out [s]
 # raw window channels for the CNN (current run, and the aligned reference beside each)
 raw_channels:
   - bogie1_lateral_acc_m_s2

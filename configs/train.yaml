@@ -1,7 +1,7 @@
 # Training (pipeline/stages/train.py, pipeline/training.py). The model family is named, never inferred.
 random_state: 0
-feature_prefixes: [sg_magnitude__, sg_phase__, sg_combined__, kbf_, creep_coeff_eff__, rms__, band_power__, rms_ratio__,
-                   band_power_ratio__]
+feature_prefixes: [sg_magnitude__, sg_phase__, sg_combined__, kbf_, creep_coeff_eff__, creep_ml_, rms__, band_power__,
+                   rms_ratio__, band_power_ratio__]
 extra_features: [speed_m_s, speed_ratio_to_reference]   # known on a real train
 min_label_fraction: 0.8          # train only on windows whose majority level covers >= 80 % of the window
 register: true                   # create a registry version of adhesion-classifier (the champion alias moves only via `adhesion promote`)

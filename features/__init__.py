@@ -8,4 +8,5 @@ Window convention everywhere: window ``i`` covers samples ``[i*step, i*step + wi
 - :mod:`features.kbf` - Riccati gains, exact discretisation, time-varying and fast steady-state filters;
 - :mod:`features.windows` - RMS, band power, zero-phase low-pass, labels, effective creep coefficient;
 - :mod:`features.transfer` - features meant to transfer across vehicles (conicity-free yaw creep coefficient).
+- :mod:`features.creep_ml` - maximum-likelihood adhesion factor: a bank of Kalman filters with the creep law inside.
 """

@@ -62,6 +62,7 @@ stages:
       - data/dataset
       - ../features
       - ../railsim/params.py
+      - ../railsim/contact.py
       - ../pipeline/stages/featurize.py
       - ../pipeline/feature_config.py
       - ../pipeline/feature_table.py
@@ -106,6 +107,9 @@ stages:
       - ../pipeline/storage.py
       - ../pipeline/config.py
       - ../railsim/params.py
+      - ../features/creep_ml.py
+      - ../features/kbf.py
+      - ../railsim/contact.py
       - ../configs/sensor_sets.yaml
       - ../configs/splits_fleet.yaml
       - ../configs/train.yaml
@@ -159,6 +163,9 @@ stages:
       - ../pipeline/storage.py
       - ../pipeline/config.py
       - ../railsim/params.py
+      - ../features/creep_ml.py
+      - ../features/kbf.py
+      - ../railsim/contact.py
       - ../configs/splits_fleet.yaml
       - ../configs/evaluate.yaml
       - ../configs/train.yaml

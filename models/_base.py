@@ -9,7 +9,7 @@ import numpy as np
 #: prefixes of the feature columns of the window feature table (docs/contracts.md section 3)
 FEATURE_PREFIXES: tuple[str, ...] = (
     "sg_magnitude__", "sg_phase__", "sg_combined__", "kbf_F_rms__", "kbf_M_rms__",
-    "creep_coeff_eff__", "rms__", "band_power__",
+    "creep_coeff_eff__", "creep_ml_", "rms__", "band_power__",
 )
 
 #: numeric columns of the feature table that are bookkeeping or truth, never features

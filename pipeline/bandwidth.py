@@ -113,7 +113,8 @@ def feature_needs(cfg, kinematic_wavelength_m: float, speed_m_s: float, wheelset
     ws = list(wheelsets or cfg.kbf_wheelsets)
     # the columns of pipeline.feature_config.kbf_columns (not imported: the ingest stage would depend on it)
     kbf_cols = tuple(c for k in ws for c in (f"kbf_F_rms__ws{k}_N", f"kbf_M_rms__ws{k}_Nm", f"creep_coeff_eff__ws{k}_N",
-                                             f"kbf_yaw_creep_coeff__ws{k}_N"))
+                                             f"kbf_yaw_creep_coeff__ws{k}_N", f"creep_ml_log_kappa__ws{k}",
+                                             f"creep_ml_log_kappa_run__ws{k}"))
     needs.append(FeatureNeed("kbf", kbf_cols, tuple(names), BROADBAND_NEED_Hz))
     return needs
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from features.creep_ml import CreepMLSettings
+from features.creep_ml import measurement_names as creep_measurement_names
 from features.kbf_model import FULL_MEASUREMENTS, REDUCED_MEASUREMENTS
 from pipeline.config import CONFIG_DIR, ConfigError, load_config, read_yaml
 from pipeline.references import ReferencePolicy
@@ -48,6 +50,7 @@ class FeaturizeConfig:
     misalignments_s: list[float] = field(default_factory=list)
     misalign_passes: list[int] = field(default_factory=lambda: [2])
     reference: ReferencePolicy = field(default_factory=ReferencePolicy)
+    creep_ml: CreepMLSettings = field(default_factory=CreepMLSettings)  #: features.creep_ml, the KBF's channels
 
     def __post_init__(self) -> None:
         if self.window_s <= 0 or self.step_s <= 0 or self.sample_rate_Hz <= 0:
@@ -107,17 +110,21 @@ SPEED_CHANNEL = "speed_m_s"
 
 
 def kbf_channels(fc: Mapping[str, Any]) -> tuple[str, ...]:
-    """Run channels the KBF columns need: the estimator's measurements plus the wheelsets' creepage inputs."""
+    """Run channels the KBF columns need: the estimator's measurements, the wheelsets' creepage inputs and the
+    channels of the maximum-likelihood adhesion factor (:func:`features.creep_ml.measurement_names`)."""
     names = FULL_MEASUREMENTS if fc.get("kbf_sensor_set", "full") == "full" else REDUCED_MEASUREMENTS
     ws = [f"ws{k}_{q}" for k in fc.get("kbf_wheelsets", [1, 2]) for q in ("lateral_disp_m", "yaw_rate_rad_s")]
-    return tuple(dict.fromkeys([*names, *ws]))
+    ml = [n for k in fc.get("kbf_wheelsets", [1, 2]) for n in creep_measurement_names(k)]
+    return tuple(dict.fromkeys([*names, *ws, *ml]))
 
 
 def kbf_columns(wheelset: int) -> tuple[str, ...]:
-    """The KBF feature columns of one wheelset: F and M RMS, the effective creep coefficient (eq. 4) and the
-    conicity-free yaw creep coefficient (:func:`features.transfer.yaw_creep_coefficient`)."""
+    """The KBF feature columns of one wheelset: F and M RMS, the effective creep coefficient (eq. 4), the
+    conicity-free yaw creep coefficient (:func:`features.transfer.yaw_creep_coefficient`) and the
+    maximum-likelihood adhesion factor of the window and of the whole run (:mod:`features.creep_ml`, natural log)."""
     k = wheelset
-    return (f"kbf_F_rms__ws{k}_N", f"kbf_M_rms__ws{k}_Nm", f"creep_coeff_eff__ws{k}_N", f"kbf_yaw_creep_coeff__ws{k}_N")
+    return (f"kbf_F_rms__ws{k}_N", f"kbf_M_rms__ws{k}_Nm", f"creep_coeff_eff__ws{k}_N", f"kbf_yaw_creep_coeff__ws{k}_N",
+            f"creep_ml_log_kappa__ws{k}", f"creep_ml_log_kappa_run__ws{k}")
 
 
 def column_channels(fc: Mapping[str, Any]) -> dict[str, tuple[str, ...]]:

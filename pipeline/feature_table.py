@@ -297,9 +297,9 @@ def _reference_without_bias(ref_df: pd.DataFrame, columns: Iterable[str]) -> pd.
 
 def used_channels(cfg: FeaturizeConfig, vehicle: VehicleParams) -> list[str]:
     """Every run-file channel that :func:`featurize_run` reads with this config."""
-    kbf_names = list(estimator_model(vehicle, cfg).measurement_names)
-    ws = [f"ws{k}_{q}" for k in cfg.kbf_wheelsets for q in ("lateral_disp_m", "yaw_rate_rad_s")]
-    return list(dict.fromkeys(cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + kbf_names + ws))
+    kbf_names = list(estimator_model(vehicle, cfg).measurement_names)  # the vehicle's estimator: its own order
+    return list(dict.fromkeys(cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + kbf_names
+                              + list(kbf_channels(asdict(cfg)))))
 
 
 def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], n_windows: int,

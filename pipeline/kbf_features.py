@@ -1,7 +1,8 @@
 """The KBF columns of the feature table: the estimator model and filter of a config, and their window features.
 
 Kalman-Bucy creep force and moment estimates (:mod:`features.kbf`) over a run's measured channels,
-their window RMS, the effective creep coefficients (:mod:`features.windows`, :mod:`features.transfer`)
+their window RMS, the effective creep coefficients (:mod:`features.windows`, :mod:`features.transfer`),
+the maximum-likelihood adhesion factor of a bank of filters with the creep law inside (:mod:`features.creep_ml`)
 and the filter-consistency ``ood_`` columns (:mod:`features.kbf_consistency`). The model and the
 sampled filter are cached per process. Used by :mod:`pipeline.feature_table`, the scorer's worker warm-up
 and the feature figures.
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from features import kbf, kbf_consistency, kbf_model, transfer, windows
+from features import creep_ml, kbf, kbf_consistency, kbf_model, transfer, windows
 from pipeline.feature_config import FeaturizeConfig, kbf_columns
 from railsim.params import VehicleParams
 
@@ -52,6 +53,11 @@ def kbf_window_columns(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeCon
         cols[f"kbf_yaw_creep_coeff__ws{k}_N"] = transfer.yaw_creep_coefficient(  # conicity- and alignment-free
             M, run_df[f"ws{k}_yaw_rate_rad_s"].to_numpy(float), speed_m_s, win, step,
             contact_semi_distance_m=vehicle.contact_semi_distance_m)[:nw]
+        # the maximum-likelihood adhesion factor: the creep law inside a bank of filters (features/creep_ml.py)
+        z = np.column_stack([run_df[n].to_numpy(float) for n in creep_ml.measurement_names(k)])
+        cols[f"creep_ml_log_kappa__ws{k}"], whole = creep_ml.window_log_kappa(
+            z, speed_m_s, vehicle, k, win, step, nw, cfg.sample_rate_Hz, cfg.creep_ml)
+        cols[f"creep_ml_log_kappa_run__ws{k}"] = np.full(nw, whole)
     return {**cols, **kbf_consistency.columns(estimator_model(vehicle, cfg), run_df, cfg.sample_rate_Hz, win, step, nw)}
 
 

@@ -140,3 +140,21 @@ def test_light_column_frames_give_the_same_features_as_dataframes(runs, cfg):
         pd.testing.assert_frame_equal(a.table, b.table, check_exact=True)
         np.testing.assert_array_equal(a.raw, b.raw)
     assert "sg_magnitude__bogie1_lateral_acc_m_s2" in b.table  # the tabular call really ran
+
+
+def test_maximum_likelihood_adhesion_factor_separates_dry_from_very_low(runs, cfg):
+    # features/creep_ml.py on the simulator: the dry run's whole-run adhesion factor within 30 % of Polach's
+    # (kA + kS) / 2 of configs/adhesion_levels.yaml (measured 0.855 / 0.814 on wheelsets 1 / 2 against 0.70),
+    # and every very-low window well below every dry window (measured 0.10-0.18 against 0.80-0.89)
+    from pipeline.config import load_adhesion_levels
+    from railsim.params import AdhesionLevel
+
+    (dry, dmeta), (vlow, vmeta) = runs["r_dry"], runs["r_very_low"]
+    dry_p = load_adhesion_levels()[AdhesionLevel.DRY]
+    t_dry = featurize_run(dry, dmeta, dry, dmeta, cfg, load_vehicle()).table
+    t_vl = featurize_run(vlow, vmeta, dry, dmeta, cfg, load_vehicle()).table
+    for k in (1, 2):
+        whole = np.exp(t_dry[f"creep_ml_log_kappa_run__ws{k}"])
+        assert whole.nunique() == 1
+        assert abs(whole.iloc[0] / (0.5 * (dry_p.kA + dry_p.kS)) - 1.0) < 0.3
+        assert t_vl[f"creep_ml_log_kappa__ws{k}"].max() < t_dry[f"creep_ml_log_kappa__ws{k}"].min() - np.log(3.0)
