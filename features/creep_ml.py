@@ -38,12 +38,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
-from scipy.signal import welch
 
-from features.kbf import LinearRecursion, discrete_steady_state_gain
-from railsim.contact import contact_patch
+from features.kbf import LinearRecursion, discrete_steady_state_gain, sla
 from railsim.params import VehicleParams
+
+# scipy.signal and railsim.contact (scipy.special) are imported where used: pipeline.feature_config imports
+# this module for its settings, and a scorer whose model never reads these columns must start light
 
 #: ERRI B176 lateral alignment constants (railsim.track, ERRI B176/DT 290, 1993): Omega_c, Omega_r [rad/m]
 #: and the low-interference roughness A_a [m rad]
@@ -103,6 +103,8 @@ def continuous_model(vehicle: VehicleParams, kappa: float, speed_m_s: float, whe
     v, V = vehicle, float(speed_m_s)
     if not V > 0:
         raise ValueError(f"speed_m_s must be positive, got {speed_m_s!r}")
+    from railsim.contact import contact_patch  # noqa: PLC0415 (lazy, see the imports)
+
     patch = contact_patch(v)
     f11, f22 = kappa * patch.f11_N, kappa * patch.f22_N
     mw, Iw = v.wheelset_mass_kg, v.wheelset_yaw_inertia_kg_m2
@@ -146,13 +148,18 @@ def noise_floor_r(z: np.ndarray, sample_rate_Hz: float, band_Hz: tuple[float, fl
     """Continuous measurement-noise intensity of each channel, ``R = S / 2`` from the median one-sided
     power spectral density ``S`` (Welch) in ``band_Hz``: the run's own noise floor, where the vehicle's
     motion has no power left. Shape ``(p,)`` [unit^2 s]."""
+    from scipy.signal import welch  # noqa: PLC0415 (lazy, see the imports)
+
     z = np.asarray(z, dtype=float)
     f, S = welch(z, fs=sample_rate_Hz, nperseg=min(512, len(z)), axis=0)
     band = (f >= band_Hz[0]) & (f <= band_Hz[1])
     if not band.any():
         raise ValueError(f"noise band {band_Hz} Hz holds no frequency of a {len(z)}-sample record at "
                          f"{sample_rate_Hz:g} Hz")
-    return np.maximum(np.median(S[band], axis=0) / 2.0, np.finfo(float).tiny)
+    # a channel without noise (a simulator's truth) would leave the Riccati equation singular: at least a
+    # millionth of the channel's median density over the whole spectrum (the median: a drift does not move it)
+    floor = 1e-6 * np.median(S, axis=0) / 2.0
+    return np.maximum(np.median(S[band], axis=0) / 2.0, np.maximum(floor, np.finfo(float).tiny))
 
 
 @dataclass
@@ -231,11 +238,17 @@ def window_log_kappa(z: np.ndarray, speed_m_s: float, vehicle: VehicleParams, wh
                      settings: CreepMLSettings = CreepMLSettings()) -> tuple[np.ndarray, float]:
     """Maximum-likelihood ``log kappa`` of each window (``n_windows`` of ``win`` samples every ``step``) and of
     the whole run, from one wheelset's :func:`measurement_names` channels ``z`` (shape ``(N, 8)``; run means
-    removed here)."""
+    removed here). NaN throughout for a record with a non-finite sample or whose noise leaves a filter of the
+    bank without a stabilising Riccati solution."""
     z = np.asarray(z, dtype=float)
+    if not np.isfinite(z).all():  # a gap: the filters need every sample
+        return np.full(n_windows, np.nan), float("nan")
     z = z - z.mean(axis=0)
     r = noise_floor_r(z, sample_rate_Hz, settings.noise_band_Hz)
-    bank = filter_bank(vehicle, speed_m_s, wheelset, r, 1.0 / sample_rate_Hz, settings)
+    try:
+        bank = filter_bank(vehicle, speed_m_s, wheelset, r, 1.0 / sample_rate_Hz, settings)
+    except (ValueError, np.linalg.LinAlgError):  # no stabilising Riccati solution for this record's noise
+        return np.full(n_windows, np.nan), float("nan")
     ll = bank.sample_log_likelihood(z)
     ll[:, : int(round(settings.skip_s * sample_rate_Hz))] = 0.0
     cs = np.concatenate([np.zeros((ll.shape[0], 1)), np.cumsum(ll, axis=1)], axis=1)

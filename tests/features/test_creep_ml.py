@@ -120,3 +120,18 @@ def test_settings_and_model_errors(vehicle):
     with pytest.raises(ValueError, match="speed_m_s"):
         creep_ml.continuous_model(vehicle, 0.2, 0.0, 1)
     assert creep_ml.measurement_names(2)[:2] == ("ws2_lateral_disp_m", "ws2_lateral_vel_m_s")
+
+
+def test_records_it_cannot_filter_give_nan(vehicle):
+    z = _simulate(vehicle, 0.2, 55.6, R_DIAG, 1200, seed=3)
+    z[600, 2] = np.nan  # a gap
+    per_window, whole = creep_ml.window_log_kappa(z, 55.6, vehicle, 1, 500, 50, 15, 100.0)
+    assert np.isnan(per_window).all() and np.isnan(whole)
+    # a noise-free record: the noise floor is held at a millionth of each channel's median density, and the
+    # bank still gives an estimate
+    clean = _simulate(vehicle, 0.2, 55.6, np.zeros(8), 1200, seed=3)
+    from scipy.signal import welch
+    S = welch(clean, fs=100.0, nperseg=512, axis=0)[1]
+    assert (creep_ml.noise_floor_r(clean, 100.0, (30.0, 38.0)) >= 1e-6 * np.median(S, axis=0) / 2.0).all()
+    per_window, whole = creep_ml.window_log_kappa(clean, 55.6, vehicle, 1, 500, 50, 15, 100.0)
+    assert np.isfinite(per_window).all() and np.isfinite(whole)
