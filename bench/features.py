@@ -8,7 +8,8 @@ Throughput: ``features.sprague_geers.windowed`` on 10^7 samples against a direct
 per-window numpy loop (measured on a slice, scaled per sample); the modal
 steady-state KBF (18 states, 14 measurements) against filterpy's
 ``KalmanFilter`` predict/update loop on the same discrete model; the steady-state
-RTS smoother against filterpy's ``batch_filter`` + ``rts_smoother``. Numbers are
+RTS smoother against filterpy's ``batch_filter`` + ``rts_smoother``; the maximum-likelihood adhesion factor of
+one run (a bank of 16 filters, :mod:`features.creep_ml`) against the same bank run with filterpy. Numbers are
 wall-clock on whatever else the machine is running: report the load with them.
 """
 
@@ -142,6 +143,44 @@ def bench_smoother(n: int, n_filterpy: int = 3000) -> None:
           f"{sm._back.modal_condition:.3g}")
 
 
+def bench_creep_ml(n_runs: int = 3, n_filterpy: int = 1500) -> None:
+    """The maximum-likelihood adhesion factor of one 60 s run and wheelset (16 filters, whole pipeline: noise
+    floor, 16 DAREs, 16 passes, window sums) against the same bank's log-likelihoods from filterpy's
+    ``KalmanFilter`` (predict/update per sample, the steady covariance to start)."""
+    from filterpy.kalman import KalmanFilter
+
+    from features.kbf import discrete_steady_state_gain
+    from pipeline.config import load_vehicle
+
+    vehicle = load_vehicle()
+    settings = _FEATURES_CFG.creep_ml
+    rng = np.random.default_rng(5)
+    A, Q, C = creep_ml.continuous_model(vehicle, 0.2, 55.6, 1, settings)
+    Ad, Qd = creep_ml.van_loan(A, Q, 0.01)
+    ev, evec = np.linalg.eigh(Qd)
+    Lq = evec * np.sqrt(np.clip(ev, 0.0, None))
+    r = np.array([5e-11, 5e-9, 5e-11, 7.5e-9] * 2)
+    x, z = np.zeros(creep_ml.N_STATES), np.empty((6000, 8))
+    for k in range(6000):  # a 60 s record of the model at kappa 0.2
+        z[k] = C @ x + np.sqrt(r / 0.01) * rng.standard_normal(8)
+        x = Ad @ x + Lq @ rng.standard_normal(creep_ml.N_STATES)
+    t_ours = _best(lambda: creep_ml.window_log_kappa(z, 55.6, vehicle, 1, 500, 50, 111, 100.0, settings), repeat=n_runs)
+    t0 = time.perf_counter()
+    for kappa in settings.kappas:  # filterpy on the first n_filterpy samples of every filter, the DAREs included
+        Ak, Qk, Ck = creep_ml.continuous_model(vehicle, kappa, 55.6, 1, settings)
+        Adk, Qdk = creep_ml.van_loan(Ak, Qk, 0.01)
+        _, P = discrete_steady_state_gain(Adk, Ck, Qdk, np.diag(r) / 0.01, return_covariance=True)
+        kf = KalmanFilter(dim_x=creep_ml.N_STATES, dim_z=8)
+        kf.F, kf.H, kf.Q, kf.R, kf.P, kf.x = Adk, Ck, Qdk, np.diag(r) / 0.01, P.copy(), np.zeros(creep_ml.N_STATES)
+        for zk in z[:n_filterpy]:
+            kf.update(zk)
+            kf.predict()
+    t_fp = (time.perf_counter() - t0) * (6000 / n_filterpy)
+    print(f"ML adhesion factor, one 60 s run and wheelset (16 filters of 10 states, 8 channels): {t_ours * 1e3:.0f} ms "
+          f"({16 * 6000 / t_ours / 1e6:.2f} M filter-samples/s); filterpy predict/update for the same bank "
+          f"{t_fp:.1f} s (scaled from {n_filterpy} samples); ratio vs filterpy {t_fp / t_ours:.0f}x")
+
+
 def report(paths) -> None:
     import pandas as pd
 
@@ -228,6 +267,7 @@ def main(argv=None) -> int:
     bench_windowed(int(args.n))
     bench_kbf(int(args.kbf_n))
     bench_smoother(int(args.kbf_n))
+    bench_creep_ml()
     return 0
 
 
