@@ -144,18 +144,22 @@ def bench_smoother(n: int, n_filterpy: int = 3000) -> None:
 
 
 def bench_creep_ml(n_runs: int = 3, n_filterpy: int = 1500) -> None:
-    """The maximum-likelihood adhesion factor of one 60 s run and wheelset (16 filters, whole pipeline: noise
-    floor, 16 DAREs, 16 passes, window sums) against the same bank's log-likelihoods from filterpy's
-    ``KalmanFilter`` (predict/update per sample, the steady covariance to start)."""
+    """The maximum-likelihood adhesion factor of one 60 s run and wheelset (the whole function: noise floor, the
+    bogie intensities' 2 x 13 small filters, 16 DAREs, 16 passes, window sums) against the same bank's
+    log-likelihoods from filterpy's ``KalmanFilter`` (predict/update per sample, the steady covariance to start;
+    the intensities given, not estimated)."""
     from filterpy.kalman import KalmanFilter
 
     from features.kbf import discrete_steady_state_gain
     from pipeline.config import load_vehicle
 
+    import dataclasses
+
     vehicle = load_vehicle()
-    settings = _FEATURES_CFG.creep_ml
+    settings = _FEATURES_CFG.creep_ml  # ours: the bogie intensities estimated from the record, as the stage does
+    fixed = dataclasses.replace(settings, bogie_lateral_q=1.5e-3, bogie_yaw_q=4.0e-4)  # the record's, for filterpy
     rng = np.random.default_rng(5)
-    A, Q, C = creep_ml.continuous_model(vehicle, 0.2, 55.6, 1, settings)
+    A, Q, C = creep_ml.continuous_model(vehicle, 0.2, 55.6, 1, fixed)
     Ad, Qd = creep_ml.van_loan(A, Q, 0.01)
     ev, evec = np.linalg.eigh(Qd)
     Lq = evec * np.sqrt(np.clip(ev, 0.0, None))
@@ -167,7 +171,7 @@ def bench_creep_ml(n_runs: int = 3, n_filterpy: int = 1500) -> None:
     t_ours = _best(lambda: creep_ml.window_log_kappa(z, 55.6, vehicle, 1, 500, 50, 111, 100.0, settings), repeat=n_runs)
     t0 = time.perf_counter()
     for kappa in settings.kappas:  # filterpy on the first n_filterpy samples of every filter, the DAREs included
-        Ak, Qk, Ck = creep_ml.continuous_model(vehicle, kappa, 55.6, 1, settings)
+        Ak, Qk, Ck = creep_ml.continuous_model(vehicle, kappa, 55.6, 1, fixed)
         Adk, Qdk = creep_ml.van_loan(Ak, Qk, 0.01)
         _, P = discrete_steady_state_gain(Adk, Ck, Qdk, np.diag(r) / 0.01, return_covariance=True)
         kf = KalmanFilter(dim_x=creep_ml.N_STATES, dim_z=8)

@@ -55,10 +55,14 @@ creep_ml:
   kappa_min: 0.01          # [assumed] grid: Polach's (kA + kS)/2 is 0.04-0.70 over the four levels
   kappa_max: 3.0
   n_kappa: 16
-  # [assumed] maximum-likelihood values of a joint fit (kappa and these) on the nominal coach's S11 200 km/h runs
-  bogie_lateral_q: 1.5e-3  # white lateral acceleration intensity of the bogie [m^2/s^3]
-  bogie_yaw_q: 4.0e-4      # white yaw acceleration intensity of the bogie [rad^2/s^3]
-  track_scale: 0.7         # alignment amplitude over ERRI B176 low interference [-]
+  # white lateral / yaw acceleration intensity of the bogie [m^2/s^3], [rad^2/s^3]: null = the maximum-likelihood
+  # value of each run's own bogie records on a log grid q_min..q_max (they range 1e-4..4e-3 over the default grid)
+  bogie_lateral_q: null
+  bogie_yaw_q: null
+  q_min: 1.0e-7
+  q_max: 1.0e-1
+  n_q: 13
+  track_scale: 0.7         # [assumed] alignment amplitude over ERRI B176 low interference: the ML value on the S11 runs
   noise_band_Hz: [30.0, 38.0]  # [assumed] the run's own noise floor: above the vehicle's motion, below the 40 Hz anti-alias cut
   skip_s: 1.0              # filter start transient left out [s]
 # raw window channels for the CNN (current run, and the aligned reference beside each)

@@ -28,7 +28,9 @@ over the grid (a parabola through the best three points in log ``kappa``) that i
 maximum-likelihood adhesion factor: multiple-model adaptive estimation (Magill 1965, IEEE Trans.
 Automatic Control 10(4) 434-439). The measurement noise is read from the run itself, the median
 power spectral density of each channel in a band above the vehicle's dynamics (:func:`noise_floor_r`),
-so a logger's noise level needs no configuration.
+so a logger's noise level needs no configuration, and the bogie's acceleration intensities are the
+maximum-likelihood values of its own records (they grow a hundredfold from 100 km/h on smooth track to
+200 km/h on rough).
 
 Pure numerics: arrays and dataclasses in and out.
 """
@@ -71,8 +73,13 @@ class CreepMLSettings:
     kappa_min: float = 0.01          #: smallest adhesion factor of the grid [-]
     kappa_max: float = 3.0           #: largest [-]
     n_kappa: int = 16                #: grid points, log-spaced
-    bogie_lateral_q: float = 1.5e-3  #: white lateral acceleration intensity of the bogie [m^2/s^3]
-    bogie_yaw_q: float = 4.0e-4      #: white yaw acceleration intensity of the bogie [rad^2/s^3]
+    #: white lateral / yaw acceleration intensity of the bogie [m^2/s^3], [rad^2/s^3]; None: the maximum-likelihood
+    #: value of the run's own bogie records (:func:`free_body_intensity`), what the features stage uses
+    bogie_lateral_q: float | None = None
+    bogie_yaw_q: float | None = None
+    q_min: float = 1e-7              #: grid of those intensities [unit^2/s^3]
+    q_max: float = 1e-1
+    n_q: int = 13
     track_scale: float = 0.7         #: alignment amplitude over ERRI B176 low interference [-]
     noise_band_Hz: tuple[float, float] = (30.0, 38.0)  #: band of the noise-floor estimate [Hz]
     skip_s: float = 1.0              #: start transient of the filters left out of every sum [s]
@@ -80,8 +87,11 @@ class CreepMLSettings:
     def __post_init__(self) -> None:
         if not 0 < self.kappa_min < self.kappa_max or self.n_kappa < 3:
             raise ValueError("creep_ml: need 0 < kappa_min < kappa_max and n_kappa >= 3")
-        if min(self.bogie_lateral_q, self.bogie_yaw_q, self.track_scale) <= 0:
-            raise ValueError("creep_ml: bogie_lateral_q, bogie_yaw_q and track_scale must be positive")
+        if any(q is not None and not q > 0 for q in (self.bogie_lateral_q, self.bogie_yaw_q)) or not self.track_scale > 0:
+            raise ValueError("creep_ml: bogie_lateral_q and bogie_yaw_q must be positive (or null: by maximum "
+                             "likelihood), track_scale positive")
+        if not 0 < self.q_min < self.q_max or self.n_q < 3:
+            raise ValueError("creep_ml: need 0 < q_min < q_max and n_q >= 3")
         lo, hi = self.noise_band_Hz
         if not 0 < lo < hi:
             raise ValueError(f"creep_ml: noise_band_Hz must be two increasing positive frequencies, got {self.noise_band_Hz}")
@@ -126,6 +136,9 @@ def continuous_model(vehicle: VehicleParams, kappa: float, speed_m_s: float, whe
     A[5, [4, 5]] = [-V * V * B176_OMEGA_R * B176_OMEGA_C, -V * (B176_OMEGA_R + B176_OMEGA_C)]
     q = np.zeros(N_STATES)
     q[5] = np.pi * B176_LOW_A * settings.track_scale**2 * B176_OMEGA_C**2 * V**3
+    if settings.bogie_lateral_q is None or settings.bogie_yaw_q is None:
+        raise ValueError("continuous_model needs the bogie's intensities: set them, or use window_log_kappa "
+                         "(which estimates them from the run)")
     q[7], q[9] = settings.bogie_lateral_q, settings.bogie_yaw_q
     C = np.zeros((8, N_STATES))
     C[[0, 1, 2, 3, 4, 5, 6, 7], [0, 1, 2, 3, 6, 7, 8, 9]] = 1.0
@@ -160,6 +173,45 @@ def noise_floor_r(z: np.ndarray, sample_rate_Hz: float, band_Hz: tuple[float, fl
     # millionth of the channel's median density over the whole spectrum (the median: a drift does not move it)
     floor = 1e-6 * np.median(S, axis=0) / 2.0
     return np.maximum(np.median(S[band], axis=0) / 2.0, np.maximum(floor, np.finfo(float).tiny))
+
+
+def free_body_intensity(z: np.ndarray, r_diag: np.ndarray, dt_s: float, q_grid: np.ndarray, skip: int = 0) -> float:
+    """Maximum-likelihood white-acceleration intensity ``q`` of a free body from its position and velocity
+    records ``z`` (shape ``(N, 2)``, noise intensities ``r_diag``): one two-state steady-state filter per ``q``
+    of ``q_grid``, the innovation log-likelihood maximised as :func:`log_kappa_hat` does [unit^2/s^3].
+
+    The bogie's accelerations grow with speed and track irregularity by two orders of magnitude over the
+    fleet's conditions; a fixed intensity that suits 200 km/h lets the bogie's sensor noise through at
+    100 km/h on smooth track, where it reads as stiffer creep (docs/features.md).
+    """
+    z = np.asarray(z, dtype=float)
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    C = np.eye(2)
+    Rd = np.diag(np.asarray(r_diag, dtype=float)) / dt_s
+    ll = []
+    for q in q_grid:
+        Ad, Qd = van_loan(A, np.diag([0.0, q]), dt_s)
+        Kd, P = discrete_steady_state_gain(Ad, C, Qd, Rd, return_covariance=True)
+        S = P + Rd
+        x_post = LinearRecursion((np.eye(2) - Kd) @ Ad, Kd, what="free-body filter").run(z)
+        nu = (z - np.vstack([np.zeros((1, 2)), x_post[:-1] @ Ad.T]))[skip:]
+        ll.append(-0.5 * (np.einsum("ij,jk,ik->", nu, np.linalg.inv(S), nu) + len(nu) * np.linalg.slogdet(S)[1]))
+    return float(np.exp(log_kappa_hat(np.array(ll)[:, None], q_grid)[0]))
+
+
+def with_bogie_intensities(z: np.ndarray, r_diag: np.ndarray, dt_s: float, settings: CreepMLSettings) -> CreepMLSettings:
+    """``settings`` with each bogie intensity left None estimated from the run (:func:`free_body_intensity` on the
+    bogie's lateral displacement and velocity, and on its yaw angle and rate: columns 4-5 and 6-7 of ``z``)."""
+    from dataclasses import replace  # noqa: PLC0415
+
+    grid = np.geomspace(settings.q_min, settings.q_max, settings.n_q)
+    skip = int(round(settings.skip_s / dt_s))
+    lat, yaw = settings.bogie_lateral_q, settings.bogie_yaw_q
+    if lat is None:
+        lat = free_body_intensity(z[:, 4:6], r_diag[4:6], dt_s, grid, skip)
+    if yaw is None:
+        yaw = free_body_intensity(z[:, 6:8], r_diag[6:8], dt_s, grid, skip)
+    return replace(settings, bogie_lateral_q=lat, bogie_yaw_q=yaw)
 
 
 @dataclass
@@ -238,14 +290,16 @@ def window_log_kappa(z: np.ndarray, speed_m_s: float, vehicle: VehicleParams, wh
                      settings: CreepMLSettings = CreepMLSettings()) -> tuple[np.ndarray, float]:
     """Maximum-likelihood ``log kappa`` of each window (``n_windows`` of ``win`` samples every ``step``) and of
     the whole run, from one wheelset's :func:`measurement_names` channels ``z`` (shape ``(N, 8)``; run means
-    removed here). NaN throughout for a record with a non-finite sample or whose noise leaves a filter of the
-    bank without a stabilising Riccati solution."""
+    removed here). Bogie intensities left None in ``settings`` are estimated from the record first
+    (:func:`with_bogie_intensities`). NaN throughout for a record with a non-finite sample or whose noise leaves
+    a filter of the bank without a stabilising Riccati solution."""
     z = np.asarray(z, dtype=float)
     if not np.isfinite(z).all():  # a gap: the filters need every sample
         return np.full(n_windows, np.nan), float("nan")
     z = z - z.mean(axis=0)
     r = noise_floor_r(z, sample_rate_Hz, settings.noise_band_Hz)
     try:
+        settings = with_bogie_intensities(z, r, 1.0 / sample_rate_Hz, settings)
         bank = filter_bank(vehicle, speed_m_s, wheelset, r, 1.0 / sample_rate_Hz, settings)
     except (ValueError, np.linalg.LinAlgError):  # no stabilising Riccati solution for this record's noise
         return np.full(n_windows, np.nan), float("nan")
@@ -258,5 +312,5 @@ def window_log_kappa(z: np.ndarray, speed_m_s: float, vehicle: VehicleParams, wh
     return per_window, whole
 
 
-__all__ = ["CreepMLSettings", "FilterBank", "continuous_model", "filter_bank", "log_kappa_hat", "measurement_names",
-           "noise_floor_r", "van_loan", "window_log_kappa", "N_STATES"]
+__all__ = ["CreepMLSettings", "FilterBank", "continuous_model", "filter_bank", "free_body_intensity", "log_kappa_hat",
+           "measurement_names", "noise_floor_r", "van_loan", "window_log_kappa", "with_bogie_intensities", "N_STATES"]

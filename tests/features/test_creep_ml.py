@@ -8,6 +8,8 @@ from features.kbf import discretize
 from pipeline.config import load_vehicle
 
 DT = 0.01
+#: the model the records are drawn from: the bogie intensities of the S11 200 km/h runs' joint fit
+MODEL = creep_ml.CreepMLSettings(bogie_lateral_q=1.5e-3, bogie_yaw_q=4.0e-4)
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +19,7 @@ def vehicle():
 
 def _simulate(vehicle, kappa, speed_m_s, r_diag, n, seed, wheelset=1):
     """A record from the estimator's own model (seeded): x[k+1] = Ad x[k] + w, z = C x + v."""
-    A, Q, C = creep_ml.continuous_model(vehicle, kappa, speed_m_s, wheelset)
+    A, Q, C = creep_ml.continuous_model(vehicle, kappa, speed_m_s, wheelset, MODEL)
     Ad, Qd = creep_ml.van_loan(A, Q, DT)
     ev, evec = np.linalg.eigh(Qd)
     Lq = evec * np.sqrt(np.clip(ev, 0.0, None))
@@ -35,7 +37,7 @@ R_DIAG = np.array([5e-11, 5e-9, 5e-11, 7.5e-9] * 2)  # disp, vel, yaw, gyro: con
 
 def test_van_loan_matches_the_quadrature_discretization(vehicle):
     # two routes to the sampled process noise: Van Loan's block exponential and features.kbf's quadrature
-    A, Q, _ = creep_ml.continuous_model(vehicle, 0.2, 55.6, 1)
+    A, Q, _ = creep_ml.continuous_model(vehicle, 0.2, 55.6, 1, MODEL)
     Ad1, Qd1 = creep_ml.van_loan(A, Q, DT)
     Ad2, Qd2 = discretize(A, Q, DT)
     np.testing.assert_allclose(Ad1, Ad2, rtol=0, atol=1e-10)
@@ -49,7 +51,7 @@ def test_bank_log_likelihood_equals_filterpy(vehicle):
 
     from features.kbf import discrete_steady_state_gain
 
-    settings = creep_ml.CreepMLSettings(kappa_min=0.1, kappa_max=0.4, n_kappa=3)
+    settings = creep_ml.CreepMLSettings(kappa_min=0.1, kappa_max=0.4, n_kappa=3, bogie_lateral_q=1.5e-3, bogie_yaw_q=4.0e-4)
     z = _simulate(vehicle, 0.2, 55.6, R_DIAG, 300, seed=4)
     bank = creep_ml.filter_bank(vehicle, 55.6, 1, R_DIAG, DT, settings)
     ours = bank.sample_log_likelihood(z)
@@ -70,7 +72,8 @@ def test_bank_log_likelihood_equals_filterpy(vehicle):
 
 @pytest.mark.parametrize("kappa", [0.05, 0.7])
 def test_recovers_the_adhesion_factor_of_its_own_model(vehicle, kappa):
-    # 60 s at 200 km/h from the model itself, the noise read from the record's own 30-38 Hz floor: the whole-run
+    # 60 s at 200 km/h from the model itself, the noise read from the record's own 30-38 Hz floor and the bogie's
+    # intensities estimated from its own records (the features stage's settings): the whole-run
     # estimate within half a grid step of the truth (in its own world the likelihood peaks so sharply that the
     # parabola through three grid points is the error: -11 % at 0.05 with 16 points, -1 % with 31)
     settings = creep_ml.CreepMLSettings()
@@ -116,9 +119,13 @@ def test_settings_and_model_errors(vehicle):
     with pytest.raises(ValueError, match="noise_band_Hz"):
         creep_ml.CreepMLSettings(noise_band_Hz=(38.0, 30.0))
     with pytest.raises(ValueError, match="wheelset"):
-        creep_ml.continuous_model(vehicle, 0.2, 55.6, 3)
+        creep_ml.continuous_model(vehicle, 0.2, 55.6, 3, MODEL)
     with pytest.raises(ValueError, match="speed_m_s"):
-        creep_ml.continuous_model(vehicle, 0.2, 0.0, 1)
+        creep_ml.continuous_model(vehicle, 0.2, 0.0, 1, MODEL)
+    with pytest.raises(ValueError, match="intensities"):
+        creep_ml.continuous_model(vehicle, 0.2, 55.6, 1)
+    with pytest.raises(ValueError, match="q_min"):
+        creep_ml.CreepMLSettings(q_min=1.0, q_max=0.1)
     assert creep_ml.measurement_names(2)[:2] == ("ws2_lateral_disp_m", "ws2_lateral_vel_m_s")
 
 
@@ -135,3 +142,22 @@ def test_records_it_cannot_filter_give_nan(vehicle):
     assert (creep_ml.noise_floor_r(clean, 100.0, (30.0, 38.0)) >= 1e-6 * np.median(S, axis=0) / 2.0).all()
     per_window, whole = creep_ml.window_log_kappa(clean, 55.6, vehicle, 1, 500, 50, 15, 100.0)
     assert np.isfinite(per_window).all() and np.isfinite(whole)
+
+
+@pytest.mark.parametrize("q", [3e-5, 2e-3])
+def test_free_body_intensity_recovers_the_simulated_one(q):
+    # a free body under white acceleration of intensity q, position and velocity measured (seeded, 60 s): the
+    # maximum-likelihood intensity within half a step of the grid (the estimate the features stage makes for
+    # the bogie before it builds the bank)
+    rng = np.random.default_rng(11)
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    Ad, Qd = creep_ml.van_loan(A, np.diag([0.0, q]), DT)
+    L = np.linalg.cholesky(Qd + 1e-30 * np.eye(2))
+    r = np.array([5e-11, 5e-9])
+    x, z = np.zeros(2), np.empty((6000, 2))
+    for k in range(6000):
+        z[k] = x + np.sqrt(r / DT) * rng.standard_normal(2)
+        x = Ad @ x + L @ rng.standard_normal(2)
+    grid = np.geomspace(1e-7, 1e-1, 13)
+    est = creep_ml.free_body_intensity(z, r, DT, grid)
+    assert abs(np.log(est / q)) < 0.5 * np.log(grid[1] / grid[0]), est
