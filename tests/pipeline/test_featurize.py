@@ -144,8 +144,8 @@ def test_light_column_frames_give_the_same_features_as_dataframes(runs, cfg):
 
 def test_maximum_likelihood_adhesion_factor_separates_dry_from_very_low(runs, cfg):
     # features/creep_ml.py on the simulator: the dry run's whole-run adhesion factor within 30 % of Polach's
-    # (kA + kS) / 2 of configs/adhesion_levels.yaml (measured 0.855 / 0.814 on wheelsets 1 / 2 against 0.70),
-    # and every very-low window well below every dry window (measured 0.10-0.18 against 0.80-0.89)
+    # (kA + kS) / 2 of configs/adhesion_levels.yaml (measured 0.896 / 0.851 on wheelsets 1 / 2 against 0.70),
+    # and every very-low window well below every dry window (measured 0.095-0.19 against 0.83-0.99)
     from pipeline.config import load_adhesion_levels
     from railsim.params import AdhesionLevel
 
