@@ -102,20 +102,22 @@ class CreepMLSettings:
 
 
 def continuous_model(vehicle: VehicleParams, kappa: float, speed_m_s: float, wheelset: int,
-                     settings: CreepMLSettings = CreepMLSettings()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     settings: CreepMLSettings = CreepMLSettings(), patch=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(A, Q, C)`` of one wheelset with the creep law at adhesion factor ``kappa`` (module docstring).
 
     Wheelset 1 sits ``+a`` ahead of the bogie centre, wheelset 2 ``-a`` behind it (``a`` the
     semi-wheelbase); primary suspension of coil and bush in parallel, as :mod:`features.kbf_model`.
+    ``patch``: the vehicle's ``railsim.contact.contact_patch`` when the caller has it (a bank builds it once).
     """
     if wheelset not in (1, 2):
         raise ValueError(f"wheelset must be 1 or 2 (the front bogie), got {wheelset!r}")
     v, V = vehicle, float(speed_m_s)
     if not V > 0:
         raise ValueError(f"speed_m_s must be positive, got {speed_m_s!r}")
-    from railsim.contact import contact_patch  # noqa: PLC0415 (lazy, see the imports)
+    if patch is None:
+        from railsim.contact import contact_patch  # noqa: PLC0415 (lazy, see the imports)
 
-    patch = contact_patch(v)
+        patch = contact_patch(v)
     f11, f22 = kappa * patch.f11_N, kappa * patch.f22_N
     mw, Iw = v.wheelset_mass_kg, v.wheelset_yaw_inertia_kg_m2
     ky, cy = 2.0 * v.primary_ky_N_m, 2.0 * v.primary_cy_N_s_m
@@ -241,11 +243,14 @@ class FilterBank:
 def filter_bank(vehicle: VehicleParams, speed_m_s: float, wheelset: int, r_diag: np.ndarray, dt_s: float,
                 settings: CreepMLSettings = CreepMLSettings()) -> FilterBank:
     """The bank of steady-state filters of one wheelset at one speed (``R_d = R / dt``, steady gain from the DARE)."""
+    from railsim.contact import contact_patch  # noqa: PLC0415 (lazy, see the imports)
+
     Ads, recs, Sis, lds = [], [], [], []
     Rd = np.diag(np.asarray(r_diag, dtype=float)) / dt_s
     C = None
+    patch = contact_patch(vehicle)  # once for the bank: 16 % of its time when built per filter
     for kappa in settings.kappas:
-        A, Q, C = continuous_model(vehicle, kappa, speed_m_s, wheelset, settings)
+        A, Q, C = continuous_model(vehicle, kappa, speed_m_s, wheelset, settings, patch)
         Ad, Qd = van_loan(A, Q, dt_s)
         Kd, P = discrete_steady_state_gain(Ad, C, Qd, Rd, return_covariance=True)
         S = C @ P @ C.T + Rd
