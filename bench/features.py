@@ -148,12 +148,11 @@ def bench_creep_ml(n_runs: int = 3, n_filterpy: int = 1500) -> None:
     bogie intensities' 2 x 13 small filters, 16 DAREs, 16 passes, window sums) against the same bank's
     log-likelihoods from filterpy's ``KalmanFilter`` (predict/update per sample, the steady covariance to start;
     the intensities given, not estimated)."""
+    import dataclasses
+
     from filterpy.kalman import KalmanFilter
 
-    from features.kbf import discrete_steady_state_gain
     from pipeline.config import load_vehicle
-
-    import dataclasses
 
     vehicle = load_vehicle()
     settings = _FEATURES_CFG.creep_ml  # ours: the bogie intensities estimated from the record, as the stage does

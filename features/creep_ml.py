@@ -297,25 +297,42 @@ def window_log_kappa(z: np.ndarray, speed_m_s: float, vehicle: VehicleParams, wh
     the whole run, from one wheelset's :func:`measurement_names` channels ``z`` (shape ``(N, 8)``; run means
     removed here). Bogie intensities left None in ``settings`` are estimated from the record first
     (:func:`with_bogie_intensities`). NaN throughout for a record with a non-finite sample or whose noise leaves
-    a filter of the bank without a stabilising Riccati solution."""
-    z = np.asarray(z, dtype=float)
-    if not np.isfinite(z).all():  # a gap: the filters need every sample
-        return np.full(n_windows, np.nan), float("nan")
-    z = z - z.mean(axis=0)
-    r = noise_floor_r(z, sample_rate_Hz, settings.noise_band_Hz)
-    try:
-        settings = with_bogie_intensities(z, r, 1.0 / sample_rate_Hz, settings)
-        bank = filter_bank(vehicle, speed_m_s, wheelset, r, 1.0 / sample_rate_Hz, settings)
-    except (ValueError, np.linalg.LinAlgError):  # no stabilising Riccati solution for this record's noise
-        return np.full(n_windows, np.nan), float("nan")
-    ll = bank.sample_log_likelihood(z)
-    ll[:, : int(round(settings.skip_s * sample_rate_Hz))] = 0.0
-    cs = np.concatenate([np.zeros((ll.shape[0], 1)), np.cumsum(ll, axis=1)], axis=1)
-    starts = np.arange(n_windows) * step
-    per_window = log_kappa_hat(cs[:, starts + win] - cs[:, starts], bank.kappas)
-    whole = float(log_kappa_hat(cs[:, -1:], bank.kappas)[0])
-    return per_window, whole
+    a filter of the bank without a stabilising Riccati solution. :func:`wheelsets_log_kappa` for one wheelset."""
+    return wheelsets_log_kappa({wheelset: z}, speed_m_s, vehicle, win, step, n_windows, sample_rate_Hz, settings)[wheelset]
+
+
+def wheelsets_log_kappa(z_by_wheelset: dict[int, np.ndarray], speed_m_s: float, vehicle: VehicleParams, win: int,
+                        step: int, n_windows: int, sample_rate_Hz: float,
+                        settings: CreepMLSettings = CreepMLSettings()) -> dict[int, tuple[np.ndarray, float]]:
+    """:func:`window_log_kappa` of several wheelsets of one bogie (wheelset -> its ``(N, 8)`` channels): the bogie's
+    intensities, which only its four channels decide, are estimated once for all of them."""
+    dt_s = 1.0 / sample_rate_Hz
+    nan = (np.full(n_windows, np.nan), float("nan"))
+    out: dict[int, tuple[np.ndarray, float]] = {}
+    shared = None  # the settings with the bogie's intensities, from the first wheelset that can be filtered
+    for wheelset, z in z_by_wheelset.items():
+        z = np.asarray(z, dtype=float)
+        if not np.isfinite(z).all():  # a gap: the filters need every sample
+            out[wheelset] = nan
+            continue
+        z = z - z.mean(axis=0)
+        r = noise_floor_r(z, sample_rate_Hz, settings.noise_band_Hz)
+        try:
+            if shared is None:
+                shared = with_bogie_intensities(z, r, dt_s, settings)
+            bank = filter_bank(vehicle, speed_m_s, wheelset, r, dt_s, shared)
+        except (ValueError, np.linalg.LinAlgError):  # no stabilising Riccati solution for this record's noise
+            out[wheelset] = nan
+            continue
+        ll = bank.sample_log_likelihood(z)
+        ll[:, : int(round(settings.skip_s * sample_rate_Hz))] = 0.0
+        cs = np.concatenate([np.zeros((ll.shape[0], 1)), np.cumsum(ll, axis=1)], axis=1)
+        starts = np.arange(n_windows) * step
+        out[wheelset] = (log_kappa_hat(cs[:, starts + win] - cs[:, starts], bank.kappas),
+                         float(log_kappa_hat(cs[:, -1:], bank.kappas)[0]))
+    return out
 
 
 __all__ = ["CreepMLSettings", "FilterBank", "continuous_model", "filter_bank", "free_body_intensity", "log_kappa_hat",
-           "measurement_names", "noise_floor_r", "van_loan", "window_log_kappa", "with_bogie_intensities", "N_STATES"]
+           "measurement_names", "noise_floor_r", "van_loan", "wheelsets_log_kappa", "window_log_kappa",
+           "with_bogie_intensities", "N_STATES"]

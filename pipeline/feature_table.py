@@ -29,7 +29,7 @@ from pipeline.dataset import latest_runs, read_catalogue, read_run
 from pipeline.engines import Engine, SerialEngine
 from pipeline.feature_config import SPEED_CHANNEL, FeaturizeConfig, kbf_channels
 from pipeline.frames import ColumnFrame
-from pipeline.kbf_features import estimator_model, kbf_window_columns
+from pipeline.kbf_features import kbf_window_columns
 from pipeline.progress import progress
 from pipeline.references import plan_references
 from railsim.params import VehicleParams
@@ -108,7 +108,7 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
     win, step = cfg.window_samples, cfg.step_samples
     n = len(run_df)
     if channels is None:
-        channels = [c for c in used_channels(cfg, vehicle) if c in run_df.columns]
+        channels = [c for c in used_channels(cfg) if c in run_df.columns]
     missing = [c for c in [*channels, "time_s", "distance_m"] if c not in run_df.columns]
     if missing:
         raise ValueError(f"run {run_meta.get('run_id')}: missing channel(s) {', '.join(sorted(set(missing)))}")
@@ -128,7 +128,7 @@ def featurize_run(run_df: pd.DataFrame, run_meta: Mapping[str, Any], ref_df: pd.
         return avail is None or all(c in avail for c in chs)
     if cfg.remove_run_mean:
         if "unbiased" not in memo:
-            used = used_channels(cfg, vehicle)
+            used = used_channels(cfg)
             memo["unbiased"] = (remove_sensor_bias(run_df, used),
                                 _reference_without_bias(ref_df, used) if ref_df is not None else None)
         run_df, ref_df = memo["unbiased"]
@@ -295,11 +295,9 @@ def _reference_without_bias(ref_df: pd.DataFrame, columns: Iterable[str]) -> pd.
     return out
 
 
-def used_channels(cfg: FeaturizeConfig, vehicle: VehicleParams) -> list[str]:
-    """Every run-file channel that :func:`featurize_run` reads with this config."""
-    kbf_names = list(estimator_model(vehicle, cfg).measurement_names)  # the vehicle's estimator: its own order
-    return list(dict.fromkeys(cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + kbf_names
-                              + list(kbf_channels(asdict(cfg)))))
+def used_channels(cfg: FeaturizeConfig) -> list[str]:
+    """Every run-file channel that :func:`featurize_run` reads with this config (the KBF's: :func:`kbf_channels`)."""
+    return list(dict.fromkeys(cfg.sg_channels + cfg.stat_channels + cfg.raw_channels + list(kbf_channels(asdict(cfg)))))
 
 
 def _raw_windows(run_df: pd.DataFrame, ref_aligned: Mapping[str, np.ndarray], n_windows: int,

@@ -53,10 +53,11 @@ def kbf_window_columns(run_df: pd.DataFrame, speed_m_s: float, cfg: FeaturizeCon
         cols[f"kbf_yaw_creep_coeff__ws{k}_N"] = transfer.yaw_creep_coefficient(  # conicity- and alignment-free
             M, run_df[f"ws{k}_yaw_rate_rad_s"].to_numpy(float), speed_m_s, win, step,
             contact_semi_distance_m=vehicle.contact_semi_distance_m)[:nw]
-        # the maximum-likelihood adhesion factor: the creep law inside a bank of filters (features/creep_ml.py)
-        z = np.column_stack([run_df[n].to_numpy(float) for n in creep_ml.measurement_names(k)])
-        cols[f"creep_ml_log_kappa__ws{k}"], whole = creep_ml.window_log_kappa(
-            z, speed_m_s, vehicle, k, win, step, nw, cfg.sample_rate_Hz, cfg.creep_ml)
+    # the maximum-likelihood adhesion factor: the creep law inside a bank of filters (features/creep_ml.py)
+    z = {k: np.column_stack([run_df[n].to_numpy(float) for n in creep_ml.measurement_names(k)]) for k in cfg.kbf_wheelsets}
+    for k, (per_window, whole) in creep_ml.wheelsets_log_kappa(z, speed_m_s, vehicle, win, step, nw, cfg.sample_rate_Hz,
+                                                                cfg.creep_ml).items():
+        cols[f"creep_ml_log_kappa__ws{k}"] = per_window
         cols[f"creep_ml_log_kappa_run__ws{k}"] = np.full(nw, whole)
     return {**cols, **kbf_consistency.columns(estimator_model(vehicle, cfg), run_df, cfg.sample_rate_Hz, win, step, nw)}
 

@@ -301,7 +301,7 @@ def featurizer_columns(features_config: str | Path, vehicle_config: str | Path, 
     with ``channels`` (a model's sensor set), only those of its sensor channels."""
     fcfg, vehicle = load_featurizer_configs(str(features_config), str(vehicle_config), str(sensors_config))
     # a scorer reads only these of a run file's ~80 columns: a whole file costs ~5 times as long
-    chans = used_channels(fcfg, vehicle) if tabular else fcfg.sg_channels + fcfg.stat_channels + fcfg.raw_channels
+    chans = used_channels(fcfg) if tabular else fcfg.sg_channels + fcfg.stat_channels + fcfg.raw_channels
     if channels is not None:
         chans = [c for c in chans if c in channels]
     return list(dict.fromkeys(["time_s", "distance_m", "speed_m_s", "adhesion_level", *chans]))

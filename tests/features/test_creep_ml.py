@@ -161,3 +161,21 @@ def test_free_body_intensity_recovers_the_simulated_one(q):
     grid = np.geomspace(1e-7, 1e-1, 13)
     est = creep_ml.free_body_intensity(z, r, DT, grid)
     assert abs(np.log(est / q)) < 0.5 * np.log(grid[1] / grid[0]), est
+
+
+def test_two_wheelsets_at_once_equal_each_alone(vehicle):
+    # wheelsets_log_kappa estimates the bogie's intensities once for both wheelsets: the same numbers as one
+    # window_log_kappa call per wheelset (which estimates them from the same bogie channels each time); a gap
+    # in one wheelset's own channels makes only that wheelset NaN
+    z1 = _simulate(vehicle, 0.2, 55.6, R_DIAG, 1500, seed=5, wheelset=1)
+    z2 = z1.copy()
+    z2[:, :4] = _simulate(vehicle, 0.2, 55.6, R_DIAG, 1500, seed=6, wheelset=2)[:, :4]  # the same bogie channels
+    both = creep_ml.wheelsets_log_kappa({1: z1, 2: z2}, 55.6, vehicle, 500, 50, 21, 100.0)
+    for k, z in ((1, z1), (2, z2)):
+        alone = creep_ml.window_log_kappa(z, 55.6, vehicle, k, 500, 50, 21, 100.0)
+        np.testing.assert_array_equal(both[k][0], alone[0])
+        assert both[k][1] == alone[1]
+    z2[700, 1] = np.nan
+    gap = creep_ml.wheelsets_log_kappa({1: z1, 2: z2}, 55.6, vehicle, 500, 50, 21, 100.0)
+    assert np.isnan(gap[2][0]).all() and np.isnan(gap[2][1])
+    np.testing.assert_array_equal(gap[1][0], both[1][0])
